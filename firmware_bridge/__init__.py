@@ -1,0 +1,1 @@
+"""MAVLink adapter for PX4 and ArduPilot; knows nothing of formations."""

@@ -1,0 +1,1 @@
+"""Simulated multirotors that speak MAVLink like PX4 SITL."""

@@ -1,0 +1,1 @@
+"""Zenoh messaging: key expressions, message dataclasses and codec, election."""

@@ -1,0 +1,1 @@
+"""Typed, validated configuration: worlds, formations, missions, planner parameters."""

@@ -1,0 +1,1 @@
+"""swarmpilotd, the vehicle daemon."""

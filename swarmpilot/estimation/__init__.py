@@ -1,0 +1,1 @@
+"""Pure state estimation: Kalman filter and measurement models."""

@@ -1,0 +1,1 @@
+"""Pure formation mathematics: shapes (p, q, h), leader path, follower states, migration."""

@@ -1,0 +1,1 @@
+"""One module per top-level `swarmpilot` command; each exposes register(subparsers)."""

@@ -1,0 +1,1 @@
+"""Pure geometry: convex shapes, GJK distance, enclosing spheres, frames and rotations."""

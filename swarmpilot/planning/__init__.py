@@ -1,0 +1,1 @@
+"""Pure MPC planner for the migrating virtual leader (CasADi)."""

@@ -1,0 +1,1 @@
+"""Circular-pattern detection and camera-ring relative localization (OpenCV)."""
