@@ -1,0 +1,121 @@
+"""FormationShape validation, straight slots and the limits of a shape."""
+
+import math
+import pathlib
+
+import numpy as np
+import pytest
+import yaml
+
+from swarmpilot.errors import InputError
+from swarmpilot.formation import (
+    FollowerSlot,
+    FormationError,
+    FormationShape,
+    check_singularity,
+    follower_speed_factors,
+    r_min_m,
+    straight_slots_map_m,
+)
+
+CONFIG = pathlib.Path(__file__).resolve().parents[3] / "config" / "formations"
+
+
+def load_shape(name: str) -> FormationShape:
+    data = yaml.safe_load((CONFIG / f"{name}.yaml").read_text())
+    return FormationShape(
+        data["name"],
+        data["vehicle_radius_m"],
+        tuple(FollowerSlot(f["id"], f["p_m"], f["q_m"], f["h_m"]) for f in data["followers"]),
+    )
+
+
+def test_paper_shapes_load_and_expose_arrays():
+    s4 = load_shape("paper-4")
+    assert s4.n == 4 and s4.ids == (1, 2, 3, 4)
+    np.testing.assert_array_equal(s4.p_m, [0.5, 0.5, 0.9, 0.9])
+    np.testing.assert_array_equal(s4.q_m, [0.4, -0.4, 0.4, -0.4])
+    np.testing.assert_array_equal(s4.h_m, [0.0, 0.0, 0.2, 0.2])
+    assert s4.min_separation_m == pytest.approx(0.3)
+    s10 = load_shape("paper-10")
+    assert s10.n == 10 and s10.ids == tuple(range(1, 11))
+
+
+def test_r_min_is_one_metre_for_paper_4_shape():
+    assert r_min_m(load_shape("paper-4"), 1.4) == pytest.approx(1.0, abs=1e-12)
+    assert r_min_m(load_shape("paper-4")) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_r_min_rejects_rho_max_not_above_one():
+    with pytest.raises(FormationError, match="rho_max"):
+        r_min_m(load_shape("paper-4"), 1.0)
+
+
+def test_formation_error_is_an_input_error():
+    assert issubclass(FormationError, InputError) and issubclass(FormationError, ValueError)
+
+
+def test_duplicate_id_is_rejected_naming_the_id():
+    with pytest.raises(FormationError, match="duplicate follower id 7"):
+        FormationShape.from_slots("x", 0.15, [(7, 0.5, 0.4, 0.0), (7, 0.5, -0.4, 0.0)])
+
+
+@pytest.mark.parametrize("p", [0.0, -0.3])
+def test_non_positive_p_is_rejected(p):
+    with pytest.raises(FormationError, match="follower 3: p_m must be > 0"):
+        FormationShape.from_slots("x", 0.15, [(1, 0.5, 0.4, 0.0), (3, p, -0.4, 0.0)])
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_numbers_are_rejected(bad):
+    with pytest.raises(FormationError, match="finite"):
+        FollowerSlot(1, 0.5, bad, 0.0)
+    with pytest.raises(FormationError, match="vehicle_radius_m"):
+        FormationShape.from_slots("x", bad, [(1, 0.5, 0.4, 0.0)])
+
+
+def test_empty_and_non_positive_radius_are_rejected():
+    with pytest.raises(FormationError, match="at least one follower"):
+        FormationShape("x", 0.15, ())
+    with pytest.raises(FormationError, match="vehicle_radius_m must be > 0"):
+        FormationShape.from_slots("x", 0.0, [(1, 0.5, 0.4, 0.0)])
+
+
+def test_separation_violation_names_both_ids_and_distance():
+    with pytest.raises(FormationError, match=r"followers 2 and 5 are 0\.200 m apart.*0\.300 m"):
+        FormationShape.from_slots("x", 0.15, [(1, 0.5, 0.8, 0.0), (2, 0.5, 0.0, 0.0), (5, 0.5, 0.0, 0.2)])
+
+
+def test_separation_uses_explicit_minimum_when_given():
+    FormationShape.from_slots("x", 0.15, [(1, 0.5, 0.0, 0.0), (2, 0.5, 0.25, 0.0)], min_separation_m=0.2)
+    with pytest.raises(FormationError, match="minimum separation 0.400"):
+        FormationShape.from_slots("x", 0.15, [(1, 0.5, 0.0, 0.0), (2, 0.5, 0.35, 0.0)], min_separation_m=0.4)
+
+
+def test_scaled_lateral_scales_q_and_revalidates_separation():
+    s4 = load_shape("paper-4")
+    half = s4.scaled_lateral(0.5)
+    np.testing.assert_allclose(half.q_m, [0.2, -0.2, 0.2, -0.2])
+    np.testing.assert_array_equal(half.p_m, s4.p_m)
+    with pytest.raises(FormationError, match="minimum separation"):
+        s4.scaled_lateral(0.3)  # 1 and 2 would be 0.24 m apart
+
+
+def test_straight_slots_follow_the_leader_frame():
+    s4 = load_shape("paper-4")
+    leader = np.array([3.0, -1.0, 1.5])
+    # heading +y: behind is -y, left is -x
+    slots = straight_slots_map_m(s4, leader, math.pi / 2)
+    expected = leader + np.stack([-s4.q_m, -s4.p_m, s4.h_m], axis=1)
+    np.testing.assert_allclose(slots, expected, atol=1e-12)
+    slots0 = straight_slots_map_m(s4, leader, 0.0)
+    np.testing.assert_allclose(slots0, leader + s4.slots_leader_frame_m(), atol=1e-12)
+
+
+def test_speed_factors_and_singularity():
+    s4 = load_shape("paper-4")
+    np.testing.assert_allclose(follower_speed_factors(s4, 1.0), [0.6, 1.4, 0.6, 1.4])
+    assert follower_speed_factors(s4, np.array([0.0, 1.0, -1.0])).shape == (3, 4)
+    assert check_singularity(s4, 2.0)
+    assert not check_singularity(s4, 2.5)  # 1 - 0.4 * 2.5 = 0
+    assert not check_singularity(s4, np.array([0.0, -3.0]))
