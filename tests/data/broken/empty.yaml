@@ -1,0 +1,1 @@
+# expect: empty.yaml: top level must be a mapping, got empty

@@ -1,0 +1,7 @@
+# expect: worlds/nowhere.yaml: file not found
+version: 1
+name: lost
+world: ../../../config/worlds/nowhere.yaml
+formation: ../../../config/formations/paper-4.yaml
+start: {position_m: [1.6, 1.0, 1.2], yaw_deg: 0}
+target: {position_m: [2.75, 8.8, 1.2], radius_m: 0.4}

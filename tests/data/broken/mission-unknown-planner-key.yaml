@@ -1,0 +1,8 @@
+# expect: mission-unknown-planner-key.yaml: planner.horizon: unknown key
+version: 1
+name: typo
+world: ../../../config/worlds/corridor.yaml
+formation: ../../../config/formations/paper-4.yaml
+start: {position_m: [1.6, 1.0, 1.2], yaw_deg: 0}
+target: {position_m: [2.75, 8.8, 1.2], radius_m: 0.4}
+planner: {horizon: 3}
