@@ -1,0 +1,1 @@
+"""In-process closed-loop simulation: planner loop + follower plant, no MAVLink (`swarmpilot simulate`)."""
