@@ -32,10 +32,7 @@ def _scene(obstacles=(), target=(5.0, 1.5, 1.2), radius=0.4):
 def _box(oid, lo, hi):
     from swarmpilot.geometry import ConvexPolytope
 
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    verts = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    return EvalObstacle(oid, ConvexPolytope.from_vertices(verts) if hasattr(ConvexPolytope, "from_vertices")
-                        else ConvexPolytope(verts))
+    return EvalObstacle(oid, ConvexPolytope.from_box(np.asarray(lo, float), np.asarray(hi, float)))
 
 
 def test_straight_flight_reaches_the_target_with_known_time_length_and_zero_error():
