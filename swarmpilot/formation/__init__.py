@@ -1,5 +1,9 @@
 """Pure formation mathematics: shapes (p, q, h), leader path, follower states, migration."""
 
+from swarmpilot.formation.follower import FollowerStates, follower_desired_states
+from swarmpilot.formation.mathutil import sinc_unnormalised
+from swarmpilot.formation.migration import migrate, reframe_shape
+from swarmpilot.formation.path import LeaderPath
 from swarmpilot.formation.shape import (
     FollowerSlot,
     FormationError,
@@ -9,13 +13,24 @@ from swarmpilot.formation.shape import (
     r_min_m,
     straight_slots_map_m,
 )
+from swarmpilot.formation.trajectory import LeaderSamples, LeaderSegment, LeaderState, LeaderTrajectory
 
 __all__ = [
     "FollowerSlot",
+    "FollowerStates",
     "FormationError",
     "FormationShape",
+    "LeaderPath",
+    "LeaderSamples",
+    "LeaderSegment",
+    "LeaderState",
+    "LeaderTrajectory",
     "check_singularity",
+    "follower_desired_states",
     "follower_speed_factors",
+    "migrate",
     "r_min_m",
+    "reframe_shape",
+    "sinc_unnormalised",
     "straight_slots_map_m",
 ]

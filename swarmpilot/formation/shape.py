@@ -40,9 +40,7 @@ class FollowerSlot:
         for name in ("p_m", "q_m", "h_m"):
             object.__setattr__(self, name, _finite(getattr(self, name), f"follower {self.id}: {name}"))
         if self.p_m <= 0.0:
-            raise FormationError(
-                f"follower {self.id}: p_m must be > 0 (behind the leader), got {self.p_m:g}"
-            )
+            raise FormationError(f"follower {self.id}: p_m must be > 0 (behind the leader), got {self.p_m:g}")
 
 
 @dataclass(frozen=True)

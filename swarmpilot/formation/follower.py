@@ -1,0 +1,88 @@
+"""Followers' desired states (position, velocity, acceleration, yaw) from the leader path (DESIGN 4)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarmpilot.formation.mathutil import wrap_angle
+from swarmpilot.formation.path import LeaderPath
+from swarmpilot.formation.shape import FormationShape
+
+
+@dataclass(frozen=True, eq=False)
+class FollowerStates:
+    """Desired states, one row per follower in ``ids`` order; (..., n, 3) / (..., n) when vectorised in time.
+
+    speed_factor is 1 - q_i * kappa(s_i): horizontal speed over the leader's, <= 0 means singular.
+    """
+
+    pos_map_m: np.ndarray
+    vel_map_m_s: np.ndarray
+    acc_map_m_s2: np.ndarray
+    yaw_rad: np.ndarray
+    yaw_rate_rad_s: np.ndarray | None = None
+    speed_factor: np.ndarray | None = None
+    ids: tuple[int, ...] = ()
+
+
+def follower_desired_states(
+    shape: FormationShape,
+    path: LeaderPath,
+    v_h_m_s=0.0,
+    v_v_m_s=0.0,
+    a_h_m_s2=0.0,
+    a_v_m_s2=0.0,
+    *,
+    leader_arc_m=None,
+    leader_z_m=None,
+    fixed_yaw_rad=None,
+) -> FollowerStates:
+    """Every follower's desired state, exactly DESIGN 4, with the exact time derivatives.
+
+    s_i = s_L - p_i;  xy_i = P(s_i) + q_i * n(s_i);  z_i = z_L + h_i;  yaw_i = phi(s_i) (or fixed_yaw_rad)
+    v_i = (1 - q_i k) v_h T + v_v e_z;   a_i = (1 - q_i k) (k v_h^2 n + a_h T) + a_v e_z
+    with T, n the path's tangent and left normal and k its curvature at s_i (piecewise constant).
+
+    The leader defaults to the path's latest sample (append the leader's pose now, then call): this
+    serves a closed-loop simulator (append what the leader executed) and a daemon (``append_trajectory``
+    of the latest LeaderTrajectory up to now; speeds from ``traj.state_at(now)``). ``leader_arc_m`` /
+    ``leader_z_m`` and the leader rates may instead be arrays of shape (T,) (with ``path.arc_at_time``)
+    to evaluate many times at once; outputs are then (T, n, 3) and (T, n).
+    """
+    s_l = np.asarray(path.end_arc_m if leader_arc_m is None else leader_arc_m, dtype=float)
+    z_l = np.asarray(path.end_pos_map_m[2] if leader_z_m is None else leader_z_m, dtype=float)
+    v_h = np.asarray(v_h_m_s, dtype=float)[..., None]
+    v_v = np.asarray(v_v_m_s, dtype=float)[..., None]
+    a_h = np.asarray(a_h_m_s2, dtype=float)[..., None]
+    a_v = np.asarray(a_v_m_s2, dtype=float)[..., None]
+    p, q, h = shape.p_m, shape.q_m, shape.h_m
+
+    x, y, phi, kap = path._eval(s_l[..., None] - p)
+    c, sn = np.cos(phi), np.sin(phi)
+    f = 1.0 - q * kap
+    lead = np.broadcast_shapes(x.shape, v_h.shape, v_v.shape, a_h.shape, a_v.shape, z_l[..., None].shape)
+
+    pos = np.empty(lead + (3,))
+    pos[..., 0] = x - q * sn
+    pos[..., 1] = y + q * c
+    pos[..., 2] = z_l[..., None] + h
+    fv = f * v_h
+    vel = np.empty_like(pos)
+    vel[..., 0] = fv * c
+    vel[..., 1] = fv * sn
+    vel[..., 2] = v_v
+    an = f * kap * v_h * v_h
+    at = f * a_h
+    acc = np.empty_like(pos)
+    acc[..., 0] = at * c - an * sn
+    acc[..., 1] = at * sn + an * c
+    acc[..., 2] = a_v
+    if fixed_yaw_rad is None:
+        yaw = np.broadcast_to(wrap_angle(phi), lead).copy()
+        yaw_rate = np.broadcast_to(kap * v_h, lead).copy()
+    else:
+        yaw = np.broadcast_to(wrap_angle(np.asarray(fixed_yaw_rad, dtype=float)), lead).copy()
+        yaw_rate = np.zeros(lead)
+    return FollowerStates(pos, vel, acc, yaw, yaw_rate, np.broadcast_to(f, lead).copy(), shape.ids)
