@@ -156,7 +156,8 @@ def generate_scenario(out_dir: str | Path, seed: int, index: int, formation_path
         world = {
             "version": 1,
             "bounds": {"min_m": [0.0, 0.0, 0.0], "max_m": _r3(gp.size_m)},
-            "obstacles": [{"id": f"box-{k}", "box": {"min_m": _r3([*lo, 0.0]), "max_m": _r3([*hi, gp.size_m[2]])}}
+            "obstacles": [{"id": f"box-{k}",
+                           "box": {"min_m": _r3([*lo, 0.0]), "max_m": _r3([*hi, gp.size_m[2]])}}
                           for k, (lo, hi) in enumerate(draw["boxes"])],
         }
         mission = {
