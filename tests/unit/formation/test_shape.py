@@ -119,3 +119,9 @@ def test_speed_factors_and_singularity():
     assert check_singularity(s4, 2.0)
     assert not check_singularity(s4, 2.5)  # 1 - 0.4 * 2.5 = 0
     assert not check_singularity(s4, np.array([0.0, -3.0]))
+
+
+def test_envelope_of_paper_4_shape_is_its_circumscribed_sphere():
+    centre, radius = load_shape("paper-4").envelope()
+    np.testing.assert_allclose(centre, [-0.7, 0.0, 0.1], atol=1e-12)
+    assert radius == pytest.approx(math.sqrt(0.2**2 + 0.4**2 + 0.1**2), abs=1e-12)

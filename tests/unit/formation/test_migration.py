@@ -1,0 +1,108 @@
+"""Migrating virtual leader: followers stay put, every p > 0, the leader sits on the enclosing sphere."""
+
+import math
+import pathlib
+
+import numpy as np
+import pytest
+import yaml
+
+from swarmpilot.formation import (
+    FollowerSlot,
+    FormationError,
+    FormationShape,
+    LeaderPath,
+    LeaderSegment,
+    LeaderTrajectory,
+    follower_desired_states,
+    migrate,
+    reframe_shape,
+    straight_slots_map_m,
+)
+from swarmpilot.geometry import min_enclosing_sphere
+
+CONFIG = pathlib.Path(__file__).resolve().parents[3] / "config" / "formations"
+
+
+def load_shape(name):
+    data = yaml.safe_load((CONFIG / f"{name}.yaml").read_text())
+    slots = tuple(FollowerSlot(f["id"], f["p_m"], f["q_m"], f["h_m"]) for f in data["followers"])
+    return FormationShape(data["name"], data["vehicle_radius_m"], slots)
+
+
+def test_reframe_uses_the_corrected_signs():
+    # heading +y: dir = (0, 1), left = (-1, 0); p = 1 behind and q = 2 to the left is (-2, -1)
+    shape = reframe_shape([[-2.0, -1.0, 1.5]], [7], [0.0, 0.0, 1.0], math.pi / 2, 0.15)
+    f = shape.followers[0]
+    assert (f.id, f.p_m, f.q_m, f.h_m) == (7, pytest.approx(1.0), pytest.approx(2.0), pytest.approx(0.5))
+
+
+def test_reframe_rejects_a_follower_in_front_of_the_leader():
+    with pytest.raises(FormationError, match="p_m must be > 0"):
+        reframe_shape([[1.0, 0.0, 1.0]], [1], [0.0, 0.0, 1.0], 0.0, 0.15)
+
+
+@pytest.mark.parametrize("name", ["paper-4", "paper-10"])
+@pytest.mark.parametrize("alpha", [math.pi / 2, -math.pi / 2, math.pi, 0.0])
+def test_migration_keeps_followers_still_from_straight_slots(name, alpha):
+    shape = load_shape(name)
+    phi, leader = 0.7, np.array([4.0, -2.0, 1.3])
+    pos = straight_slots_map_m(shape, leader, phi)
+    psi = phi + alpha
+    new_leader, new_shape = migrate(pos, shape.ids, leader[2], psi, 0.15, shape.vehicle_radius_m)
+    assert new_shape.ids == shape.ids
+    np.testing.assert_allclose(straight_slots_map_m(new_shape, new_leader, psi), pos, atol=1e-9)
+    assert np.all(new_shape.p_m >= 0.15 - 1e-9)
+    np.testing.assert_allclose(new_shape.h_m, shape.h_m, atol=1e-12)
+    assert new_leader[2] == leader[2]
+    c, r = min_enclosing_sphere(pos)
+    off = new_leader[:2] - np.asarray(c)[:2]
+    np.testing.assert_allclose(off, (r + 0.15) * np.array([math.cos(psi), math.sin(psi)]), atol=1e-12)
+    # followers computed from the reset path (straight virtual history) are the same positions
+    path = LeaderPath(0.0, new_leader, psi)
+    fs = follower_desired_states(new_shape, path)
+    np.testing.assert_allclose(fs.pos_map_m, pos, atol=1e-9)
+
+
+@pytest.mark.parametrize("alpha", [math.pi / 2, -math.pi / 2, math.pi])
+def test_migration_of_a_formation_stopped_bent_after_a_curve(alpha):
+    shape = load_shape("paper-10")
+    tr = LeaderTrajectory(0.0, (0.0, 0.0, 1.0), 0.0, (LeaderSegment(2.0, 1.0, 0.0, 0.8),))
+    path = LeaderPath()
+    path.append_trajectory(tr, 2.0)
+    pos = follower_desired_states(shape, path).pos_map_m
+    psi = path.end_heading_rad + alpha
+    new_leader, new_shape = migrate(pos, shape.ids, 1.0, psi, None, 0.15)
+    fs = follower_desired_states(new_shape, LeaderPath(2.0, new_leader, psi))
+    np.testing.assert_allclose(fs.pos_map_m, pos, atol=1e-9)
+    assert np.all(new_shape.p_m > 0.0)
+
+
+def test_trajectory_pivot_turn_matches_migrate_for_a_placed_leader():
+    shape = load_shape("paper-4")
+    start, phi, eps = np.array([1.0, 1.0, 1.0]), 0.3, 0.15
+    leader0, shape0 = migrate(straight_slots_map_m(shape, start, phi), shape.ids, 1.0, phi, eps, 0.15)
+    c, r = min_enclosing_sphere(straight_slots_map_m(shape0, leader0, phi))
+    tr = LeaderTrajectory(
+        0.0,
+        tuple(leader0),
+        phi,
+        (LeaderSegment(1.0, 0.0, 0.0, 0.0, alpha_rad=-math.pi / 2),),
+        migration_radius_m=r + eps,
+    )
+    leader1, _ = migrate(
+        straight_slots_map_m(shape0, leader0, phi), shape0.ids, 1.0, phi - math.pi / 2, eps, 0.15
+    )
+    np.testing.assert_allclose(tr.state_at(0.5).pos_map_m, leader1, atol=1e-9)
+
+
+def test_migration_rejects_bad_input():
+    pos = np.array([[0.0, 0.0, 1.0], [0.0, 0.5, 1.0]])
+    with pytest.raises(FormationError, match="ids"):
+        migrate(pos, [1], 1.0, 0.0, 0.15, 0.15)
+    with pytest.raises(FormationError, match=r"\(n, 3\)"):
+        migrate(pos[:, :2], [1, 2], 1.0, 0.0, 0.15, 0.15)
+    with pytest.raises(FormationError, match="eps_m"):
+        migrate(pos, [1, 2], 1.0, 0.0, 0.0, 0.15)
+    with pytest.raises(FormationError, match="followers 1 and 2"):
+        migrate(np.array([[0.0, 0.0, 1.0], [0.0, 0.1, 1.0]]), [1, 2], 1.0, 0.0, 0.15, 0.15)
