@@ -58,7 +58,8 @@ class SimResult:
     traj: Trajectories
     slots: Trajectories
     events: RunEvents
-    summary: dict
+    summary: dict  # compute_summary(...) plus `extras`
+    extras: dict  # what the simulator adds to summary.json (seed, c1, sensed obstacles, ...)
     hidden_ids: tuple[str, ...]
     wall_time_s: float
 
@@ -254,9 +255,11 @@ def simulate_mission(mission, options: SimOptions | None = None, *,
         s["t_s"] = round(s["t_s"] - t0, 3)
     events.end_status = end_status
     events.notes = notes
-    summary = compute_summary(scene, traj, slots, events)
-    summary.update({"seed": options.seed, "c1": params.c1, "max_turns": params.max_turns,
-                    "no_migration": options.no_migration, "sensed_obstacles": notes["sensed"]})
+    extras: dict[str, Any] = {"seed": options.seed, "c1": params.c1, "max_turns": params.max_turns,
+                              "no_migration": options.no_migration, "sensed_obstacles": notes["sensed"]}
     if "message" in notes:
-        summary["message"] = notes["message"]
-    return SimResult(scene, traj, slots, events, summary, hidden_ids, time.perf_counter() - wall0)
+        extras["message"] = notes["message"]
+    wall = time.perf_counter() - wall0
+    extras["wall_time_s"] = round(wall, 2)
+    summary = {**compute_summary(scene, traj, slots, events), **extras}
+    return SimResult(scene, traj, slots, events, summary, extras, hidden_ids, wall)

@@ -62,7 +62,8 @@ def _mission(tmp_path, obstacles="", target=(8.0, 3.0, 1.2)):
         "version: 1\nbounds: {min_m: [0, 0, 0], max_m: [12, 6, 2.5]}\nobstacles:\n" + (obstacles or "  []\n"))
     (tmp_path / "m.yaml").write_text(
         "version: 1\nname: unit\nworld: w.yaml\nformation: f.yaml\n"
-        f"start: {{position_m: [2.0, 3.0, 1.2], yaw_deg: 0}}\ntarget: {{position_m: {list(target)}, radius_m: 0.4}}\n"
+        "start: {position_m: [2.0, 3.0, 1.2], yaw_deg: 0}\n"
+        f"target: {{position_m: {list(target)}, radius_m: 0.4}}\n"
         "sensing_range_m: 2.0\n")
     return load_mission(tmp_path / "m.yaml")
 
@@ -129,7 +130,8 @@ def test_a_run_that_never_arrives_times_out(tmp_path):
     class Stuck(StraightLoop):
         def step(self, now_s, pos, vel):
             st = self.traj.state_at(0.0)
-            return LoopStep(LoopStatus.HOLDING, LeaderState(st.pos_map_m, st.heading_rad), self.traj, self.shape)
+            leader = LeaderState(st.pos_map_m, st.heading_rad)
+            return LoopStep(LoopStatus.HOLDING, leader, self.traj, self.shape)
 
     res = simulate_mission(mission, SimOptions(max_time_s=3.0), loop_factory=lambda m, p: Stuck(m))
     assert res.summary["exit_status"] == "timeout" and res.summary["flight_time_s"] is None
