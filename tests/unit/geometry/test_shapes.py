@@ -1,5 +1,7 @@
 """Shape construction and validation: boxes, hulls, spheres, capsules, points."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -96,8 +98,10 @@ def test_simple_shapes_validate_and_store_float64_vectors():
     assert s.radius_m == 0.0
     assert Point([1, 2, 3]) == Point([1.0, 2.0, 3.0])
     assert hash(Point([1, 2, 3])) == hash(Point([1.0, 2.0, 3.0]))
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         p.pos_m = np.zeros(3)
+    with pytest.raises(ValueError):
+        p.pos_m[0] = 7.0
 
 
 def test_support_functions_return_extreme_points():
