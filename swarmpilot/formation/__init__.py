@@ -1,6 +1,6 @@
 """Pure formation mathematics: shapes (p, q, h), leader path, follower states, migration."""
 
-from swarmpilot.formation.follower import FollowerStates, follower_desired_states
+from swarmpilot.formation.follower import FollowerStates, advance_path, follower_desired_states
 from swarmpilot.formation.mathutil import sinc_unnormalised
 from swarmpilot.formation.migration import migrate, reframe_shape
 from swarmpilot.formation.path import LeaderPath
@@ -25,6 +25,7 @@ __all__ = [
     "LeaderSegment",
     "LeaderState",
     "LeaderTrajectory",
+    "advance_path",
     "check_singularity",
     "follower_desired_states",
     "follower_speed_factors",

@@ -7,8 +7,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmpilot.formation.mathutil import wrap_angle
+from swarmpilot.formation.migration import reframe_shape
 from swarmpilot.formation.path import LeaderPath
 from swarmpilot.formation.shape import FormationShape
+from swarmpilot.formation.trajectory import LeaderTrajectory
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,3 +88,33 @@ def follower_desired_states(
         yaw = np.broadcast_to(wrap_angle(np.asarray(fixed_yaw_rad, dtype=float)), lead).copy()
         yaw_rate = np.zeros(lead)
     return FollowerStates(pos, vel, acc, yaw, yaw_rate, np.broadcast_to(f, lead).copy(), shape.ids)
+
+
+def advance_path(
+    shape: FormationShape, path: LeaderPath, traj: LeaderTrajectory, t_s: float
+) -> tuple[FormationShape, tuple[float, ...]]:
+    """Append ``traj`` to ``path`` up to t_s, applying its migrations so that no follower moves.
+
+    At each turn the followers' desired positions just before it are re-expressed in the new leader
+    frame (``reframe_shape``) and the path is reset behind the turned leader. Returns the shape to use
+    from now on and the migration times applied. For a daemon: call each tick with the latest
+    trajectory, then ``follower_desired_states(shape, path, *traj.state_at(t_s)[2:4])``. Raises
+    FormationError if a migration would put the leader behind a follower (p <= 0) or followers closer
+    than the shape's minimum separation; the path then ends just before that turn.
+    """
+    applied: list[float] = []
+    while (t_m := path.append_trajectory(traj, t_s)) is not None:
+        pos = follower_desired_states(shape, path).pos_map_m
+        st = traj.state_at(t_m)
+        shape = reframe_shape(
+            pos,
+            shape.ids,
+            st.pos_map_m,
+            st.heading_rad,
+            shape.vehicle_radius_m,
+            name=shape.name,
+            min_separation_m=shape.min_separation_m,
+        )
+        path.reset(st.pos_map_m, st.heading_rad, t_m)
+        applied.append(t_m)
+    return shape, tuple(applied)

@@ -206,7 +206,10 @@ class LeaderPath:
             tm = float(kt[j])
             if sg.alpha_rad == 0.0 or tm < t_from or tm > t_until:
                 continue
-            if tm == t_from and abs(wrap_angle(self.end_heading_rad - traj._pphi[j])) < 1e-9:
+            if (
+                tm == t_from
+                and abs(wrap_angle(self.end_heading_rad - traj.headings_after_turn_rad[j])) < 1e-9
+            ):
                 continue  # already applied (the caller reset the path at t_m)
             t_stop, stop_seg = tm, j
             break

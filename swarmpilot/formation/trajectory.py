@@ -170,6 +170,11 @@ class LeaderTrajectory:
         return self._ppos
 
     @property
+    def headings_after_turn_rad(self) -> np.ndarray:
+        """(K,) unwrapped heading of each segment after its turn."""
+        return self._pphi
+
+    @property
     def migrations(self) -> tuple[tuple[float, float], ...]:
         """((t_s, alpha_rad), ...) of the turning maneuvers."""
         return tuple(

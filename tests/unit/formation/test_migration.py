@@ -106,3 +106,66 @@ def test_migration_rejects_bad_input():
         migrate(pos, [1, 2], 1.0, 0.0, 0.0, 0.15)
     with pytest.raises(FormationError, match="followers 1 and 2"):
         migrate(np.array([[0.0, 0.0, 1.0], [0.0, 0.1, 1.0]]), [1, 2], 1.0, 0.0, 0.15, 0.15)
+
+
+@pytest.mark.parametrize("alpha", [math.pi / 2, -math.pi / 2, math.pi])
+def test_advance_path_applies_trajectory_migrations_without_moving_followers(alpha):
+    from swarmpilot.formation import advance_path
+
+    shape = load_shape("paper-4")
+    phi, eps = 0.0, 0.15
+    leader0, shape0 = migrate(
+        straight_slots_map_m(shape, [0.0, 0.0, 1.0], phi), shape.ids, 1.0, phi, eps, 0.15
+    )
+    _, r_f = shape0.envelope()
+    segs = (
+        LeaderSegment(2.0, 0.5, 0.0, 0.0),
+        LeaderSegment(0.5, 0.0, 0.0, 0.0, alpha_rad=alpha),
+        LeaderSegment(2.0, 0.5, 0.0, 0.0),
+    )
+    tr = LeaderTrajectory(0.0, tuple(leader0), phi, segs, migration_radius_m=r_f + eps)
+    pre = LeaderPath()
+    assert pre.append_trajectory(tr, 3.0) == pytest.approx(2.0)  # stops right before the turn
+    pos_before = follower_desired_states(shape0, pre).pos_map_m
+    path, cur, stopped = LeaderPath(), shape0, []
+    for t in np.arange(0.0, 4.5001, 0.05):
+        cur, applied = advance_path(cur, path, tr, t)
+        st = tr.state_at(t)
+        fs = follower_desired_states(cur, path, st.v_h_m_s, st.v_v_m_s)
+        if applied:
+            assert applied == (pytest.approx(2.0),)
+        if 2.0 <= t < 2.49:
+            stopped.append(fs.pos_map_m)
+            np.testing.assert_allclose(fs.vel_map_m_s, 0.0, atol=1e-12)
+    assert len(stopped) >= 9
+    for pos in stopped:  # the turn moves nobody
+        np.testing.assert_allclose(pos, pos_before, atol=1e-9)
+    assert np.all(cur.p_m > 0.0)
+    # the pivot model equals migrate() for a leader placed on the sphere of a straight formation
+    leader1, shape1 = migrate(pos_before, cur.ids, 1.0, phi + alpha, eps, 0.15)
+    np.testing.assert_allclose(tr.state_at(2.0).pos_map_m, leader1, atol=1e-9)
+    np.testing.assert_allclose(cur.p_m, shape1.p_m, atol=1e-9)
+    np.testing.assert_allclose(cur.q_m, shape1.q_m, atol=1e-9)
+
+
+def test_advance_path_handles_a_migration_at_the_trajectory_start():
+    from swarmpilot.formation import advance_path
+
+    shape = load_shape("paper-4")
+    leader0, shape0 = migrate(
+        straight_slots_map_m(shape, [0.0, 0.0, 1.0], 0.0), shape.ids, 1.0, 0.0, 0.15, 0.15
+    )
+    _, r_f = shape0.envelope()
+    pos0 = straight_slots_map_m(shape0, leader0, 0.0)
+    tr = LeaderTrajectory(
+        5.0,
+        tuple(leader0),
+        0.0,
+        (LeaderSegment(1.0, 0.0, 0.0, 0.0, alpha_rad=math.pi),),
+        migration_radius_m=r_f + 0.15,
+    )
+    path = LeaderPath()
+    cur, applied = advance_path(shape0, path, tr, 5.5)
+    assert applied == (5.0,)
+    np.testing.assert_allclose(follower_desired_states(cur, path).pos_map_m, pos0, atol=1e-9)
+    assert advance_path(cur, path, tr, 6.0)[1] == ()
