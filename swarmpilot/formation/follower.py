@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarmpilot.formation.mathutil import wrap_angle
+from swarmpilot.formation.mathutil import wrap_angles
 from swarmpilot.formation.migration import reframe_shape
 from swarmpilot.formation.path import LeaderPath
 from swarmpilot.formation.shape import FormationShape
@@ -82,10 +82,10 @@ def follower_desired_states(
     acc[..., 1] = at * sn + an * c
     acc[..., 2] = a_v
     if fixed_yaw_rad is None:
-        yaw = np.broadcast_to(wrap_angle(phi), lead).copy()
+        yaw = np.broadcast_to(wrap_angles(phi), lead).copy()
         yaw_rate = np.broadcast_to(kap * v_h, lead).copy()
     else:
-        yaw = np.broadcast_to(wrap_angle(np.asarray(fixed_yaw_rad, dtype=float)), lead).copy()
+        yaw = np.broadcast_to(wrap_angles(fixed_yaw_rad), lead).copy()
         yaw_rate = np.zeros(lead)
     return FollowerStates(pos, vel, acc, yaw, yaw_rate, np.broadcast_to(f, lead).copy(), shape.ids)
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from swarmpilot.geometry import wrap_angle_rad as wrap_angle  # noqa: F401  (re-exported here)
+from swarmpilot.geometry import wrap_angle_rad
 
 _TAYLOR_BELOW = 1e-4
 
@@ -27,3 +27,13 @@ def sinc_unnormalised(x):
     small = np.abs(xa) < _TAYLOR_BELOW
     safe = np.where(small, 1.0, xa)
     return np.where(small, 1.0 - x2 / 6.0 + x2 * x2 / 120.0, np.sin(safe) / safe)
+
+
+def wrap_angle(a: float) -> float:
+    """Scalar angle wrapped to [-pi, pi) (geometry's wrap_angle_rad, typed for scalars)."""
+    return float(wrap_angle_rad(a))
+
+
+def wrap_angles(a) -> np.ndarray:
+    """Array of angles wrapped to [-pi, pi)."""
+    return np.asarray(wrap_angle_rad(np.asarray(a, dtype=float)), dtype=float)

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from swarmpilot.formation.mathutil import sinc_unnormalised, wrap_angle
+from swarmpilot.formation.mathutil import sinc_unnormalised, wrap_angle, wrap_angles
 from swarmpilot.formation.shape import FormationError, _finite
 from swarmpilot.formation.trajectory import LeaderTrajectory
 
@@ -265,7 +265,7 @@ class LeaderPath:
     def pose_at_arc(self, s_m):
         """(xy (..., 2), heading_rad (...) wrapped, curvature_1_m (...)) at arc length(s) s_m."""
         x, y, phi, kap = self._eval(s_m)
-        return np.stack([x, y], axis=-1), wrap_angle(phi), kap
+        return np.stack([x, y], axis=-1), wrap_angles(phi), kap
 
     def arc_at_time(self, t_s):
         """s at time(s) t_s, linear between samples (exact for samples from append_trajectory); clamped."""

@@ -8,7 +8,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from swarmpilot.formation.mathutil import sinc_unnormalised, wrap_angle
+from swarmpilot.formation.mathutil import sinc_unnormalised, wrap_angle, wrap_angles
 from swarmpilot.formation.shape import FormationError, _finite
 
 #: |v_h| at or below this counts as stopped for a turn (solvers return ~1e-12 instead of 0).
@@ -211,7 +211,12 @@ class LeaderTrajectory:
             [p0[0] + chord * math.cos(phi + half), p0[1] + chord * math.sin(phi + half), p0[2] + vv * tau]
         )
         return LeaderState(
-            pos, wrap_angle(phi + om * tau), float(vh), float(vv), float(om), float(self._ks[j] + vh * tau)
+            pos,
+            wrap_angle(float(phi + om * tau)),
+            float(vh),
+            float(vv),
+            float(om),
+            float(self._ks[j] + vh * tau),
         )
 
     def sample(self, t_s) -> LeaderSamples:
@@ -255,4 +260,4 @@ class LeaderTrajectory:
             pos[before] = self.start_pos_map_m
             heading[before] = self.start_heading_rad
             arc[before] = 0.0
-        return LeaderSamples(pos, wrap_angle(heading), vh, vv, om, arc)
+        return LeaderSamples(pos, wrap_angles(heading), vh, vv, om, arc)
