@@ -40,6 +40,8 @@ def follower_desired_states(
     leader_arc_m=None,
     leader_z_m=None,
     fixed_yaw_rad=None,
+    lateral_rate_m_s=None,
+    lateral_acc_m_s2=None,
 ) -> FollowerStates:
     """Every follower's desired state, exactly DESIGN 4, with the exact time derivatives.
 
@@ -52,6 +54,10 @@ def follower_desired_states(
     of the latest LeaderTrajectory up to now; speeds from ``traj.state_at(now)``). ``leader_arc_m`` /
     ``leader_z_m`` and the leader rates may instead be arrays of shape (T,) (with ``path.arc_at_time``)
     to evaluate many times at once; outputs are then (T, n, 3) and (T, n).
+
+    While the shape deforms (q_i scaled by lambda(t), DESIGN 5), pass dq_i/dt and d2q_i/dt2 as
+    ``lateral_rate_m_s`` / ``lateral_acc_m_s2`` (broadcast to (..., n)); they add q' n to the velocity
+    and q'' n - 2 q' k v_h T to the acceleration.
     """
     s_l = np.asarray(path.end_arc_m if leader_arc_m is None else leader_arc_m, dtype=float)
     z_l = np.asarray(path.end_pos_map_m[2] if leader_z_m is None else leader_z_m, dtype=float)
@@ -77,6 +83,13 @@ def follower_desired_states(
     vel[..., 2] = v_v
     an = f * kap * v_h * v_h
     at = f * a_h
+    if lateral_rate_m_s is not None or lateral_acc_m_s2 is not None:
+        qd = np.asarray(0.0 if lateral_rate_m_s is None else lateral_rate_m_s, dtype=float)
+        qdd = np.asarray(0.0 if lateral_acc_m_s2 is None else lateral_acc_m_s2, dtype=float)
+        vel[..., 0] -= qd * sn
+        vel[..., 1] += qd * c
+        an = an + qdd
+        at = at - 2.0 * qd * kap * v_h
     acc = np.empty_like(pos)
     acc[..., 0] = at * c - an * sn
     acc[..., 1] = at * sn + an * c

@@ -282,3 +282,38 @@ def test_vectorised_times_equal_one_call_per_time_and_fixed_yaw():
         np.testing.assert_allclose(many.acc_map_m_s2[k], one.acc_map_m_s2, atol=1e-12)
     np.testing.assert_array_equal(many.yaw_rad, 1.0)
     np.testing.assert_array_equal(many.yaw_rate_rad_s, 0.0)
+
+
+def test_deforming_shape_feed_forward_equals_finite_differences():
+    shape = load_shape("paper-4")
+    tr = LeaderTrajectory(
+        0.0, (0.0, 0.0, 1.0), 0.3, (LeaderSegment(1.0, 1.0, 0.0, 0.0), LeaderSegment(4.0, 0.9, 0.0, 0.5))
+    )
+    path = LeaderPath()
+    path.append_trajectory(tr, 5.0)
+
+    def lam(t):  # compress to 0.6 and back, smoothly
+        return 0.8 + 0.2 * math.cos(t)
+
+    def at(t):
+        st = tr.state_at(t)
+        sh = shape.scaled_lateral(lam(t))
+        qd = -0.2 * math.sin(t) * shape.q_m
+        qdd = -0.2 * math.cos(t) * shape.q_m
+        return follower_desired_states(
+            sh,
+            path,
+            st.v_h_m_s,
+            leader_arc_m=st.arc_length_m,
+            leader_z_m=st.pos_map_m[2],
+            lateral_rate_m_s=qd,
+            lateral_acc_m_s2=qdd,
+        )
+
+    h = 1e-4
+    for t in (2.5, 3.1, 4.2):  # the followers are on the arc
+        f0, fm, fp = at(t), at(t - h), at(t + h)
+        np.testing.assert_allclose(f0.vel_map_m_s, (fp.pos_map_m - fm.pos_map_m) / (2 * h), atol=1e-7)
+        np.testing.assert_allclose(
+            f0.acc_map_m_s2, (fp.pos_map_m - 2 * f0.pos_map_m + fm.pos_map_m) / h**2, atol=2e-5
+        )
