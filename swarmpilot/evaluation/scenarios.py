@@ -11,8 +11,10 @@ The recipe (all numbers are GeneratorParams fields):
 - target: at distance U(target_dist_m) and bearing (relative to the start heading) +-U(bearing_deg),
   so that the formation must change its direction (by an arc or by a migration), radius
   target_radius_m, at least target_margin_m from the walls;
-- obstacles: U{n_obstacles} floor-to-ceiling boxes with sides U(side_m) anywhere in the world, each
-  kept clear_start_m from the start formation and clear_target_m from the target;
+- obstacles: U{n_obstacles} floor-to-ceiling boxes with sides U(side_m); a share band_share of them
+  is centred in the band between start and target (along the segment at U(band_along) of its
+  length, across it at U(-band_half_width_m, +band_half_width_m)), the rest anywhere in the world;
+  each is kept clear_start_m from the start formation and clear_target_m from the target;
 - accepted when the mission loads (start/target feasibility, as for every mission file) and a grid
   path joins start and target in the map inflated by the formation envelope plus r_a (otherwise the
   next draw of the same generator is used, up to max_attempts).
@@ -41,7 +43,10 @@ class GeneratorParams:
     bearing_deg: tuple[float, float] = (45.0, 180.0)
     target_radius_m: float = 0.5
     target_margin_m: float = 1.5
-    n_obstacles: tuple[int, int] = (4, 8)
+    n_obstacles: tuple[int, int] = (5, 10)
+    band_share: float = 0.75
+    band_along: tuple[float, float] = (-0.1, 1.1)
+    band_half_width_m: float = 2.5
     side_m: tuple[float, float] = (0.3, 1.2)
     clear_start_m: float = 0.8
     clear_target_m: float = 1.2
@@ -85,7 +90,13 @@ def _draw(rng: np.random.Generator, gp: GeneratorParams, shape) -> dict | None:
     while len(boxes) < n and tries < 100 * n:
         tries += 1
         side = rng.uniform(*gp.side_m, size=2)
-        c = rng.uniform([0.0, 0.0], [sx, sy])
+        if rng.random() < gp.band_share:
+            seg = tgt[:2] - start[:2]
+            normal = np.array([-seg[1], seg[0]]) / max(float(np.linalg.norm(seg)), 1e-9)
+            c = (start[:2] + rng.uniform(*gp.band_along) * seg
+                 + rng.uniform(-gp.band_half_width_m, gp.band_half_width_m) * normal)
+        else:
+            c = rng.uniform([0.0, 0.0], [sx, sy])
         lo, hi = np.maximum(c - side / 2, 0.0), np.minimum(c + side / 2, [sx, sy])
         if np.min(_rect_dist(keep, lo, hi)) < gp.clear_start_m:
             continue
