@@ -79,7 +79,7 @@ class Election:
         self._clock = clock
         self._started = clock()
         self._alive: dict[str, tuple[Candidate, float]] = {}  # id -> (candidate, alive since)
-        self._claimed: set[str] = set()  # ids seen claiming while alive (eligible at once)
+        self._claims: dict[str, int] = {}  # id -> newest epoch it claimed while alive (eligible at once)
         self._max_epoch = 0
         self._leader: Candidate | None = None
         self._epoch = 0  # epoch of the current leader's term, 0 if not known yet
@@ -98,7 +98,7 @@ class Election:
         if self.me is not None and cand_id == self.me.id:
             return
         self._alive.pop(cand_id, None)
-        self._claimed.discard(cand_id)
+        self._claims.pop(cand_id, None)
 
     def observe_epoch(self, epoch: int) -> None:
         """An epoch seen anywhere (e.g. the one a vehicle reports following)."""
@@ -114,7 +114,7 @@ class Election:
         if entry is None:
             # A claim before its token is seen (races at start): it is alive, it claims.
             self._alive[planner_id] = (Candidate(priority, planner_id), self._clock())
-        self._claimed.add(planner_id)
+        self._claims[planner_id] = max(epoch, self._claims.get(planner_id, 0))
         if self._leader is not None and planner_id == self._leader.id and epoch > self._epoch:
             self._epoch = epoch
         if self.is_leader and epoch >= self._epoch:
@@ -130,7 +130,7 @@ class Election:
     def _eligible(self, now: float) -> list[Candidate]:
         out = []
         for cid, (cand, since) in self._alive.items():
-            if (now - since >= self.params.settle_s or cid in self._claimed
+            if (now - since >= self.params.settle_s or cid in self._claims
                     or (self._leader is not None and cid == self._leader.id)):
                 out.append(cand)
         if self.me is not None:
@@ -148,9 +148,8 @@ class Election:
                 self._epoch = self._max_epoch + 1
                 self._max_epoch = self._epoch
                 self.terms_started += 1
-                self._last_reassert = now
-            else:
-                self._epoch = 0  # learnt from the new leader's first trajectory
+            else:  # the epoch it claimed, else learnt from its first trajectory
+                self._epoch = self._claims.get(best.id, 0) if best is not None else 0
         elif self.is_leader and self._max_epoch > self._epoch:
             # Someone reports a newer epoch than mine (e.g. I started late and claimed too low).
             if now - self._last_reassert >= self.params.reassert_interval_s:

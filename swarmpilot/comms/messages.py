@@ -32,6 +32,7 @@ MAX_ANGLE_RAD = 1.0e3  # unwrapped headings may exceed 2 pi
 MAX_T_S = 1.0e11
 MAX_EPOCH = 2**53
 MAX_TEXT = 256
+MAX_SEGMENTS = 1000  # ~46 kB encoded: fits the 64 kB default payload limit
 
 LIFECYCLE_STATES = ("configuration", "link", "preflight", "ready", "takeoff", "formation", "mission",
                     "hold", "landing", "landed", "fault")
@@ -229,8 +230,8 @@ class LeaderTrajectory(_Msg, frozen=True):
         _num("start_heading_rad", self.start_heading_rad, -MAX_ANGLE_RAD, MAX_ANGLE_RAD)
         _num("start_v_h_m_s", self.start_v_h_m_s, -MAX_VEL_M_S, MAX_VEL_M_S)
         _num("dt_s", self.dt_s, 1.0e-3, 60.0)
-        if not 1 <= len(self.segments) <= 2000:
-            raise InputError(f"segments: must have 1..2000 entries, got {len(self.segments)}")
+        if not 1 <= len(self.segments) <= MAX_SEGMENTS:
+            raise InputError(f"segments: must have 1..{MAX_SEGMENTS} entries, got {len(self.segments)}")
         if len(self.migrations) > len(self.segments):
             raise InputError("migrations: more than segments")
         for m in self.migrations:
