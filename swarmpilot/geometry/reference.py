@@ -80,7 +80,9 @@ def _sphere_through(pts: F64) -> tuple[F64, float] | None:
 
 def brute_force_enclosing_sphere(points: ArrayLike) -> tuple[F64, float]:
     """Smallest enclosing sphere by trying every 1-4 point boundary set (small inputs only)."""
-    pts = np.unique(np.asarray(points, dtype=np.float64), axis=0)
+    raw = np.unique(np.asarray(points, dtype=np.float64), axis=0)
+    origin = raw.mean(axis=0)  # circumcentre formulas cancel catastrophically far from the origin
+    pts = raw - origin
     best: tuple[F64, float] | None = None
     for k in range(1, min(4, len(pts)) + 1):
         for sub in itertools.combinations(range(len(pts)), k):
@@ -94,7 +96,7 @@ def brute_force_enclosing_sphere(points: ArrayLike) -> tuple[F64, float]:
                 best = (c, r)
     if best is None:
         raise ValueError("no enclosing sphere found")
-    return best
+    return best[0] + origin, best[1]
 
 
 POLYTOPE_KINDS = ("gaussian", "cube_faces", "thin_box", "sphere", "tetra", "duplicates", "flat_ish")
