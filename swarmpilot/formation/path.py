@@ -192,7 +192,8 @@ class LeaderPath:
         (a turn alpha) not yet applied lies in the interval, it stops right before the turn and returns
         its time t_m: the caller then updates the shape (``reframe_shape`` or ``migrate``), calls
         ``reset(*traj.state_at(t_m)[:2], t_m)`` and calls again. Returns None when t_until_s is reached.
-        An empty path starts at the trajectory's start.
+        A turn dated before the latest sample but not yet applied (a late trajectory) is reported at the
+        latest sample's time. An empty path starts at the trajectory's start.
         """
         t_until = _finite(t_until_s, "leader path t_until_s")
         if self._n == self._i0:
@@ -201,6 +202,9 @@ class LeaderPath:
         if t_until <= t_from:
             return None
         kt = traj.knot_times_s
+        late = [j for j, sg in enumerate(traj.segments) if sg.alpha_rad != 0.0 and kt[j] < t_from]
+        if late and abs(wrap_angle(self.end_heading_rad - traj.state_at(t_from).heading_rad)) > 1e-6:
+            return t_from  # a turn received after its time (latency): apply it now, where the path ends
         t_stop, stop_seg = t_until, -1
         for j, sg in enumerate(traj.segments):
             tm = float(kt[j])

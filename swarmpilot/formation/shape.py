@@ -160,10 +160,14 @@ class FormationShape:
 
         The radius is of the vehicle centres; add vehicle_radius_m for the bodies.
         """
-        from swarmpilot.geometry import min_enclosing_sphere
+        cached = self.__dict__.get("_envelope")
+        if cached is None:
+            from swarmpilot.geometry import min_enclosing_sphere
 
-        c, r = min_enclosing_sphere(self.slots_leader_frame_m())
-        return np.asarray(c, dtype=float).reshape(3), float(r)
+            c, r = min_enclosing_sphere(self.slots_leader_frame_m())
+            cached = (np.asarray(c, dtype=float).reshape(3), float(r))
+            object.__setattr__(self, "_envelope", cached)
+        return cached[0].copy(), cached[1]
 
 
 def straight_slots_map_m(shape: FormationShape, leader_pos_map_m, yaw_rad: float) -> np.ndarray:

@@ -169,3 +169,29 @@ def test_advance_path_handles_a_migration_at_the_trajectory_start():
     assert applied == (5.0,)
     np.testing.assert_allclose(follower_desired_states(cur, path).pos_map_m, pos0, atol=1e-9)
     assert advance_path(cur, path, tr, 6.0)[1] == ()
+
+
+def test_advance_path_applies_a_turn_that_arrives_late():
+    from swarmpilot.formation import advance_path
+
+    shape = load_shape("paper-4")
+    leader0, shape0 = migrate(
+        straight_slots_map_m(shape, [0.0, 0.0, 1.0], 0.0), shape.ids, 1.0, 0.0, 0.15, 0.15
+    )
+    _, r_f = shape0.envelope()
+    hold = LeaderTrajectory(0.0, tuple(leader0), 0.0, (LeaderSegment(10.0, 0.0, 0.0, 0.0),))
+    path = LeaderPath()
+    cur, _ = advance_path(shape0, path, hold, 2.0)
+    pos0 = follower_desired_states(cur, path).pos_map_m
+    # a replan dated t0 = 1.9 with a turn at its start is received at 2.0
+    turn = LeaderTrajectory(
+        1.9,
+        tuple(leader0),
+        0.0,
+        (LeaderSegment(1.0, 0.0, 0.0, 0.0, alpha_rad=math.pi / 2),),
+        migration_radius_m=r_f + 0.15,
+    )
+    cur, applied = advance_path(cur, path, turn, 2.05)
+    assert applied == (2.0,)
+    assert path.end_heading_rad == pytest.approx(math.pi / 2)
+    np.testing.assert_allclose(follower_desired_states(cur, path).pos_map_m, pos0, atol=1e-9)
