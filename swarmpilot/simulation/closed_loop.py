@@ -129,6 +129,7 @@ def simulate_mission(mission, options: SimOptions | None = None, *,
 
     path: LeaderPath | None = None
     cur_shape = shape
+    q_prev: np.ndarray | None = None
     v_h_prev = v_v_prev = 0.0
     rec_t: list[float] = []
     rec_lead: list[np.ndarray] = []
@@ -172,7 +173,14 @@ def simulate_mission(mission, options: SimOptions | None = None, *,
         a_h = (v_h - v_h_prev) / dt if k > 0 else 0.0
         a_v = (v_v - v_v_prev) / dt if k > 0 else 0.0
         v_h_prev, v_v_prev = v_h, v_v
-        des = follower_desired_states(cur_shape, path, v_h, v_v, a_h, a_v)
+        # a deforming shape (door narrowing): feed the lateral offsets' rate forward too
+        q_now = np.asarray(cur_shape.q_m, dtype=float)
+        q_rate = None
+        if (q_prev is not None and step.migration is None and q_prev.shape == q_now.shape
+                and not np.array_equal(q_prev, q_now)):
+            q_rate = (q_now - q_prev) / dt
+        q_prev = q_now
+        des = follower_desired_states(cur_shape, path, v_h, v_v, a_h, a_v, lateral_rate_m_s=q_rate)
         order = [cur_shape.index_of(i) for i in ids]
         pos_d, vel_d = des.pos_map_m[order], des.vel_map_m_s[order]
         acc_d, yaw_d = des.acc_map_m_s2[order], des.yaw_rad[order]
