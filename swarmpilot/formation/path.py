@@ -10,8 +10,8 @@ from swarmpilot.formation.mathutil import sinc_unnormalised, wrap_angle, wrap_an
 from swarmpilot.formation.shape import FormationError, _finite
 from swarmpilot.formation.trajectory import LeaderTrajectory
 
-_MIN_CHORD_M = 1e-9  # closer samples are the same place (only t and z are updated)
-_MAX_SPIN_RAD = 1e-6  # heading change tolerated without horizontal motion
+_MIN_CHORD_M = 1e-7  # closer samples are the same place (only t and z are updated)
+_MAX_SPIN_RAD = 1e-4  # heading change tolerated without horizontal motion (solver noise)
 _MAX_PIECE_TURN_RAD = math.pi / 4  # append_trajectory subdivides arcs so each piece turns less
 
 
