@@ -1,0 +1,410 @@
+"""WhyCon-like detector of black-ring / white-centre patterns: segmentation, consistency tests, ellipse
+from gray-level moments with a sub-pixel centre, and tracking around the last detections.
+
+Full search: adaptive (local-mean) threshold, connected components, cheap statistics filter, then the
+verification of each candidate in a small window. Tracking: each last detection is searched for first in a
+window around it with a threshold halfway between its measured black and white levels, so a tracked
+frame costs a few small windows instead of the whole image.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from swarmpilot.errors import InputError
+from swarmpilot.vision.camera import PATTERN_INNER_RATIO
+
+RHO = PATTERN_INNER_RATIO
+RHO2 = RHO * RHO
+
+
+@dataclass(frozen=True)
+class DetectorParams:
+    """Tunables of the detector; sizes in pixels, gray levels in 0..255."""
+
+    min_outer_diameter_px: float = 5.5  # smaller rings are not reported
+    max_outer_diameter_frac: float = 0.95  # of the image height
+    adaptive_block_frac: float = 0.2  # local-mean window, fraction of image height
+    threshold_offset: float = 6.0  # a pixel is dark below local mean minus this
+    min_contrast: float = 12.0  # white minus black level of an accepted pattern
+    area_ratio_range: tuple[float, float] = (0.09, 0.42)  # binary hole / (ring + hole); ideal 0.222
+    ratio_tolerance: float = 0.12  # relative tolerance of inner/outer axes (plus 0.8 px / inner axis)
+    concentricity_tolerance: float = 0.12  # centre offset / outer semi-major (plus 0.6 px)
+    roundness_tolerance: float = 0.18  # |mass / (pi a b) - 1|
+    max_aspect: float = 4.5  # major / minor axis
+    psf_sigma_px: float = 0.5  # calibrated blur of the optics (Gaussian sigma), removed from moments
+    track_window_scale: float = 1.8  # tracking window half-size / outer semi-major, plus 6 px
+    full_search_every: int = 0  # also search the whole frame every N frames (0: only when a track is lost)
+    max_candidates: int = 64
+    max_patterns: int = 16
+
+    def __post_init__(self) -> None:
+        if not (0 < self.adaptive_block_frac <= 1):
+            raise InputError("DetectorParams.adaptive_block_frac: must be in (0, 1]")
+        if self.psf_sigma_px < 0 or self.min_outer_diameter_px <= 0:
+            raise InputError("DetectorParams: psf_sigma_px must be >= 0 and min_outer_diameter_px > 0")
+
+
+@dataclass(frozen=True)
+class PatternDetection:
+    """One pattern in raw (distorted) pixels. `u_px, v_px` is the estimated image of the pattern centre
+    (the outer ellipse centre corrected for the perspective shift, using the inner ellipse)."""
+
+    u_px: float
+    v_px: float
+    outer_center_px: tuple[float, float]
+    outer_shape_px2: tuple[tuple[float, float], tuple[float, float]]  # S: (x-c)^T S^-1 (x-c) = 1
+    inner_center_px: tuple[float, float]
+    semi_axes_px: tuple[float, float]  # outer, major then minor
+    angle_rad: float  # of the major axis, from image x towards image y
+    black_level: float
+    white_level: float
+    from_inner: bool = False  # outer ring cut (border, occlusion): size and centre from the inner disc
+    border_cut: bool = False
+    tracked: bool = False
+    pattern_id: int | None = None
+
+    @property
+    def outer_diameter_px(self) -> float:
+        return 2.0 * self.semi_axes_px[0]
+
+
+@dataclass
+class DetectorStats:
+    frames: int = 0
+    full_searches: int = 0
+    tracked_frames: int = 0
+    candidates: int = 0
+    rejected: dict[str, int] = field(default_factory=dict)
+
+    def reject(self, why: str) -> None:
+        self.rejected[why] = self.rejected.get(why, 0) + 1
+
+
+_K3 = np.ones((3, 3), np.uint8)
+
+
+def _to_gray(image: NDArray) -> NDArray[np.uint8]:
+    if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.size == 0:
+        raise InputError("image: expected a non-empty 2-D grayscale or 3-channel colour array")
+    if image.ndim == 3:
+        if image.shape[2] == 1:
+            image = image[:, :, 0]
+        elif image.shape[2] in (3, 4):
+            image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
+        else:
+            raise InputError(f"image: unsupported channel count {image.shape[2]}")
+    if image.dtype != np.uint8:
+        if image.dtype == np.uint16:
+            image = (image >> 8).astype(np.uint8)
+        else:
+            raise InputError(f"image: expected 8-bit pixels, got {image.dtype}")
+    return np.ascontiguousarray(image)
+
+
+def _moments(weight: NDArray[np.float64], x0: int, y0: int
+             ) -> tuple[float, float, float, NDArray[np.float64]] | None:
+    """Mass, centroid (image coords) and covariance of a weight image whose origin is (x0, y0)."""
+    m = cv2.moments(weight.astype(np.float32), binaryImage=False)
+    m00 = m["m00"]
+    if m00 <= 1e-6:
+        return None
+    cx, cy = m["m10"] / m00, m["m01"] / m00
+    cov = np.array([[m["mu20"], m["mu11"]], [m["mu11"], m["mu02"]]]) / m00
+    return m00, cx + x0, cy + y0, cov
+
+
+def _axes(cov_true: NDArray[np.float64]) -> tuple[float, float, float] | None:
+    """Semi-axes (major, minor) and angle of the uniform ellipse with this covariance (S = 4 cov)."""
+    tr = cov_true[0, 0] + cov_true[1, 1]
+    det = cov_true[0, 0] * cov_true[1, 1] - cov_true[0, 1] ** 2
+    disc = math.sqrt(max(tr * tr / 4 - det, 0.0))
+    l1, l2 = tr / 2 + disc, tr / 2 - disc
+    if l2 <= 0:
+        return None
+    ang = 0.5 * math.atan2(2 * cov_true[0, 1], cov_true[0, 0] - cov_true[1, 1])
+    return 2 * math.sqrt(l1), 2 * math.sqrt(l2), ang
+
+
+def _fit_levels(roi_f: NDArray[np.float64], sel: NDArray[np.bool_], cu: float, cv: float,
+                cov: NDArray[np.float64], sigma_px: float) -> tuple[float, float] | None:
+    """Least-squares white and black levels for the ring model with this geometry (window coords)."""
+    try:
+        s_inv = np.linalg.inv(4.0 * cov)
+    except np.linalg.LinAlgError:
+        return None
+    ys, xs = np.nonzero(sel)
+    dx, dy = xs - cu, ys - cv
+    q = s_inv[0, 0] * dx * dx + 2 * s_inv[0, 1] * dx * dy + s_inv[1, 1] * dy * dy
+    r = np.sqrt(np.maximum(q, 1e-12))
+    gx = (s_inv[0, 0] * dx + s_inv[0, 1] * dy) / r
+    gy = (s_inv[0, 1] * dx + s_inv[1, 1] * dy) / r
+    grad = np.maximum(np.hypot(gx, gy), 1e-9)
+    k = 1.0 / (sigma_px * math.sqrt(2.0))
+    from scipy.special import erf
+
+    dist_out = (r - 1.0) / grad  # px outside the outer edge
+    near = dist_out < 1.2  # the face margin can be thinner than the mask: leave the background out
+    cov_out = 0.5 * (1.0 - erf(dist_out[near] * k))
+    cov_in = 0.5 * (1.0 - erf((r[near] - RHO) / grad[near] * k))
+    d = cov_out - cov_in
+    a = np.stack([1.0 - d, d], axis=1)
+    sol, *_ = np.linalg.lstsq(a, roi_f[ys[near], xs[near]], rcond=None)
+    w, b = float(sol[0]), float(sol[1])
+    if not (math.isfinite(w) and math.isfinite(b)) or w - b < 5.0:
+        return None
+    return w, b
+
+
+class PatternDetector:
+    """Stateful detector: call detect(frame) per frame; it tracks between calls. Not thread-safe."""
+
+    def __init__(self, params: DetectorParams | None = None,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
+        self.params = params or DetectorParams()
+        self.stats = DetectorStats()
+        self._tracks: list[PatternDetection] = []
+        self._clock = clock
+
+    def reset(self) -> None:
+        self._tracks = []
+
+    # --- public -------------------------------------------------------------------------------
+    def detect(self, image: NDArray, track: bool = True) -> list[PatternDetection]:
+        """All patterns in the frame, largest first. With track=False, always a full search."""
+        gray = _to_gray(image)
+        p = self.params
+        self.stats.frames += 1
+        found: list[PatternDetection] = []
+        lost = False
+        if track and self._tracks:
+            for tr in self._tracks:
+                det = self._track_one(gray, tr)
+                if det is None:
+                    lost = True
+                elif not any(self._same(det, f) for f in found):
+                    found.append(det)
+        periodic = p.full_search_every > 0 and self.stats.frames % p.full_search_every == 0
+        if not track or not self._tracks or lost or periodic:
+            self.stats.full_searches += 1
+            for det in self._full_search(gray):
+                if not any(self._same(det, f) for f in found):
+                    found.append(det)
+        else:
+            self.stats.tracked_frames += 1
+        found.sort(key=lambda d: -d.semi_axes_px[0])
+        found = found[: p.max_patterns]
+        self._tracks = found if track else []
+        return found
+
+    def detect_full(self, image: NDArray) -> list[PatternDetection]:
+        """A full search that ignores and keeps the tracking state."""
+        gray = _to_gray(image)
+        self.stats.full_searches += 1
+        return sorted(self._full_search(gray), key=lambda d: -d.semi_axes_px[0])[: self.params.max_patterns]
+
+    @staticmethod
+    def _same(a: PatternDetection, b: PatternDetection) -> bool:
+        r = max(min(a.semi_axes_px[0], b.semi_axes_px[0]), 1.0)
+        return math.hypot(a.u_px - b.u_px, a.v_px - b.v_px) < r
+
+    # --- search -------------------------------------------------------------------------------
+    def _full_search(self, gray: NDArray[np.uint8]) -> list[PatternDetection]:
+        p = self.params
+        h, w = gray.shape
+        block = max(3, int(p.adaptive_block_frac * h) | 1)
+        dark = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
+                                     block, p.threshold_offset)
+        n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(dark, 8, cv2.CV_32S,
+                                                                             cv2.CCL_BBDT)
+        if n <= 1:
+            return []
+        st = stats[1:]
+        bw, bh, area = st[:, 2].astype(float), st[:, 3].astype(float), st[:, 4].astype(float)
+        dmin = p.min_outer_diameter_px * 0.6
+        dmax = p.max_outer_diameter_frac * h
+        big, small = np.maximum(bw, bh), np.maximum(np.minimum(bw, bh), 1.0)
+        fill = area / (bw * bh)
+        ok = ((big >= dmin) & (big <= dmax) & (area >= 8) & (big / small <= p.max_aspect * 1.3)
+              & (fill >= 0.12) & (fill <= 0.9))
+        idx = np.nonzero(ok)[0]
+        if len(idx) > p.max_candidates:
+            idx = idx[np.argsort(-area[idx])[: p.max_candidates]]
+        out = []
+        for i in idx:
+            self.stats.candidates += 1
+            x, y, cw, ch = (int(v) for v in st[i, :4])
+            mx, my = cw // 3 + 3, ch // 3 + 3
+            x0, y0 = max(x - mx, 0), max(y - my, 0)
+            x1, y1 = min(x + cw + mx, w), min(y + ch + my, h)
+            ring = (labels[y0:y1, x0:x1] == i + 1).astype(np.uint8)
+            det = self._verify(gray, ring, x0, y0)
+            if det is not None and not any(self._same(det, o) for o in out):
+                out.append(det)
+        return out
+
+    def _track_one(self, gray: NDArray[np.uint8], tr: PatternDetection) -> PatternDetection | None:
+        h, w = gray.shape
+        half = self.params.track_window_scale * tr.semi_axes_px[0] + 6
+        cu, cv = tr.outer_center_px
+        x0, y0 = max(int(cu - half), 0), max(int(cv - half), 0)
+        x1, y1 = min(int(cu + half) + 2, w), min(int(cv + half) + 2, h)
+        if x1 - x0 < 4 or y1 - y0 < 4:
+            return None
+        roi = gray[y0:y1, x0:x1]
+        thr = 0.5 * (tr.black_level + tr.white_level)
+        dark = (roi < thr).astype(np.uint8)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
+        if n <= 1:
+            return None
+        # the component with the most area near the last centre
+        st = stats[1:]
+        lx, ly = cu - x0, cv - y0
+        best, best_score = -1, 0.0
+        for i in range(n - 1):
+            x, y, cw, ch, a = st[i]
+            if a < 6 or not (x - 1 <= lx <= x + cw + 1 and y - 1 <= ly <= y + ch + 1):
+                continue
+            if a > best_score:
+                best, best_score = i, float(a)
+        if best < 0:
+            return None
+        det = self._verify(gray, (labels == best + 1).astype(np.uint8), x0, y0, roi_given=True)
+        if det is None:
+            return None
+        return replace(det, tracked=True)
+
+    @staticmethod
+    def _disc_moments(roi_f, white, black, hole_d, inner_sel, out1, x0, y0):
+        """Moments of the outer disc (1 inside the dilated hole, normalized darkness elsewhere in the
+        mask) and of the hole (normalized whiteness inside the ring)."""
+        dark = (white - roi_f) / max(white - black, 1e-6)
+        np.clip(dark, -0.3, 1.3, out=dark)
+        outer_w = np.where(hole_d, 1.0, dark) * out1
+        inner_w = np.where(inner_sel, 1.0 - dark, 0.0)
+        np.clip(inner_w, 0.0, 1.3, out=inner_w)
+        return _moments(outer_w, x0, y0), _moments(inner_w, x0, y0)
+
+    # --- verification and measurement ---------------------------------------------------------
+    def _verify(self, gray: NDArray[np.uint8], ring: NDArray[np.uint8], x0: int, y0: int,
+                roi_given: bool = False) -> PatternDetection | None:
+        """Consistency tests on one dark component (mask `ring` at offset x0, y0) and measurement."""
+        p = self.params
+        h, w = gray.shape
+        rh, rw = ring.shape
+        roi = gray[y0:y0 + rh, x0:x0 + rw]
+        ring_area = int(ring.sum())
+        # the hole: background pixels of the window not connected to the window border
+        nh, hl, hst, _ = cv2.connectedComponentsWithStats(1 - ring, connectivity=4)
+        hole_i, hole_area = -1, 0
+        for j in range(1, nh):
+            x, y, cw, ch, a = hst[j]
+            if x == 0 or y == 0 or x + cw == rw or y + ch == rh:
+                continue
+            if a > hole_area:
+                hole_i, hole_area = j, int(a)
+        if hole_i < 0:
+            self.stats.reject("no_hole")
+            return None
+        hole = (hl == hole_i).astype(np.uint8)
+        frac = hole_area / float(hole_area + ring_area)
+        lo, hi = p.area_ratio_range
+        ys, xs = np.nonzero(ring)
+        touches = (x0 + xs.min() <= 0 or y0 + ys.min() <= 0 or x0 + xs.max() >= w - 1
+                   or y0 + ys.max() >= h - 1)
+        if not (lo <= frac <= hi) and not touches:
+            self.stats.reject("area_ratio")
+            return None
+        # gray levels: black from the ring, white from the hole and the band just outside the ring
+        filled = ring | hole
+        out1 = cv2.dilate(filled, _K3, iterations=1)
+        out2 = cv2.dilate(out1, _K3, iterations=1)
+        band = cv2.dilate(out2, _K3, iterations=1) - out2
+        ring_px = roi[ring.astype(bool)]
+        hole_px = roi[hole.astype(bool)]
+        band_px = roi[band.astype(bool)]
+        if len(band_px) < 4:
+            band_px = hole_px
+        black = float(np.percentile(ring_px, 10))
+        white_in = float(np.percentile(hole_px, 75))
+        # the paper: the brighter part of the band around the ring and of the hole (the band may
+        # reach past the face into the background at long range or grazing angles)
+        both = np.concatenate([band_px, hole_px])
+        white = float(np.median(both[both >= np.percentile(both, 60)]))
+        if white - black < p.min_contrast or white_in - black < p.min_contrast:
+            self.stats.reject("contrast")
+            return None
+        hole_d = cv2.dilate(hole, _K3, iterations=1).astype(bool)
+        inner_sel = hole_d & filled.astype(bool)
+        roi_f = roi.astype(np.float64)
+        corr = (1.0 / 12.0 + p.psf_sigma_px**2) * np.eye(2)
+        for it in range(3):
+            mo, mi = self._disc_moments(roi_f, white, black, hole_d, inner_sel, out1, x0, y0)
+            if mo is None or mi is None:
+                self.stats.reject("moments")
+                return None
+            ax_o = _axes(mo[3] - corr)
+            # small rings: the levels decide the size, so refit them to the ellipse model (linear in W, B)
+            if it == 2 or ax_o is None or ax_o[1] > 8.0:
+                break
+            levels = _fit_levels(roi_f, out2.astype(bool), mo[1] - x0, mo[2] - y0, mo[3] - corr,
+                                 math.sqrt(corr[0, 0]))
+            if levels is None:
+                break
+            white, black = levels
+        ax_i = _axes(mi[3] - corr)
+        if ax_i is None:
+            ax_i = _axes(mi[3])
+        if ax_i is None:
+            self.stats.reject("inner_shape")
+            return None
+        a_i, b_i, ang_i = ax_i
+        conc_o = math.inf
+        consistent = False
+        if ax_o is not None:
+            a_o, b_o, ang_o = ax_o
+            tol = p.ratio_tolerance + 0.8 / max(b_i, 0.5)
+            conc_o = math.hypot(mo[1] - mi[1], mo[2] - mi[2])
+            round_o = abs(mo[0] / (math.pi * a_o * b_o) - 1.0)
+            size_ok = b_i < 2.0 or (abs(a_i / (a_o * RHO) - 1) <= tol and abs(b_i / (b_o * RHO) - 1) <= tol)
+            consistent = (size_ok and conc_o <= p.concentricity_tolerance * a_o + 0.6
+                          and round_o <= p.roundness_tolerance and a_o / b_o <= p.max_aspect)
+        from_inner = False
+        if consistent:
+            a, b, ang = ax_o
+            c_out = (mo[1], mo[2])
+            s_out = mo[3] - corr
+        else:
+            # outer ring cut by the border or an occluder: trust a large, round, intact hole
+            round_i = abs(mi[0] / (math.pi * a_i * b_i) - 1.0)
+            if not (b_i >= 4.0 and round_i <= p.roundness_tolerance and a_i / b_i <= p.max_aspect
+                    and (touches or frac < lo or ax_o is None or conc_o > 0.5)):
+                self.stats.reject("inconsistent")
+                return None
+            from_inner = True
+            a, b, ang = a_i / RHO, b_i / RHO, ang_i
+            c_out = (mi[1], mi[2])
+            s_out = (mi[3] - corr) / RHO2
+        if 2 * a < p.min_outer_diameter_px or 2 * a > p.max_outer_diameter_frac * h:
+            self.stats.reject("size")
+            return None
+        # perspective shift: ellipse centres move ~ radius^2, so extrapolate to radius 0
+        if from_inner:
+            cu, cv = mi[1], mi[2]
+        else:
+            k = 1.0 / (1.0 - RHO2)
+            cu = mo[1] - (mo[1] - mi[1]) * k
+            cv = mo[2] - (mo[2] - mi[2]) * k
+            if math.hypot(cu - mo[1], cv - mo[2]) > 0.1 * a + 0.5:  # noise, not perspective
+                cu, cv = mo[1], mo[2]
+        s = ((float(s_out[0, 0]) * 4, float(s_out[0, 1]) * 4), (float(s_out[1, 0]) * 4, float(s_out[1, 1]) * 4))
+        return PatternDetection(float(cu), float(cv), (float(c_out[0]), float(c_out[1])), s,
+                                (float(mi[1]), float(mi[2])), (float(a), float(b)), float(ang),
+                                black, white, from_inner, bool(touches))
