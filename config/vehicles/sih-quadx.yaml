@@ -1,0 +1,30 @@
+# PX4 SIH quadrotor (airframe 10040) as simulated by sitl/: the defaults of SimVehicleConfig.
+version: 1
+name: sih-quadx
+mass_kg: 1.0
+inertia_kg_m2: [0.025, 0.025, 0.030]
+motor_max_thrust_n: 5.0
+motor_max_torque_nm: 0.1
+motor_tau_s: 0.05
+arm_length_m: 0.2
+drag_n_per_m_s: 1.0
+angular_drag_nm_per_rad_s: 0.025
+radius_m: 0.15
+accel_noise_m_s2: 0.05
+accel_bias_m_s2: 0.02
+gyro_noise_rad_s: 0.003
+gyro_bias_rad_s: 0.001
+flow_rate_hz: 15.0
+flow_noise_rad_s: 0.02
+range_noise_m: 0.01
+range_min_m: 0.05
+range_max_m: 8.0
+est_vel_bias_walk_m_s_sqrt_s: 0.01
+est_flow_scale_error: 0.02
+est_attitude_bias_deg: 0.7
+est_z_noise_m: 0.01
+boot_ready_s: 2.0
+setpoint_latency_s: 0.06
+battery_capacity_mah: 5000.0
+battery_cells: 4
+hover_current_a: 10.0
