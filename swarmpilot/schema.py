@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Strict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError
 
 # Strict scalars: YAML strings are never silently turned into numbers or booleans.
 Float = Annotated[float, Strict()]
 Int = Annotated[int, Strict()]
 Bool = Annotated[bool, Strict()]
 Str = Annotated[str, Strict()]
-Vec3 = tuple[Float, Float, Float]
+Vec3 = Annotated[tuple[Float, ...], Field(min_length=3, max_length=3)]  # [x, y, z]
 
 
 class StrictModel(BaseModel):
@@ -72,6 +72,6 @@ def first_error_line(exc: ValidationError, prefix: str = "") -> str:
             msg += f", got {type(err.get('input')).__name__}"
         elif etype in ("too_short", "too_long") and "ctx" in err:
             ctx = err["ctx"]
-            want = ctx.get("min_length") if etype == "too_short" else ctx.get("max_length")
+            want = f"at least {ctx.get('min_length')}" if etype == "too_short" else f"at most {ctx.get('max_length')}"
             msg = f"must have {want} elements, got {ctx.get('actual_length')}"
     return f"{path}: {msg}" if path else msg

@@ -131,7 +131,8 @@ def world_from_mapping(data: dict[str, Any], name: str, path: Path | None = None
                 kind = "polyhedron"
         except GeometryError as exc:
             where = "box" if ob.box is not None else "polyhedron.vertices_m"
-            raise ConfigError(f"{name}: obstacles[{i}].{where}: {exc}") from None
+            why = str(exc).removeprefix("vertices_m: ")
+            raise ConfigError(f"{name}: obstacles[{i}].{where}: {why}") from None
         obstacles.append(Obstacle(ob.id, poly, ob.hidden, kind))
     return World(bounds, tuple(obstacles), path)
 

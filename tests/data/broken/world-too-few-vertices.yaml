@@ -1,4 +1,4 @@
-# expect: world-too-few-vertices.yaml: obstacles[0].polyhedron.vertices_m: must have 4 elements, got 3
+# expect: world-too-few-vertices.yaml: obstacles[0].polyhedron.vertices_m: must have at least 4 elements, got 3
 version: 1
 bounds: {min_m: [0, 0, 0], max_m: [10, 10, 2.5]}
 obstacles:
