@@ -17,8 +17,8 @@ from swarmpilot.geometry.shapes import ConvexPolytope, GeometryError, as_points
 
 F64 = NDArray[np.float64]
 
-# upper bound on points x primitives per numpy block (memory ~ 8 arrays of this many floats)
-_BLOCK = 1 << 17
+# points x primitives per numpy block: large enough to amortise dispatch, small enough for cache
+_BLOCK = 1 << 16
 
 
 class _Packed:
@@ -70,28 +70,53 @@ class _Packed:
         self.tri_starts = np.searchsorted(self.tri_owner, np.arange(self.k))
         self.seg_starts = np.searchsorted(self.seg_owner, np.arange(self.k))
 
+        # per-component contiguous columns: 2-D (points x primitives) arithmetic is ~3x faster
+        # than (points x primitives x 3) einsum blocks
+        self.tri_cols = [
+            np.ascontiguousarray(m[:, i])
+            for m in (self.tri_a, self.tri_gv, self.tri_gw, self.tri_n)
+            for i in range(3)
+        ]
+        self.seg_cols = [np.ascontiguousarray(m[:, i]) for m in (self.seg_a, self.seg_d) for i in range(3)]
+
     def outside_sq(self, x: F64) -> F64:
         """(P,k) squared distance from each point to each polytope's boundary."""
         out = np.empty((len(x), self.k))
-        nt, ns = len(self.tri_a), len(self.seg_a)
-        step = max(1, _BLOCK // max(nt, ns, 1))
+        ax, ay, az, gvx, gvy, gvz, gwx, gwy, gwz, nx, ny, nz = self.tri_cols
+        sx, sy, sz, dx, dy, dz = self.seg_cols
+        step = max(1, _BLOCK // max(len(ax), len(sx), 1))
         for s in range(0, len(x), step):
             xs = x[s : s + step]
-            # face interiors
-            w = xs[:, None, :] - self.tri_a[None, :, :]
-            bv = np.einsum("ptj,tj->pt", w, self.tri_gv)
-            bw = np.einsum("ptj,tj->pt", w, self.tri_gw)
-            h = np.einsum("ptj,tj->pt", w, self.tri_n)
-            inside = (bv >= 0.0) & (bw >= 0.0) & (bv + bw <= 1.0) & self.tri_valid
-            face = np.where(inside, h * h, np.inf)
-            fmin = np.minimum.reduceat(face, self.tri_starts, axis=1)
-            # edges and vertices
-            w = xs[:, None, :] - self.seg_a[None, :, :]
-            t = np.clip(np.einsum("psj,sj->ps", w, self.seg_d) * self.seg_inv, 0.0, 1.0)
-            r = w - t[:, :, None] * self.seg_d[None, :, :]
-            e = np.einsum("psj,psj->ps", r, r)
+            px, py, pz = xs[:, 0:1], xs[:, 1:2], xs[:, 2:3]
+            # face interiors: barycentric (v, w) of the projection, and the plane distance h
+            wx, wy, wz = px - ax, py - ay, pz - az
+            bv = wx * gvx
+            bv += wy * gvy
+            bv += wz * gvz
+            bw = wx * gwx
+            bw += wy * gwy
+            bw += wz * gwz
+            h = wx * nx
+            h += wy * ny
+            h += wz * nz
+            h *= h
+            inside = (bv >= 0.0) & (bw >= 0.0) & ((bv + bw) <= 1.0) & self.tri_valid
+            fmin = np.minimum.reduceat(np.where(inside, h, np.inf), self.tri_starts, axis=1)
+            # edges, clamped to their ends (so vertices are included)
+            wx, wy, wz = px - sx, py - sy, pz - sz
+            t = wx * dx
+            t += wy * dy
+            t += wz * dz
+            t *= self.seg_inv
+            np.clip(t, 0.0, 1.0, out=t)
+            wx -= t * dx
+            wy -= t * dy
+            wz -= t * dz
+            e = wx * wx
+            e += wy * wy
+            e += wz * wz
             emin = np.minimum.reduceat(e, self.seg_starts, axis=1)
-            out[s : s + step] = np.minimum(fmin, emin)
+            np.minimum(fmin, emin, out=out[s : s + step])
         return out
 
 
@@ -133,6 +158,25 @@ class _Prepared:
         return out
 
 
+_CACHE: dict[tuple[ConvexPolytope, ...], _Prepared] = {}
+_CACHE_SIZE = 16
+
+
+def _prepared(polytopes: Sequence[ConvexPolytope]) -> _Prepared:
+    """Prepared primitives, reused while the planner queries the same obstacle list again."""
+    try:
+        key = tuple(polytopes)
+        hit = _CACHE.get(key)
+    except TypeError:
+        return _Prepared(polytopes)
+    if hit is None:
+        hit = _Prepared(key)
+        if len(_CACHE) >= _CACHE_SIZE:
+            _CACHE.pop(next(iter(_CACHE)))
+        _CACHE[key] = hit
+    return hit
+
+
 def _check_points(points_m: ArrayLike, name: str) -> F64:
     x = np.asarray(points_m, dtype=np.float64)
     if x.ndim == 1 and x.shape == (3,):
@@ -143,13 +187,13 @@ def _check_points(points_m: ArrayLike, name: str) -> F64:
 def batch_point_distances(points_m: ArrayLike, polytopes: Sequence[ConvexPolytope]) -> F64:
     """(P,K) Euclidean distance from each point to each polytope; 0 inside or on the boundary."""
     x = _check_points(points_m, "points_m")
-    return _Prepared(polytopes).signed(x, signed=False)
+    return _prepared(polytopes).signed(x, signed=False)
 
 
 def batch_signed_point_distances(points_m: ArrayLike, polytopes: Sequence[ConvexPolytope]) -> F64:
     """(P,K) signed distance: positive outside, minus the penetration depth (-min face slack) inside."""
     x = _check_points(points_m, "points_m")
-    return _Prepared(polytopes).signed(x, signed=True)
+    return _prepared(polytopes).signed(x, signed=True)
 
 
 def batch_sphere_clearances(
@@ -164,4 +208,4 @@ def batch_sphere_clearances(
         raise GeometryError(f"radii_m: expected shape ({len(x)},), got {r.shape}")
     if not np.all(np.isfinite(r)) or np.any(r < 0.0):
         raise GeometryError("radii_m: every radius must be finite and >= 0")
-    return _Prepared(polytopes).signed(x, signed=True) - r[:, None]
+    return _prepared(polytopes).signed(x, signed=True) - r[:, None]

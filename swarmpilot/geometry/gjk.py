@@ -45,9 +45,9 @@ def _box_support(lo: T3, hi: T3) -> SupportFn:
     return lambda d: (hx if d[0] > 0.0 else lx, hy if d[1] > 0.0 else ly, hz if d[2] > 0.0 else lz)
 
 
-def _poly_support(verts: np.ndarray) -> SupportFn:
+def _poly_support(verts: np.ndarray, tris: np.ndarray) -> SupportFn:
     rows = [tuple(map(float, v)) for v in verts]
-    if len(rows) <= 12:  # pure python beats numpy dispatch on small vertex sets
+    if len(rows) <= 12:  # a plain scan beats numpy dispatch on small vertex sets
 
         def small(d: T3) -> T3:
             dx, dy, dz = d
@@ -61,21 +61,49 @@ def _poly_support(verts: np.ndarray) -> SupportFn:
 
         return small
 
-    def large(d: T3) -> T3:
-        return rows[int(np.argmax(verts @ np.array(d)))]
+    # hill climbing on the hull's edge graph: on a convex polytope a vertex no neighbour improves
+    # is the global maximiser; starting from the previous answer it takes a step or two
+    nbrs: list[set[int]] = [set() for _ in rows]
+    for i, j, k in tris.tolist():
+        nbrs[i] |= {j, k}
+        nbrs[j] |= {i, k}
+        nbrs[k] |= {i, j}
+    adj = [tuple(n) for n in nbrs]
+    start = [0]
 
-    return large
+    def climb(d: T3) -> T3:
+        dx, dy, dz = d
+        cur = start[0]
+        r = rows[cur]
+        bv = dx * r[0] + dy * r[1] + dz * r[2]
+        moved = True
+        while moved:
+            moved = False
+            for j in adj[cur]:
+                r = rows[j]
+                val = dx * r[0] + dy * r[1] + dz * r[2]
+                if val > bv:
+                    bv, cur, moved = val, j, True
+        start[0] = cur  # a warm start only: any start gives the same maximum
+        return rows[cur]
+
+    return climb
 
 
 def _core(shape: Shape) -> tuple[SupportFn, T3, float]:
     """(support function of the core, a point of the core, radius) for any supported shape."""
     if isinstance(shape, ConvexPolytope):
-        v0 = tuple(map(float, shape.vertices_m[0]))
-        if shape.is_box:
-            lo = tuple(map(float, shape.aabb_min_m))
-            hi = tuple(map(float, shape.aabb_max_m))
-            return _box_support(lo, hi), v0, 0.0  # type: ignore[arg-type]
-        return _poly_support(shape.vertices_m), v0, 0.0  # type: ignore[return-value]
+        core = shape._gjk_core
+        if core is None:
+            v0 = tuple(map(float, shape.vertices_m[0]))
+            if shape.is_box:
+                lo = tuple(map(float, shape.aabb_min_m))
+                hi = tuple(map(float, shape.aabb_max_m))
+                core = (_box_support(lo, hi), v0, 0.0)  # type: ignore[arg-type]
+            else:
+                core = (_poly_support(shape.vertices_m, shape.triangles), v0, 0.0)
+            object.__setattr__(shape, "_gjk_core", core)  # immutable shape, so caching is safe
+        return core  # type: ignore[return-value]
     if isinstance(shape, Point):
         p = tuple(map(float, shape.pos_m))
         return _point_support(p), p, 0.0  # type: ignore[arg-type,return-value]
@@ -227,76 +255,88 @@ def _gjk_cores(
     """Closest points of two polytope cores: (distance, point on A, point on B, early_out).
 
     With early_out_m, stops as soon as the GJK lower bound proves distance > early_out_m.
+    The hot loop is written out in scalars on purpose.
     """
     pa: list[T3] = [a0]
     pb: list[T3] = [b0]
-    ws: list[T3] = [_sub(a0, b0)]
+    vx, vy, vz = a0[0] - b0[0], a0[1] - b0[1], a0[2] - b0[2]
+    ws: list[T3] = [(vx, vy, vz)]
     lam: list[float] = [1.0]
-    v = ws[0]
-    vv = _dot(v, v)
-    # scale of the coordinates, for the "numerically zero" test
-    scale2 = max(_dot(a0, a0), _dot(b0, b0), 1.0)
+    vv = vx * vx + vy * vy + vz * vz
+    # "numerically zero" is relative to the size of the coordinates
+    zero2 = 1e-28 * max(_dot(a0, a0), _dot(b0, b0), 1.0)
+    eo2 = -1.0 if early_out_m is None else early_out_m * early_out_m
     for _ in range(_MAX_ITER):
-        if vv <= 1e-28 * scale2:
+        if vv <= zero2:
             break
-        nv = (-v[0], -v[1], -v[2])
-        a = sa(nv)
-        b = sb(v)
-        w = _sub(a, b)
-        vw = _dot(v, w)
-        if early_out_m is not None and vw > 0.0 and vw * vw > vv * early_out_m * early_out_m:
+        a = sa((-vx, -vy, -vz))
+        b = sb((vx, vy, vz))
+        w = (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+        vw = vx * w[0] + vy * w[1] + vz * w[2]
+        # v.w / |v| is a lower bound on the distance (separating plane)
+        if vw > 0.0 and vw * vw > vv * eo2 >= 0.0:
             return math.sqrt(vv), a, b, True
         if vv - vw <= _REL_GAP * vv:
-            break
-        dup = False
-        for qa, qb in zip(pa, pb, strict=True):
-            if qa == a and qb == b:
-                dup = True
-                break
-        if dup:
-            break
-        cand_pa = pa + [a]
-        cand_pb = pb + [b]
+            break  # duality gap closed
+        if any(qa == a and qb == b for qa, qb in zip(pa, pb, strict=True)):
+            break  # support point already in the simplex: no further progress possible
         cand_ws = ws + [w]
         idx, new_lam = _sub_algorithm(cand_ws)
-        new_v = _combine(cand_ws, idx, new_lam)
-        new_vv = _dot(new_v, new_v)
-        if new_vv >= vv and len(idx) < 4:
-            break  # no progress: rounding floor reached; keep the previous simplex
+        nx = ny = nz = 0.0
+        for i, li in zip(idx, new_lam, strict=True):
+            wi = cand_ws[i]
+            nx += li * wi[0]
+            ny += li * wi[1]
+            nz += li * wi[2]
+        new_vv = nx * nx + ny * ny + nz * nz
+        if len(idx) == 4:
+            pa.append(a)
+            pb.append(b)
+            lam = new_lam
+            vv = 0.0  # origin inside the tetrahedron: the cores overlap
+            break
+        if new_vv >= vv:
+            break  # rounding floor reached; keep the previous simplex
+        cand_pa = pa + [a]
+        cand_pb = pb + [b]
         pa = [cand_pa[i] for i in idx]
         pb = [cand_pb[i] for i in idx]
         ws = [cand_ws[i] for i in idx]
         lam = new_lam
-        v, vv = new_v, new_vv
-        if len(idx) == 4:
-            vv = 0.0  # origin inside the tetrahedron: the cores overlap
-            break
-    wa = _combine(pa, list(range(len(pa))), lam)
-    wb = _combine(pb, list(range(len(pb))), lam)
-    if vv <= 1e-28 * scale2:
-        return 0.0, wa, wa, False
-    d = _sub(wa, wb)
-    return math.sqrt(_dot(d, d)), wa, wb, False
+        vx, vy, vz, vv = nx, ny, nz, new_vv
+    ax = ay = az = bx = by = bz = 0.0
+    for qa, qb, li in zip(pa, pb, lam, strict=True):
+        ax += li * qa[0]
+        ay += li * qa[1]
+        az += li * qa[2]
+        bx += li * qb[0]
+        by += li * qb[1]
+        bz += li * qb[2]
+    if vv <= zero2:
+        return 0.0, (ax, ay, az), (ax, ay, az), False
+    dx, dy, dz = bx - ax, by - ay, bz - az
+    return math.sqrt(dx * dx + dy * dy + dz * dz), (ax, ay, az), (bx, by, bz), False
 
 
 def _solve(a: Shape, b: Shape, early_out: bool) -> tuple[float, Vec3, Vec3, bool]:
     sa, a0, ra = _core(a)
     sb, b0, rb = _core(b)
-    dcore, wa, wb, out = _gjk_cores(sa, a0, sb, b0, (ra + rb) * (1 + 1e-9) + 1e-9 if early_out else None)
-    if out:
-        return dcore - ra - rb, np.array(wa), np.array(wb), True
-    pa = np.array(wa)
-    pb = np.array(wb)
-    if dcore <= 0.0:
-        return 0.0, pa, pa.copy(), False
-    n = (pb - pa) / dcore
     rsum = ra + rb
+    dcore, wa, wb, out = _gjk_cores(sa, a0, sb, b0, rsum * (1 + 1e-9) + 1e-9 if early_out else None)
+    if out:
+        return dcore - rsum, np.array(wa), np.array(wb), True
+    if dcore <= 0.0:
+        return 0.0, np.array(wa), np.array(wa), False
+    f = 1.0 / dcore
+    nx, ny, nz = (wb[0] - wa[0]) * f, (wb[1] - wa[1]) * f, (wb[2] - wa[2]) * f
     if dcore > rsum:
-        return dcore - rsum, pa + ra * n, pb - rb * n, False
+        pa = np.array((wa[0] + ra * nx, wa[1] + ra * ny, wa[2] + ra * nz))
+        pb = np.array((wb[0] - rb * nx, wb[1] - rb * ny, wb[2] - rb * nz))
+        return dcore - rsum, pa, pb, False
     # inflated shapes touch or overlap: report a common point on the segment between the cores
     t = dcore * ra / rsum
-    common = pa + t * n
-    return 0.0, common, common.copy(), False
+    common = (wa[0] + t * nx, wa[1] + t * ny, wa[2] + t * nz)
+    return 0.0, np.array(common), np.array(common), False
 
 
 def gjk_distance(a: Shape, b: Shape) -> tuple[float, Vec3, Vec3]:

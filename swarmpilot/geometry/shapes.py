@@ -160,6 +160,7 @@ class ConvexPolytope:
         "centroid_m",
         "volume_m3",
         "is_box",
+        "_gjk_core",
         "_frozen",
     )
 
@@ -193,6 +194,7 @@ class ConvexPolytope:
         centroid, volume = _volume_centroid(self.vertices_m, self.triangles)
         s(self, "centroid_m", _readonly(centroid))
         s(self, "volume_m3", volume)
+        s(self, "_gjk_core", None)  # support function cache, filled by geometry.gjk on first use
         s(self, "_frozen", True)
 
     def __setattr__(self, name: str, value: Any) -> None:

@@ -272,3 +272,18 @@ def test_gjk_known_values():
 def test_gjk_rejects_unsupported_shapes():
     with pytest.raises(GeometryError, match="unsupported"):
         gjk_distance(Point([0, 0, 0]), np.zeros(3))
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=seeds, kind=st.sampled_from(["sphere", "gaussian", "cube_faces"]))
+def test_gjk_internal_support_maximises_the_direction_like_a_full_scan(seed, kind):
+    from swarmpilot.geometry.gjk import _core
+
+    rng = np.random.default_rng(seed)
+    poly = ConvexPolytope.from_vertices(random_polytope_points(rng, kind))
+    support = _core(poly)[0]
+    for d in rng.normal(size=(30, 3)):
+        best = float((poly.vertices_m @ d).max())
+        got = np.array(support(tuple(d)))
+        assert got @ d == pytest.approx(best, abs=1e-12 * (1 + abs(best)))
+        assert float(poly.support(d) @ d) == pytest.approx(best, abs=1e-12 * (1 + abs(best)))
