@@ -108,24 +108,36 @@ def main() -> int:
 
         ours_d = np.array([gjk_distance(s, poly)[0] for s in shapes[:nref]])
         ref_d = np.array(
-            [max(hull_distance(pts, q[None])[0] - (r if sphere else 0.0), 0.0)
-             for q, r in zip(queries[:nref], radii[:nref], strict=True)]
+            [
+                max(hull_distance(pts, q[None])[0] - (r if sphere else 0.0), 0.0)
+                for q, r in zip(queries[:nref], radii[:nref], strict=True)
+            ]
         )
         err = float(np.abs(ours_d - ref_d).max())
-        rows.append((name, rate(ours, args.repeats), rate(nnls_ref, args.repeats),
-                     rate(slsqp_ref, max(1, args.repeats // 2)), err))
+        rows.append(
+            (
+                name,
+                rate(ours, args.repeats),
+                rate(nnls_ref, args.repeats),
+                rate(slsqp_ref, max(1, args.repeats // 2)),
+                err,
+            )
+        )
 
     # batch form: P points x K polytopes in one call, reported per point-polytope pair
-    for name, polys, pts, sphere in [
-        ("batch point-box (1000x20)", [box] * 20, box.vertices_m, False),
-        ("batch point-polytope 8 v (1000x20)", [p8] * 20, p8_pts, False),
-        ("batch point-polytope 50 v (1000x20)", [p50] * 20, p50_pts, False),
-        ("batch sphere-polytope 50 v (1000x20)", [p50] * 20, p50_pts, True),
+    for name, polys, sphere in [
+        (f"batch point-box ({nq}x20)", [box] * 20, False),
+        (f"batch point-polytope 8 v ({nq}x20)", [p8] * 20, False),
+        (f"batch point-polytope 50 v ({nq}x20)", [p50] * 20, False),
+        (f"batch sphere-polytope 50 v ({nq}x20)", [p50] * 20, True),
     ]:
         # distinct polytope objects so nothing can be shared between columns
-        polys = [ConvexPolytope.from_vertices(p.vertices_m + 0.01 * k) if not p.is_box
-                 else ConvexPolytope.from_box(p.aabb_min_m + 0.01 * k, p.aabb_max_m + 0.01 * k)
-                 for k, p in enumerate(polys)]
+        polys = [
+            ConvexPolytope.from_vertices(p.vertices_m + 0.01 * k)
+            if not p.is_box
+            else ConvexPolytope.from_box(p.aabb_min_m + 0.01 * k, p.aabb_max_m + 0.01 * k)
+            for k, p in enumerate(polys)
+        ]
 
         def batch(polys=polys, sphere=sphere) -> int:
             if sphere:
@@ -143,8 +155,12 @@ def main() -> int:
         sub = queries[:nref]
         if sphere:
             got = batch_sphere_clearances(sub, radii[:nref], polys[:3])
-            want = np.array([[gjk_distance(Point(q), p)[0] - r for p in polys[:3]]
-                             for q, r in zip(sub, radii[:nref], strict=True)])
+            want = np.array(
+                [
+                    [gjk_distance(Point(q), p)[0] - r for p in polys[:3]]
+                    for q, r in zip(sub, radii[:nref], strict=True)
+                ]
+            )
             mask = want > 0  # signed inside values differ by definition from the clamped GJK distance
             err = float(np.abs(got - want)[mask].max())
         else:
@@ -153,14 +169,19 @@ def main() -> int:
             err = float(np.abs(got - want).max())
         rows.append((name, rate(batch, args.repeats), rate(nnls_pairs, args.repeats), float("nan"), err))
 
-    head = f"{'query':<38} {'swarmpilot q/s':>15} {'scipy NNLS q/s':>15} {'scipy SLSQP q/s':>16} " \
-           f"{'x NNLS':>8} {'max |diff| m':>13}"
+    head = (
+        f"{'query':<38} {'swarmpilot q/s':>15} {'scipy NNLS q/s':>15} {'scipy SLSQP q/s':>16} "
+        f"{'x NNLS':>8} {'max |diff| m':>13}"
+    )
     print(head)
     print("-" * len(head))
     for name, ours_r, nnls_r, slsqp_r, err in rows:
         slsqp_s = f"{slsqp_r:16.0f}" if slsqp_r == slsqp_r else f"{'-':>16}"
         print(f"{name:<38} {ours_r:15.0f} {nnls_r:15.0f} {slsqp_s} {ours_r / nnls_r:8.1f} {err:13.1e}")
-    print(f"(median of {args.repeats} repeats; {nq} queries per repeat for swarmpilot, {nref} for the references)")
+    print(
+        f"(median of {args.repeats} repeats; {nq} queries per repeat for swarmpilot, "
+        f"{nref} for the references; batch rows count point-polytope pairs)"
+    )
     return 0
 
 

@@ -43,7 +43,9 @@ def _ball_of(pts: F64) -> tuple[F64, float]:
                 continue
             if np.all(np.sum((pts - c) ** 2, axis=1) <= (r * (1 + 1e-12) + 1e-15) ** 2):
                 best = (c, r)
-    assert best is not None  # a pair of the points always works
+    if best is None:  # cannot happen for distinct points (their farthest pair works); stay safe
+        c = pts.mean(axis=0)
+        return c, float(np.sqrt(np.max(np.sum((pts - c) ** 2, axis=1))))
     return best
 
 

@@ -46,7 +46,7 @@ def _box_support(lo: T3, hi: T3) -> SupportFn:
 
 
 def _poly_support(verts: np.ndarray, tris: np.ndarray) -> SupportFn:
-    rows = [tuple(map(float, v)) for v in verts]
+    rows: list[T3] = [(float(x), float(y), float(z)) for x, y, z in verts]
     if len(rows) <= 12:  # a plain scan beats numpy dispatch on small vertex sets
 
         def small(d: T3) -> T3:

@@ -173,6 +173,7 @@ class ConvexPolytope:
     centroid_m: Vec3
     volume_m3: float
     is_box: bool
+    _gjk_core: Any
 
     def __init__(
         self,

@@ -1,5 +1,7 @@
 """Vectorised batch distances against gjk_distance, the QP reference and the box closed form."""
 
+import os
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -21,8 +23,11 @@ from swarmpilot.geometry.reference import (
     signed_point_polytope_distance,
 )
 
+# GEOMETRY_EXAMPLES_SCALE=10 multiplies every example count (a longer soak run)
+SCALE = int(os.environ.get("GEOMETRY_EXAMPLES_SCALE", "1"))
+
 TOL_M = 1e-6
-BATCH = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+BATCH = settings(max_examples=300 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def scene(rng, far):
@@ -66,7 +71,7 @@ def test_batch_point_distances_agree_with_gjk_distance(seed, far):
     assert np.all(got >= 0.0)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=60 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1), far=st.booleans())
 def test_batch_point_and_signed_distances_agree_with_qp_reference(seed, far):
     rng = np.random.default_rng(seed)
@@ -99,7 +104,7 @@ box_dims = st.floats(1e-3, 20.0)
 coords = st.floats(-30.0, 30.0)
 
 
-@settings(max_examples=500, deadline=None)
+@settings(max_examples=500 * SCALE, deadline=None)
 @given(
     lo=st.tuples(coords, coords, coords),
     size=st.tuples(box_dims, box_dims, box_dims),

@@ -1,5 +1,7 @@
 """Smallest enclosing sphere: containment, minimality against a brute force, degenerate inputs."""
 
+import os
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -8,7 +10,10 @@ from hypothesis import strategies as st
 from swarmpilot.geometry import GeometryError, min_enclosing_sphere
 from swarmpilot.geometry.reference import brute_force_enclosing_sphere
 
-CASES = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# GEOMETRY_EXAMPLES_SCALE=10 multiplies every example count (a longer soak run)
+SCALE = int(os.environ.get("GEOMETRY_EXAMPLES_SCALE", "1"))
+
+CASES = settings(max_examples=400 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def point_set(rng, kind, n):
@@ -48,7 +53,7 @@ def test_min_enclosing_sphere_contains_all_points_and_matches_brute_force(seed, 
     np.testing.assert_allclose(c, c_ref, atol=1e-6 * scale)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60 * SCALE, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), kind=kinds, n=st.integers(9, 400))
 def test_min_enclosing_sphere_of_many_points_is_optimal(seed, kind, n):
     rng = np.random.default_rng(seed)

@@ -1,5 +1,7 @@
 """Frame helpers: ENU/NED, yaw, Euler angles, quaternions and rotation matrices."""
 
+import os
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -23,8 +25,11 @@ from swarmpilot.geometry import (
     yaw_ned_to_enu,
 )
 
+# GEOMETRY_EXAMPLES_SCALE=10 multiplies every example count (a longer soak run)
+SCALE = int(os.environ.get("GEOMETRY_EXAMPLES_SCALE", "1"))
+
 angles = st.floats(-10.0, 10.0)
-FRAMES = settings(max_examples=300, deadline=None)
+FRAMES = settings(max_examples=300 * SCALE, deadline=None)
 
 
 def same_rotation(q1, q2, atol=1e-9):

@@ -1,5 +1,7 @@
 """GJK distance and intersection against independent references (QP over the raw points, closed forms)."""
 
+import os
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -17,10 +19,13 @@ from swarmpilot.geometry import (
 )
 from swarmpilot.geometry.reference import POLYTOPE_KINDS, hull_distance, random_polytope_points
 
+# GEOMETRY_EXAMPLES_SCALE=10 multiplies every example count (a longer soak run)
+SCALE = int(os.environ.get("GEOMETRY_EXAMPLES_SCALE", "1"))
+
 TOL_M = 1e-6
 # the "thousands of cases" runs: cheap closed-form comparisons get many examples, QP ones fewer
-MANY = settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-QP = settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+MANY = settings(max_examples=1500 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+QP = settings(max_examples=500 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 seeds = st.integers(0, 2**32 - 1)
 kinds = st.sampled_from(POLYTOPE_KINDS)
@@ -228,7 +233,7 @@ def test_gjk_capsule_capsule_matches_closed_form_segment_distance(seed, parallel
     check_result(Segment(p1, q1), Segment(p2, q2), ref)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200 * SCALE, deadline=None)
 @given(seed=seeds, kind=kinds, shrink=st.floats(0.05, 0.95))
 def test_gjk_distance_is_zero_when_one_polytope_is_deep_inside_another(seed, kind, shrink):
     rng = np.random.default_rng(seed)
@@ -274,7 +279,7 @@ def test_gjk_rejects_unsupported_shapes():
         gjk_distance(Point([0, 0, 0]), np.zeros(3))
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100 * SCALE, deadline=None)
 @given(seed=seeds, kind=st.sampled_from(["sphere", "gaussian", "cube_faces"]))
 def test_gjk_internal_support_maximises_the_direction_like_a_full_scan(seed, kind):
     from swarmpilot.geometry.gjk import _core
