@@ -8,8 +8,10 @@ Rules (no consensus service; Zenoh liveliness is the membership oracle):
   or at once when it is the current leader or has been seen claiming a term (a trajectory).
   This node itself becomes eligible `settle_s` after start, time in which it hears the current
   epoch from trajectories or from the vehicles' states (VehicleState.leader_epoch).
-- Epochs: a node taking the lead starts the term max(seen epochs) + 1 and stamps it on every
-  trajectory. A leader that sees a claim with an epoch >= its own from another planner steps down
+- Epochs: a node taking the lead first asks every reachable node for the newest epoch it knows
+  (election/epoch/* queries, ElectionNode), then starts the term max(seen epochs) + 1 and stamps
+  it on every trajectory. Only a claim at or above the newest known epoch makes its planner
+  eligible at once. A leader that sees a claim with an epoch >= its own from another planner steps down
   if that planner is better, else re-asserts with max(seen) + 1 (at most once per
   `reassert_interval_s`, so two nodes with inconsistent views cannot race epochs up quickly).
 - Followers (TrajectoryGate) accept a trajectory with a higher epoch than the current term, or the
@@ -107,6 +109,7 @@ class Election:
 
     def observe_claim(self, epoch: int, planner_id: str, priority: int) -> None:
         """A trajectory from `planner_id` stamped with `epoch`."""
+        current = epoch >= self._max_epoch  # a stale claim (e.g. a resumed old leader) proves nothing
         self.observe_epoch(epoch)
         if self.me is not None and planner_id == self.me.id:
             return
@@ -114,7 +117,8 @@ class Election:
         if entry is None:
             # A claim before its token is seen (races at start): it is alive, it claims.
             self._alive[planner_id] = (Candidate(priority, planner_id), self._clock())
-        self._claims[planner_id] = max(epoch, self._claims.get(planner_id, 0))
+        if current:
+            self._claims[planner_id] = max(epoch, self._claims.get(planner_id, 0))
         if self._leader is not None and planner_id == self._leader.id and epoch > self._epoch:
             self._epoch = epoch
         if self.is_leader and epoch >= self._epoch:
@@ -157,6 +161,18 @@ class Election:
                 self._epoch = self._max_epoch + 1
                 self._max_epoch = self._epoch
         return self.view()
+
+    def start_term_above(self, epoch: int, new_term: bool = True) -> bool:
+        """As leader, make my term's epoch exceed `epoch` (the max another node reported); True if
+        the epoch changed. new_term: called right after taking the lead, before the first
+        publication (my epoch is unused, so a report equal to it was someone else's term); else
+        a re-check during my term, where others reporting my own epoch is normal."""
+        self.observe_epoch(epoch)
+        if not self.is_leader or epoch < self._epoch or (epoch == self._epoch and not new_term):
+            return False
+        self._epoch = self._max_epoch + 1
+        self._max_epoch = self._epoch
+        return True
 
     def view(self) -> ElectionView:
         return ElectionView(self._leader, self._epoch, self.is_leader)

@@ -10,7 +10,7 @@ from collections.abc import Callable
 import msgspec
 
 from swarmpilot.comms.election import Candidate, Election, ElectionParams, ElectionView, TrajectoryGate
-from swarmpilot.comms.messages import LeaderTrajectory, VehicleState
+from swarmpilot.comms.messages import EpochReport, LeaderTrajectory, VehicleState
 from swarmpilot.comms.session import SwarmSession
 
 log = logging.getLogger(__name__)
@@ -23,13 +23,18 @@ class ElectionNode:
     to trajectories (claims; the last accepted one is kept so a new leader resumes from it) and to
     vehicle states (epochs they follow), and re-evaluates every `tick_s`. on_change(view) is called
     from the node's thread whenever leader, epoch or is_self changes; as leader, call publish().
+    On taking the lead, and whenever a candidate (re)appears while leading, it queries every node's
+    EpochReport (election/epoch/*, at most `sync_timeout_s`) and starts its term above all of them.
     """
 
     def __init__(self, session: SwarmSession, me: Candidate | None,
                  params: ElectionParams | None = None,
                  on_change: Callable[[ElectionView], None] | None = None,
-                 tick_s: float = 0.05, clock: Callable[[], float] = time.monotonic) -> None:
+                 tick_s: float = 0.05, clock: Callable[[], float] = time.monotonic,
+                 sync_timeout_s: float = 0.3) -> None:
         self.session = session
+        self.sync_timeout_s = sync_timeout_s
+        self._resync = False
         self.me = me
         self.election = Election(me, params, clock)
         self.gate = TrajectoryGate(clock)
@@ -48,6 +53,7 @@ class ElectionNode:
         s.subscribe_trajectory(self._on_trajectory)
         s.subscribe_states(self._on_state)
         s.watch_planners(self._on_planner)
+        s.serve_epoch(self.report)
         if self.me is not None:
             s.declare_planner_alive(self.me)
         self._thread = threading.Thread(target=self._run, name="election", daemon=True)
@@ -72,6 +78,7 @@ class ElectionNode:
         with self._lock:
             if alive:
                 self.election.candidate_up(cand)
+                self._resync = True
             else:
                 self.election.candidate_down(cand.id)
                 self.gate.planner_lost(cand.id)
@@ -96,10 +103,33 @@ class ElectionNode:
             self._wake.clear()
             self.poll()
 
+    def report(self) -> EpochReport:
+        with self._lock:
+            lead = self.gate.leader
+            return EpochReport(node=self.session.node_id, max_epoch=self.election.max_seen_epoch,
+                               leader_id=lead.id if lead else "", leader_epoch=self.gate.epoch)
+
+    def _sync_epoch(self, new_term: bool) -> None:
+        """Read every reachable node's newest epoch and start my term above it (no lock held while
+        querying: our own queryable and callbacks need the lock)."""
+        me = self.session.node_id
+        reports = [r for r in self.session.fetch_epochs(self.sync_timeout_s) if r.node != me]
+        newest = max((max(r.max_epoch, r.leader_epoch) for r in reports), default=0)
+        with self._lock:
+            if self.election.start_term_above(newest, new_term):
+                log.info("election: epoch raised to %d above reported %d", self.election.epoch, newest)
+
     def poll(self) -> ElectionView:
         """Re-evaluate now; calls on_change if the view changed."""
         with self._lock:
             view = self.election.update()
+            new_term = view.is_self and not self._view.is_self
+            sync = new_term or (view.is_self and self._resync)
+            self._resync = False
+        if sync:
+            self._sync_epoch(new_term)
+        with self._lock:
+            view = self.election.view()
             changed = view != self._view
             if changed:
                 if view.is_self and not self._view.is_self:
@@ -132,11 +162,11 @@ class ElectionNode:
         if self.me is None:
             return None
         with self._lock:
-            view = self.election.update()
-            if not view.is_self:
+            # Only once poll() has synced the epoch of a new term (self._view), and while still leading.
+            if not (self._view.is_self and self.election.is_leader):
                 return None
-            out = msgspec.structs.replace(traj, epoch=view.epoch, seq=self._seq, planner_id=self.me.id,
-                                          planner_priority=self.me.priority)
+            out = msgspec.structs.replace(traj, epoch=self.election.epoch, seq=self._seq,
+                                          planner_id=self.me.id, planner_priority=self.me.priority)
             self._seq += 1
         self.session.publish_trajectory(out)
         return out
@@ -156,10 +186,20 @@ class TrajectoryFollower:
         self._lock = threading.Lock()
         self.latest: LeaderTrajectory | None = None
 
-    def start(self) -> TrajectoryFollower:
+    def start(self, serve_epoch: bool = True) -> TrajectoryFollower:
+        """serve_epoch: answer election/epoch queries (a new leader starts above what we follow);
+        pass False if this session also runs an ElectionNode, which answers them."""
         self.session.subscribe_trajectory(self._on_trajectory)
         self.session.watch_planners(self._on_planner)
+        if serve_epoch:
+            self.session.serve_epoch(self.report)
         return self
+
+    def report(self) -> EpochReport:
+        with self._lock:
+            lead = self.gate.leader
+            return EpochReport(node=self.session.node_id, max_epoch=self.gate.epoch,
+                               leader_id=lead.id if lead else "", leader_epoch=self.gate.epoch)
 
     def _on_trajectory(self, traj: LeaderTrajectory) -> None:
         with self._lock:

@@ -44,7 +44,8 @@ def vehicle_node_id(vid: int) -> str:
 class ParsedKey:
     """What a concrete key names: kind plus the ids it carries (vehicle, obstacle, target, node)."""
 
-    kind: str  # vehicle_state, leader_trajectory, obstacle, mission, cmd, alive_vehicle, alive_planner
+    kind: str  # vehicle_state, leader_trajectory, obstacle, mission, cmd, alive_vehicle, alive_planner,
+    # election_epoch
     vehicle_id: int | None = None
     obstacle_id: str | None = None
     target: str | None = None  # cmd target: "all" or a vehicle id as text
@@ -96,6 +97,13 @@ class Keys:
     def alive_planners(self) -> str:
         return f"{self.root}/alive/planner/**"
 
+    def election_epoch(self, node_id: str) -> str:
+        """Queryable of each election participant (not in DESIGN 7's table: an addition)."""
+        return f"{self.root}/election/epoch/{check_chunk(node_id, 'node id')}"
+
+    def election_epochs(self) -> str:
+        return f"{self.root}/election/epoch/*"
+
     @staticmethod
     def _target(target: int | str) -> str:
         if target == ALL_TARGET:
@@ -130,6 +138,8 @@ class Keys:
                 return ParsedKey("cmd", target=self._target(target))
             case ["alive", "vehicle", vid]:
                 return ParsedKey("alive_vehicle", vehicle_id=_parse_vid(vid))
+            case ["election", "epoch", nid]:
+                return ParsedKey("election_epoch", node_id=check_chunk(nid, "node id"))
             case ["alive", "planner", nid, prio]:
                 if not prio.isdigit():
                     return None

@@ -420,5 +420,30 @@ class CommandAck(_Msg, frozen=True):
         return str(self.vehicle_id)
 
 
+# ---------------------------------------------------------------------------------------------
+class EpochReport(_Msg, frozen=True):
+    """A node's answer to election/epoch queries: the newest epoch it knows and whom it follows.
+
+    A candidate taking the lead asks everyone first and starts above the maximum, so a term's
+    epoch is higher than any epoch a reachable node has seen (the read half of a Paxos round)."""
+
+    KIND: ClassVar[str] = "ep"
+
+    node: str
+    max_epoch: int
+    leader_id: str  # "" if none
+    leader_epoch: int
+
+    def __post_init__(self) -> None:
+        check_chunk(self.node, "node")
+        _int("max_epoch", self.max_epoch, 0, MAX_EPOCH)
+        if self.leader_id:
+            check_chunk(self.leader_id, "leader_id")
+        _int("leader_epoch", self.leader_epoch, 0, MAX_EPOCH)
+
+    def sender(self) -> str:
+        return self.node
+
+
 MESSAGE_TYPES: tuple[type[_Msg], ...] = (VehicleState, LeaderTrajectory, Obstacle, ObstacleRemoval,
-                                         Mission, Command, CommandAck)
+                                         Mission, Command, CommandAck, EpochReport)

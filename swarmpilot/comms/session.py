@@ -38,6 +38,7 @@ from swarmpilot.comms.mapstore import MapStore
 from swarmpilot.comms.messages import (
     Command,
     CommandAck,
+    EpochReport,
     LeaderTrajectory,
     Mission,
     Obstacle,
@@ -417,6 +418,40 @@ class SwarmSession:
 
         return [self._keep(self.zenoh.declare_queryable(self.keys.cmd(vehicle_id), on_query)),
                 self._keep(self.zenoh.declare_queryable(self.keys.cmd(ALL_TARGET), on_query))]
+
+    # election epochs ------------------------------------------------------------------------------
+    def serve_epoch(self, get: Callable[[], EpochReport]) -> Subscription:
+        """Answer election/epoch/<node> queries with get() (what this node knows of the terms)."""
+        key = self.keys.election_epoch(self.node_id)
+
+        def on_query(query: Any) -> None:
+            try:
+                query.reply(key, encode(get()))
+            except Exception:
+                self.counters.drop(EpochReport.KIND, HANDLER_ERROR)
+                log.exception("epoch query failed")
+            finally:
+                query.drop()
+
+        return self._keep(self.zenoh.declare_queryable(key, on_query))
+
+    def fetch_epochs(self, timeout_s: float = 0.3) -> list[EpochReport]:
+        """Every reachable node's EpochReport (ours included); returns when all replied or on timeout."""
+        import zenoh
+
+        dec = self.decoder(EpochReport)
+        out = []
+        for reply in self.zenoh.get(self.keys.election_epochs(), target=zenoh.QueryTarget.ALL,
+                                    consolidation=zenoh.QueryConsolidation(zenoh.ConsolidationMode.NONE),
+                                    priority=zenoh.Priority.REAL_TIME, timeout=timeout_s):
+            if reply.ok is None:
+                continue
+            k = str(reply.ok.key_expr)
+            rep = dec.decode(reply.ok.payload.to_bytes(),
+                             lambda m, k=k: self.keys.election_epoch(m.node) == k)
+            if rep is not None:
+                out.append(rep)
+        return out
 
     # liveliness -----------------------------------------------------------------------------------
     def declare_vehicle_alive(self, vehicle_id: int) -> Subscription:

@@ -128,11 +128,12 @@ def test_a_hung_leader_is_replaced_after_the_lease_and_retakes_with_a_newer_epoc
     s = hub("obs")
     follower, received = _follow(s)
     gcs = sw.start("candidate", "gcs", priority=0)
-    sw.start("candidate", "1", priority=1)
+    c1 = sw.start("candidate", "1", priority=1)
     assert wait_until(lambda: follower.leader_id == "gcs" and len(received) >= 3, timeout=10.0)
     first_epoch = follower.epoch
     t_stop = gcs.kill(signal.SIGSTOP)  # hung: its TCP links stay open, only the lease notices
-    assert wait_until(lambda: follower.leader_id == "1", timeout=10.0)
+    assert wait_until(lambda: follower.leader_id == "1", timeout=10.0), (c1.events, follower.gate.rejected,
+                                                                        received[-3:], t_stop)
     t_new, second_epoch, _ = next(r for r in received if r[2] == "1")
     record_property("failover_hung_s", t_new - t_stop)
     print(f"failover after SIGSTOP of the leader (lease 1 s): {(t_new - t_stop) * 1000:.0f} ms")

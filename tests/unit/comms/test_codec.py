@@ -16,6 +16,7 @@ from swarmpilot.comms.messages import (
     MESSAGE_TYPES,
     Command,
     CommandAck,
+    EpochReport,
     LeaderTrajectory,
     MigrationMsg,
     Mission,
@@ -76,7 +77,8 @@ SAMPLES = [state(), trajectory(), obstacle_box(), obstacle_poly(), mission(),
            ObstacleRemoval(id="rock", origin="2", t_s=T),
            Command(kind="land", target="all", request_id="abc123", issuer="gcs", t_s=T),
            CommandAck(request_id="abc123", vehicle_id=2, result="rejected", reason="not armed",
-                      lifecycle="ready", t_s=T)]
+                      lifecycle="ready", t_s=T),
+           EpochReport(node="3", max_epoch=7, leader_id="gcs", leader_epoch=7)]
 
 
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)

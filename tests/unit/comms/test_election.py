@@ -138,6 +138,35 @@ def test_a_worse_claimer_with_a_higher_epoch_makes_the_leader_reassert_but_rate_
     assert e.update().epoch == 6
 
 
+def test_a_new_leader_starts_its_term_above_the_epochs_other_nodes_report():
+    clock = Clock()
+    e = node(V1, clock, GCS)
+    clock.advance(1.0)
+    e.candidate_down("gcs")
+    assert e.update().epoch == 1  # it had seen no epoch yet
+    assert e.start_term_above(7)  # a follower reports following epoch 7
+    assert e.epoch == 8
+    assert not e.start_term_above(3)  # lower reports change nothing
+    assert not e.start_term_above(8, new_term=False)  # others following my own term
+    assert e.epoch == 8
+    assert e.start_term_above(9, new_term=False) and e.epoch == 10
+    observer = node(None, clock)
+    assert not observer.start_term_above(9) and observer.epoch == 0
+
+
+def test_a_stale_claim_from_a_resumed_old_leader_does_not_make_it_leader_at_once():
+    clock = Clock()
+    e = node(V1, clock)
+    clock.advance(1.0)
+    e.observe_epoch(4)
+    assert e.update().is_self and e.epoch == 5
+    e.candidate_up(GCS)  # the old leader resumes, still publishing its old term 3
+    e.observe_claim(3, "gcs", 0)
+    assert e.update().is_self  # keeps leading while the returning candidate settles
+    e.observe_claim(6, "gcs", 0)  # once it starts a current term, it leads
+    assert e.update().leader == GCS
+
+
 def test_nodes_with_the_same_events_agree_on_leader_and_epoch():
     clock = Clock()
     cands = [GCS, V1, V2]
