@@ -133,7 +133,8 @@ def _as_placements(patterns: Iterable[Any]) -> list[PatternPlacement]:
             raise InputError(f"patterns_world[{i}]: expected (center_map_m, normal_map_m, id)") from None
         norm = float(np.linalg.norm(n))
         if not (len(c) == 3 and norm > 0 and np.isfinite(c).all() and np.isfinite(n).all()):
-            raise InputError(f"patterns_world[{i}]: centre and normal must be finite 3-vectors, normal non-zero")
+            raise InputError(f"patterns_world[{i}]: centre and normal must be finite 3-vectors, "
+                             "normal non-zero")
         out.append(PatternPlacement(c, tuple(n / norm), pid))
     return out
 
@@ -235,7 +236,7 @@ def render(camera: CameraModel, cam_pose_map: Sequence[ArrayLike], patterns_worl
     tf0 = np.where(floor, tf, 0.0)
     fx_m = pos[0] + tf0 * dirs_map[..., 0]
     fy_m = pos[1] + tf0 * dirs_map[..., 1]
-    img = np.where(floor, 0.35 + 0.05 * np.sin(fx_m * 1.3) * np.cos(fy_m * 0.9), img)
+    img = np.where(floor, 0.35 + 0.05 * np.exp(-tf0 / 4.0) * np.sin(fx_m * 1.3) * np.cos(fy_m * 0.9), img)
     zbuf = np.full((h, w), np.inf)
     light = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
 

@@ -48,11 +48,17 @@ class FleetSensors:
         self.q_est = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (n, 1))
         self.rate_est = np.zeros((n, 3))
         self.z_err = np.zeros(n)
+        self.lag_s = np.array([x.est_lag_s for x in c])
+        self.raw_pos = np.zeros((n, 3))
+        self.raw_vel = np.zeros((n, 3))
         # PX4Flow integration accumulators (body frame): flow x/y, gyro x/y/z, time.
         self.flow_acc = np.zeros((n, 5))
         self.flow_t = np.zeros(n)
         self.flow_last: list[dict[str, float] | None] = [None] * n
         self.flow_seq = np.zeros(n, dtype=int)
+
+    def lag_gain(self, dt: float) -> np.ndarray:
+        return np.where(self.lag_s > 0, np.minimum(dt / np.maximum(self.lag_s, 1e-9), 1.0), 1.0)
 
     def reset_estimate(self, i: int, dyn: FleetDynamics) -> None:
         self.pos_est[i] = dyn.pos[i] - self.origin[i]
@@ -65,13 +71,19 @@ class FleetSensors:
         self.vel_bias += np.where(air[:, None], walk, 0.0)
         v = dyn.vel
         vel_xy = v[:, :2] * (1.0 + self.scale_err)[:, None] + self.vel_bias
-        self.vel_est[:, :2] = np.where(air[:, None], vel_xy, 0.0)
-        self.vel_est[:, 2] = v[:, 2]
-        self.pos_est[:, :2] += self.vel_est[:, :2] * dt
+        vel_xy = np.where(air[:, None], vel_xy, 0.0)
+        self.vel_est_raw_xy = vel_xy
+        self.raw_pos[:, :2] += vel_xy * dt
         # Height from the range finder (low-pass filtered noise).
         a = min(dt / 0.2, 1.0)
         self.z_err += a * (self.rng.normal(size=n) * self.z_noise * 3.0 - self.z_err)
-        self.pos_est[:, 2] = dyn.pos[:, 2] - self.origin[:, 2] + self.z_err
+        self.raw_pos[:, 2] = dyn.pos[:, 2] - self.origin[:, 2] + self.z_err
+        self.raw_vel[:, :2] = vel_xy
+        self.raw_vel[:, 2] = v[:, 2]
+        # Fusion lag of the estimator (flow and range arrive late and filtered).
+        b = self.lag_gain(dt)
+        self.pos_est += b[:, None] * (self.raw_pos - self.pos_est)
+        self.vel_est += b[:, None] * (self.raw_vel - self.vel_est)
         self.acc_est += min(dt / 0.02, 1.0) * (dyn.acc - self.acc_est)
         self.q_est = quat_mul(dyn.q, self.q_bias)
         self.rate_est = dyn.w + self.gyro_bias

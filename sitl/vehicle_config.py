@@ -38,13 +38,14 @@ class SimVehicleConfig:
     range_min_m: float = 0.05
     range_max_m: float = 8.0
     # Emulated onboard estimate (EKF2 on flow + range, no GPS).
-    est_vel_bias_walk_m_s_sqrt_s: float = 0.01  # random walk of the flow velocity bias
+    est_vel_bias_walk_m_s_sqrt_s: float = 0.006  # random walk of the flow velocity bias
     est_flow_scale_error: float = 0.02  # 1-sigma scale error of flow velocity (per vehicle, fixed)
     est_attitude_bias_deg: float = 0.7  # tilt error of the attitude estimate (makes level drift)
     est_z_noise_m: float = 0.01
+    est_lag_s: float = 0.0  # first-order lag of the fused estimate (EKF2 fusion delay)
     # Flight-stack timing.
     boot_ready_s: float = 2.0  # arming checks pass this long after boot (reference: ~1.5-3 s)
-    setpoint_latency_s: float = 0.06  # MAVLink -> trajectory_setpoint -> controller delay
+    setpoint_latency_s: float = 0.02  # MAVLink -> trajectory_setpoint -> controller delay
     # Battery.
     battery_capacity_mah: float = 5000.0
     battery_cells: int = 4

@@ -19,12 +19,13 @@ flow_noise_rad_s: 0.02
 range_noise_m: 0.01
 range_min_m: 0.05
 range_max_m: 8.0
-est_vel_bias_walk_m_s_sqrt_s: 0.01
+est_vel_bias_walk_m_s_sqrt_s: 0.006
 est_flow_scale_error: 0.02
 est_attitude_bias_deg: 0.7
 est_z_noise_m: 0.01
+est_lag_s: 0.0
 boot_ready_s: 2.0
-setpoint_latency_s: 0.06
+setpoint_latency_s: 0.02
 battery_capacity_mah: 5000.0
 battery_cells: 4
 hover_current_a: 10.0
