@@ -23,6 +23,7 @@ from swarmpilot.vision.camera import PATTERN_INNER_RATIO
 
 RHO = PATTERN_INNER_RATIO
 RHO2 = RHO * RHO
+SMALL_RING_PX = 5.5  # outer semi-minor axis below which the gray levels are refitted to the ring model
 
 
 @dataclass(frozen=True)
@@ -109,10 +110,16 @@ def _to_gray(image: NDArray) -> NDArray[np.uint8]:
     return np.ascontiguousarray(image)
 
 
+def _pct(values: NDArray, q: float) -> float:
+    """The q-th percentile (nearest rank), faster than np.percentile on small arrays."""
+    k = int(round(q / 100.0 * (len(values) - 1)))
+    return float(np.partition(values, k)[k])
+
+
 def _moments(weight: NDArray[np.float64], x0: int, y0: int
              ) -> tuple[float, float, float, NDArray[np.float64]] | None:
     """Mass, centroid (image coords) and covariance of a weight image whose origin is (x0, y0)."""
-    m = cv2.moments(weight.astype(np.float32), binaryImage=False)
+    m = cv2.moments(weight, binaryImage=False)
     m00 = m["m00"]
     if m00 <= 1e-6:
         return None
@@ -234,6 +241,10 @@ class PatternDetector:
         fill = area / (bw * bh)
         ok = ((big >= dmin) & (big <= dmax) & (area >= 8) & (big / small <= p.max_aspect * 1.3)
               & (fill >= 0.12) & (fill <= 0.9))
+        # a ring has a hole: its bounding-box centre is not dark
+        ccx = (st[:, 0] + st[:, 2] // 2).clip(0, w - 1)
+        ccy = (st[:, 1] + st[:, 3] // 2).clip(0, h - 1)
+        ok &= dark[ccy, ccx] == 0
         idx = np.nonzero(ok)[0]
         if len(idx) > p.max_candidates:
             idx = idx[np.argsort(-area[idx])[: p.max_candidates]]
@@ -245,7 +256,7 @@ class PatternDetector:
             x0, y0 = max(x - mx, 0), max(y - my, 0)
             x1, y1 = min(x + cw + mx, w), min(y + ch + my, h)
             ring = (labels[y0:y1, x0:x1] == i + 1).astype(np.uint8)
-            det = self._verify(gray, ring, x0, y0)
+            det = self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch))
             if det is not None and not any(self._same(det, o) for o in out):
                 out.append(det)
         return out
@@ -268,15 +279,21 @@ class PatternDetector:
         st = stats[1:]
         lx, ly = cu - x0, cv - y0
         best, best_score = -1, 0.0
+        lim = 2.6 * tr.semi_axes_px[0] + 6
         for i in range(n - 1):
             x, y, cw, ch, a = st[i]
-            if a < 6 or not (x - 1 <= lx <= x + cw + 1 and y - 1 <= ly <= y + ch + 1):
+            if a < 6 or cw > lim or ch > lim or not (x - 1 <= lx <= x + cw + 1 and y - 1 <= ly <= y + ch + 1):
                 continue
             if a > best_score:
                 best, best_score = i, float(a)
         if best < 0:
             return None
-        det = self._verify(gray, (labels == best + 1).astype(np.uint8), x0, y0, roi_given=True)
+        bx, by, bw, bh = (int(v) for v in st[best, :4])
+        mx, my = bw // 3 + 3, bh // 3 + 3
+        cx0, cy0 = max(bx - mx, 0), max(by - my, 0)
+        cx1, cy1 = min(bx + bw + mx, x1 - x0), min(by + bh + my, y1 - y0)
+        ring = (labels[cy0:cy1, cx0:cx1] == best + 1).astype(np.uint8)
+        det = self._verify(gray, ring, x0 + cx0, y0 + cy0, (bx - cx0, by - cy0, bw, bh))
         if det is None:
             return None
         return replace(det, tracked=True)
@@ -285,16 +302,17 @@ class PatternDetector:
     def _disc_moments(roi_f, white, black, hole_d, inner_sel, out1, x0, y0):
         """Moments of the outer disc (1 inside the dilated hole, normalized darkness elsewhere in the
         mask) and of the hole (normalized whiteness inside the ring)."""
-        dark = (white - roi_f) / max(white - black, 1e-6)
+        dark = (np.float32(white) - roi_f) * np.float32(1.0 / max(white - black, 1e-6))
         np.clip(dark, -0.3, 1.3, out=dark)
-        outer_w = np.where(hole_d, 1.0, dark) * out1
-        inner_w = np.where(inner_sel, 1.0 - dark, 0.0)
+        outer_w = np.where(hole_d, np.float32(1.0), dark)
+        outer_w *= out1
+        inner_w = np.where(inner_sel, np.float32(1.0) - dark, np.float32(0.0))
         np.clip(inner_w, 0.0, 1.3, out=inner_w)
         return _moments(outer_w, x0, y0), _moments(inner_w, x0, y0)
 
     # --- verification and measurement ---------------------------------------------------------
     def _verify(self, gray: NDArray[np.uint8], ring: NDArray[np.uint8], x0: int, y0: int,
-                roi_given: bool = False) -> PatternDetection | None:
+                bbox: tuple[int, int, int, int]) -> PatternDetection | None:
         """Consistency tests on one dark component (mask `ring` at offset x0, y0) and measurement."""
         p = self.params
         h, w = gray.shape
@@ -316,9 +334,8 @@ class PatternDetector:
         hole = (hl == hole_i).astype(np.uint8)
         frac = hole_area / float(hole_area + ring_area)
         lo, hi = p.area_ratio_range
-        ys, xs = np.nonzero(ring)
-        touches = (x0 + xs.min() <= 0 or y0 + ys.min() <= 0 or x0 + xs.max() >= w - 1
-                   or y0 + ys.max() >= h - 1)
+        bx, by, bw, bh = (int(v) for v in bbox)
+        touches = x0 + bx <= 0 or y0 + by <= 0 or x0 + bx + bw >= w or y0 + by + bh >= h
         if not (lo <= frac <= hi) and not touches:
             self.stats.reject("area_ratio")
             return None
@@ -327,38 +344,41 @@ class PatternDetector:
         out1 = cv2.dilate(filled, _K3, iterations=1)
         out2 = cv2.dilate(out1, _K3, iterations=1)
         band = cv2.dilate(out2, _K3, iterations=1) - out2
-        ring_px = roi[ring.astype(bool)]
-        hole_px = roi[hole.astype(bool)]
-        band_px = roi[band.astype(bool)]
+        ring_px = roi[ring.view(bool)]
+        hole_px = roi[hole.view(bool)]
+        band_px = roi[band.view(bool)]
         if len(band_px) < 4:
             band_px = hole_px
-        black = float(np.percentile(ring_px, 10))
-        white_in = float(np.percentile(hole_px, 75))
+        black = _pct(ring_px, 10)
+        white_in = _pct(hole_px, 75)
         # the paper: the brighter part of the band around the ring and of the hole (the band may
         # reach past the face into the background at long range or grazing angles)
         both = np.concatenate([band_px, hole_px])
-        white = float(np.median(both[both >= np.percentile(both, 60)]))
+        top = np.partition(both, int(0.6 * (len(both) - 1)))[int(0.6 * (len(both) - 1)):]
+        white = _pct(top, 50)
         if white - black < p.min_contrast or white_in - black < p.min_contrast:
             self.stats.reject("contrast")
             return None
         hole_d = cv2.dilate(hole, _K3, iterations=1).astype(bool)
         inner_sel = hole_d & filled.astype(bool)
-        roi_f = roi.astype(np.float64)
+        roi_f = roi.astype(np.float32)
         corr = (1.0 / 12.0 + p.psf_sigma_px**2) * np.eye(2)
+        mask = out1
         for it in range(3):
-            mo, mi = self._disc_moments(roi_f, white, black, hole_d, inner_sel, out1, x0, y0)
+            mo, mi = self._disc_moments(roi_f, white, black, hole_d, inner_sel, mask, x0, y0)
             if mo is None or mi is None:
                 self.stats.reject("moments")
                 return None
             ax_o = _axes(mo[3] - corr)
             # small rings: the levels decide the size, so refit them to the ellipse model (linear in W, B)
-            if it == 2 or ax_o is None or ax_o[1] > 8.0:
+            if it == 1 or ax_o is None or ax_o[1] > SMALL_RING_PX:
                 break
             levels = _fit_levels(roi_f, out2.astype(bool), mo[1] - x0, mo[2] - y0, mo[3] - corr,
                                  math.sqrt(corr[0, 0]))
             if levels is None:
                 break
             white, black = levels
+            mask = out2  # with fitted levels, a wider window keeps all of the blurred edge
         ax_i = _axes(mi[3] - corr)
         if ax_i is None:
             ax_i = _axes(mi[3])
@@ -404,7 +424,8 @@ class PatternDetector:
             cv = mo[2] - (mo[2] - mi[2]) * k
             if math.hypot(cu - mo[1], cv - mo[2]) > 0.1 * a + 0.5:  # noise, not perspective
                 cu, cv = mo[1], mo[2]
-        s = ((float(s_out[0, 0]) * 4, float(s_out[0, 1]) * 4), (float(s_out[1, 0]) * 4, float(s_out[1, 1]) * 4))
+        s = ((float(s_out[0, 0]) * 4, float(s_out[0, 1]) * 4),
+             (float(s_out[1, 0]) * 4, float(s_out[1, 1]) * 4))
         return PatternDetection(float(cu), float(cv), (float(c_out[0]), float(c_out[1])), s,
                                 (float(mi[1]), float(mi[2])), (float(a), float(b)), float(ang),
                                 black, white, from_inner, bool(touches))

@@ -84,6 +84,7 @@ def position_in_camera(det: PatternDetection, camera: CameraModel,
     q[:2, 2] = q[2, :2] = -a_inv @ c_n
     q[2, 2] = c_n @ a_inv @ c_n - 1.0
     rng, d1, d2 = _circle_from_conic(q, diameter_m / 2)
+
     ray = camera.rays_cam(np.array([det.u_px, det.v_px]))
     if det.from_inner:
         d = d1 + d2

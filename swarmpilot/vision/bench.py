@@ -1,0 +1,166 @@
+"""Vision benchmark: detector speed (tracking, full search) against a plain OpenCV baseline in the same
+run, and localization accuracy on rendered images versus distance (used by bench/vision.py and
+`swarmpilot vision bench`)."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from swarmpilot.vision.camera import CameraModel, default_camera
+from swarmpilot.vision.detector import PatternDetector
+from swarmpilot.vision.localization import position_in_camera
+
+
+def bench_scene(camera: CameraModel | None = None, seed: int = 1) -> NDArray[np.uint8]:
+    """The 752x480 speed frame: three MAVs at about 1.3, 2.6 and 4.2 m, one pattern facing each."""
+    from sitl.cameras import render, vehicle_patterns
+
+    cam = camera or default_camera()
+    pose = cam.pose_in_map([0.0, 0.0, 1.0], np.eye(3))
+    pats = []
+    for vid, (x, y, z) in enumerate([(1.2, 0.5, 1.0), (2.5, -1.0, 1.1), (3.9, 0.2, 0.95)], start=1):
+        yaw = math.atan2(-y, -x) + math.radians(10.0 * vid)  # a face turned towards the camera
+        pats += vehicle_patterns([x, y, z], yaw, vid)
+    return render(cam, pose, pats, [], np.random.default_rng(seed))
+
+
+def opencv_baseline(gray: NDArray[np.uint8]) -> list[tuple]:
+    """Plain OpenCV: Otsu threshold + connectedComponentsWithStats + contour + fitEllipse per blob."""
+    _, dark = cv2.threshold(gray, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
+    out = []
+    for i in range(1, n):
+        x, y, w, h, a = stats[i]
+        if a < 20 or w < 5 or h < 5:
+            continue
+        roi = (labels[y:y + h, x:x + w] == i).astype(np.uint8)
+        cs, _ = cv2.findContours(roi, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        if cs and len(cs[0]) >= 5:
+            out.append(cv2.fitEllipse(cs[0]))
+    return out
+
+
+def _median_ms(fn: Callable[[], object], frames: int) -> float:
+    times = []
+    for _ in range(frames):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)) * 1e3
+
+
+@dataclass(frozen=True)
+class SpeedResult:
+    tracking_ms: float
+    full_search_ms: float
+    baseline_ms: float
+    patterns_found: int
+    tracked_fraction: float
+
+
+def speed(frames: int = 300, seed: int = 1) -> SpeedResult:
+    """Median per-frame times on one core (cv2 threads = 1)."""
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        img = bench_scene(seed=seed)
+        det = PatternDetector()
+        found = len(det.detect(img, track=False))
+        full = _median_ms(lambda: det.detect(img, track=False), frames)
+        det.reset()
+        det.detect(img)
+        before = det.stats.tracked_frames
+        track = _median_ms(lambda: det.detect(img), frames * 3)
+        tracked = (det.stats.tracked_frames - before) / (frames * 3)
+        base = _median_ms(lambda: opencv_baseline(img), frames)
+    finally:
+        cv2.setNumThreads(threads)
+    return SpeedResult(track, full, base, found, tracked)
+
+
+@dataclass(frozen=True)
+class AccuracyRow:
+    distance_m: float
+    samples: int
+    detected: int
+    pos_err_pct_median: float
+    pos_err_pct_p90: float
+    bearing_err_deg_median: float
+    bearing_err_deg_p90: float
+
+
+def accuracy(distances_m: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0), samples: int = 16,
+             max_tilt_deg: float = 60.0, seed: int = 0) -> list[AccuracyRow]:
+    """Render one pattern at random positions in the image and tilts up to max_tilt_deg off-axis; compare
+    the localized centre with the truth."""
+    from sitl.cameras import PatternPlacement, render
+
+    cam = default_camera()
+    rng = np.random.default_rng(seed)
+    rot, o = cam.pose_in_map([0.0, 0.0, 1.0], np.eye(3))
+    rows = []
+    for d in distances_m:
+        perr, berr, hits = [], [], 0
+        for _ in range(samples):
+            for _try in range(200):
+                az, el = rng.uniform(-0.75, 0.75), rng.uniform(-0.5, 0.5)
+                dir_cam = np.array([math.tan(az), math.tan(el), 1.0])
+                p_cam = dir_cam / np.linalg.norm(dir_cam) * d
+                if cam.in_image(cam.project(p_cam), margin_px=cam.fx * 0.1 / d + 2):
+                    break
+            c = o + rot @ p_cam
+            los = (o - c) / d
+            a = np.cross(los, [0.0, 0.0, 1.0])
+            a /= np.linalg.norm(a)
+            b = np.cross(los, a)
+            phi = rng.uniform(0, 2 * math.pi)
+            axis = math.cos(phi) * a + math.sin(phi) * b
+            tilt = math.radians(max_tilt_deg) * math.sqrt(rng.uniform(0, 1))
+            n = los * math.cos(tilt) + np.cross(axis, los) * math.sin(tilt)
+            img = render(cam, (rot, o), [PatternPlacement(tuple(c), tuple(n), 1)], [], rng)
+            dets = PatternDetector().detect(img, track=False)
+            if len(dets) != 1:
+                continue
+            hits += 1
+            p = position_in_camera(dets[0], cam)
+            perr.append(float(np.linalg.norm(p - p_cam)) / d * 100)
+            cosang = float(p @ p_cam) / (float(np.linalg.norm(p)) * d)
+            berr.append(math.degrees(math.acos(min(1.0, cosang))))
+        if perr:
+            rows.append(AccuracyRow(d, samples, hits, float(np.median(perr)), float(np.percentile(perr, 90)),
+                                    float(np.median(berr)), float(np.percentile(berr, 90))))
+        else:
+            rows.append(AccuracyRow(d, samples, 0, math.nan, math.nan, math.nan, math.nan))
+    return rows
+
+
+def report(frames: int = 300, samples: int = 16, print_fn: Callable[[str], None] = print) -> bool:
+    """Print both tables; True when the issue's targets are met."""
+    s = speed(frames)
+    print_fn("speed, 752x480, 3 patterns, one core (medians)")
+    print_fn(f"  {'pipeline':<34}{'ms/frame':>10}{'frames/s':>10}")
+    for name, ms in (("swarmpilot tracking", s.tracking_ms), ("swarmpilot full search", s.full_search_ms),
+                     ("OpenCV baseline (Otsu+CCWS+fitEllipse)", s.baseline_ms)):
+        print_fn(f"  {name:<34}{ms:>10.3f}{1e3 / ms:>10.0f}")
+    print_fn(f"  patterns found {s.patterns_found}, frames served by tracking {s.tracked_fraction:.0%}")
+    rows = accuracy(samples=samples)
+    print_fn("accuracy on rendered images (tilt up to 60 deg, noise 2, blur 0.5 px)")
+    print_fn(f"  {'dist m':>6}{'found':>8}{'pos err % med':>15}{'p90':>7}{'bearing deg med':>17}{'p90':>7}")
+    for r in rows:
+        print_fn(f"  {r.distance_m:>6.1f}{r.detected:>4}/{r.samples:<3}{r.pos_err_pct_median:>15.2f}"
+                 f"{r.pos_err_pct_p90:>7.2f}{r.bearing_err_deg_median:>17.3f}{r.bearing_err_deg_p90:>7.3f}")
+    ok_speed = 1e3 / s.tracking_ms >= 1000 and 1e3 / s.full_search_ms >= 200 and s.patterns_found == 3
+    all_p = [r.pos_err_pct_median for r in rows]
+    ok_acc = all(r.bearing_err_deg_median <= 0.5 for r in rows) and max(all_p) <= 2.0
+    worst = rows[int(np.argmax(all_p))]
+    print_fn(f"targets: tracking >= 1000/s and full search >= 200/s: {'met' if ok_speed else 'NOT met'}; "
+             f"median error <= 2 % and <= 0.5 deg at every distance: {'met' if ok_acc else 'NOT met'} "
+             f"(worst median {worst.pos_err_pct_median:.2f} % at {worst.distance_m:g} m)")
+    return ok_speed and ok_acc
