@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import signal
+import struct
 import sys
 import threading
 import time
@@ -162,7 +163,9 @@ def run_echo_pub(s: SwarmSession, args: dict) -> None:
     for i in range(count):
         if STOP.is_set():
             break
-        if kind == "trajectory":
+        if kind == "raw":  # baseline: the same Zenoh path without our codec
+            s.zenoh.put(s.keys.root + "/bench/raw", struct.pack("<d", time.time()) + bytes(int(args["size"])))
+        elif kind == "trajectory":
             tr = trajectory(t0=time.time())
             s.publish_trajectory(LeaderTrajectory(**{**{f: getattr(tr, f) for f in tr.__struct_fields__},
                                                      "epoch": 1, "seq": i, "planner_id": args["node"]}))
