@@ -15,7 +15,7 @@ def mavutil() -> Any:
         from pymavlink import mavutil as mu
 
         if getattr(mu.mavlink, "WIRE_PROTOCOL_VERSION", "1.0") != "2.0":
-            mu.set_dialect("ardupilotmega")  # imported earlier without MAVLINK20: reload the v2 dialect
+            mu.set_dialect("all")  # imported earlier without MAVLINK20: reload the v2 dialect
         _mavutil = mu
     return _mavutil
 

@@ -104,7 +104,7 @@ class MavlinkLink:
         kwargs: dict[str, Any] = dict(
             source_system=self._source_system or PROVISIONAL_SYSTEM_ID,
             source_component=self.source_component,
-            dialect="ardupilotmega",
+            dialect="all",
             robust_parsing=True,
         )
         try:

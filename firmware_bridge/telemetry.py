@@ -226,7 +226,7 @@ class TelemetryStore:
     """Thread-safe latest value per telemetry type, plus callbacks run on the receive thread."""
 
     def __init__(self) -> None:
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # wait_for() predicates read latest() under the lock
         self._latest: dict[type, Any] = {}
         self._callbacks: dict[type, list[Callable[[Any], None]]] = {}
         self.callback_errors = 0
