@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from firmware_bridge.errors import BridgeInputError
+from swarmpilot.geometry import frames as geo
 
 Vec3 = tuple[float, float, float]
 
@@ -27,11 +28,7 @@ MASK_VELOCITY = IGNORE_POS | IGNORE_ACC | IGNORE_YAW | IGNORE_YAW_RATE  # 3527
 
 
 def wrap_pi(a: float) -> float:
-    """Angle into (-pi, pi]."""
-    a = math.fmod(a + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
+    return float(geo.wrap_angle_rad(a))
 
 
 def _vec3(name: str, v: Sequence[float]) -> Vec3:
@@ -45,20 +42,22 @@ def _vec3(name: str, v: Sequence[float]) -> Vec3:
 
 
 def enu_to_ned(v: Sequence[float]) -> Vec3:
-    return (float(v[1]), float(v[0]), -float(v[2]))
+    a = geo.enu_to_ned(v)
+    return (float(a[0]), float(a[1]), float(a[2]))
 
 
 def ned_to_enu(v: Sequence[float]) -> Vec3:
-    return (float(v[1]), float(v[0]), -float(v[2]))
+    a = geo.ned_to_enu(v)
+    return (float(a[0]), float(a[1]), float(a[2]))
 
 
 def yaw_enu_to_ned(yaw_enu_rad: float) -> float:
     """ENU yaw (CCW from east) -> NED yaw (CW from north)."""
-    return wrap_pi(math.pi / 2.0 - yaw_enu_rad)
+    return float(geo.yaw_enu_to_ned(yaw_enu_rad))
 
 
 def yaw_ned_to_enu(yaw_ned_rad: float) -> float:
-    return wrap_pi(math.pi / 2.0 - yaw_ned_rad)
+    return float(geo.yaw_ned_to_enu(yaw_ned_rad))
 
 
 @dataclass(frozen=True)
