@@ -10,7 +10,7 @@ a bad sample is dropped by the decoder. Times `t_s` are wall-clock seconds since
 from __future__ import annotations
 
 import math
-from typing import ClassVar, Literal
+from typing import Any, ClassVar, Literal
 
 import msgspec
 
@@ -33,6 +33,7 @@ MAX_T_S = 1.0e11
 MAX_EPOCH = 2**53
 MAX_TEXT = 256
 MAX_SEGMENTS = 1000  # ~46 kB encoded: fits the 64 kB default payload limit
+STOPPED_V_H_M_S = 1e-9  # as swarmpilot.formation: solver noise around a stop
 
 LIFECYCLE_STATES = ("configuration", "link", "preflight", "ready", "takeoff", "formation", "mission",
                     "hold", "landing", "landed", "fault")
@@ -138,7 +139,9 @@ class VehicleState(_Msg, frozen=True):
 
 # ---------------------------------------------------------------------------------------------
 class SegmentMsg(msgspec.Struct, frozen=True, array_like=True, forbid_unknown_fields=True):
-    """Constant leader inputs for one step: first the turn alpha (formation stopped), then the arc."""
+    """Constant leader inputs for one step: first the turn alpha (formation stopped), then the arc.
+
+    Same rules as swarmpilot.formation.LeaderSegment: v_h >= 0, a turn only with v_h == 0."""
 
     duration_s: float
     v_h_m_s: float
@@ -147,11 +150,13 @@ class SegmentMsg(msgspec.Struct, frozen=True, array_like=True, forbid_unknown_fi
     alpha_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        _num("duration_s", self.duration_s, 1.0e-6, 600.0)
-        _num("v_h_m_s", self.v_h_m_s, -MAX_VEL_M_S, MAX_VEL_M_S)
+        _num("duration_s", self.duration_s, 0.0, 600.0)
+        _num("v_h_m_s", self.v_h_m_s, -STOPPED_V_H_M_S, MAX_VEL_M_S)
         _num("v_v_m_s", self.v_v_m_s, -MAX_VEL_M_S, MAX_VEL_M_S)
         _num("omega_rad_s", self.omega_rad_s, -100.0, 100.0)
         _num("alpha_rad", self.alpha_rad, -2 * math.pi, 2 * math.pi)
+        if self.alpha_rad != 0.0 and abs(self.v_h_m_s) > STOPPED_V_H_M_S:
+            raise InputError(f"alpha_rad: a turn needs v_h_m_s == 0, got {self.v_h_m_s!r}")
 
 
 class SlotMsg(msgspec.Struct, frozen=True, array_like=True, forbid_unknown_fields=True):
@@ -164,42 +169,48 @@ class SlotMsg(msgspec.Struct, frozen=True, array_like=True, forbid_unknown_field
 
     def __post_init__(self) -> None:
         check_vehicle_id(self.id)
-        _num("p_m", self.p_m, -1.0e3, 1.0e3)
+        _num("p_m", self.p_m, 0.0, 1.0e3)
+        if self.p_m <= 0.0:
+            raise InputError(f"p_m: must be > 0 (behind the leader), got {self.p_m!r}")
         _num("q_m", self.q_m, -1.0e3, 1.0e3)
         _num("h_m", self.h_m, -1.0e3, 1.0e3)
 
 
 class ShapeMsg(msgspec.Struct, frozen=True, array_like=True, forbid_unknown_fields=True):
-    """Formation shape: follower slots and the lateral compression factor lambda applied to q."""
+    """Formation shape (swarmpilot.formation.FormationShape) and the lateral compression lambda
+    currently applied to every q (DESIGN 5, deformable shape)."""
 
     followers: tuple[SlotMsg, ...]
     lateral_scale: float = 1.0
     vehicle_radius_m: float = 0.15
+    name: str = ""
+    min_separation_m: float | None = None  # None: 2 * vehicle_radius_m
 
     def __post_init__(self) -> None:
-        if len(self.followers) > 256:
-            raise InputError("followers: more than 256 entries")
+        if not 1 <= len(self.followers) <= 256:
+            raise InputError(f"followers: must have 1..256 entries, got {len(self.followers)}")
         ids = [f.id for f in self.followers]
         if len(set(ids)) != len(ids):
             raise InputError("followers: duplicate follower id")
-        _num("lateral_scale", self.lateral_scale, 1.0e-3, 10.0)
-        _num("vehicle_radius_m", self.vehicle_radius_m, 0.0, 100.0)
+        _num("lateral_scale", self.lateral_scale, 0.0, 10.0)
+        _num("vehicle_radius_m", self.vehicle_radius_m, 1.0e-3, 100.0)
+        _text("name", self.name, 64)
+        if self.min_separation_m is not None:
+            _num("min_separation_m", self.min_separation_m, 0.0, 1.0e3)
 
 
 class MigrationMsg(msgspec.Struct, frozen=True, array_like=True, forbid_unknown_fields=True):
-    """A virtual-leader migration at the start of segment `segment` (DESIGN 4): new pose and slots."""
+    """A turning maneuver (virtual-leader migration, DESIGN 4) at the start of segment `segment`,
+    at absolute time t_s; it repeats that segment's alpha for readers that only want the turns."""
 
     segment: int
+    t_s: float
     alpha_rad: float
-    leader_pos_map_m: Vec3
-    heading_rad: float
-    shape: ShapeMsg
 
     def __post_init__(self) -> None:
-        _int("segment", self.segment, 0, 100_000)
+        _int("segment", self.segment, 0, MAX_SEGMENTS - 1)
+        _time("t_s", self.t_s)
         _num("alpha_rad", self.alpha_rad, -2 * math.pi, 2 * math.pi)
-        _vec("leader_pos_map_m", self.leader_pos_map_m, MAX_POS_M)
-        _num("heading_rad", self.heading_rad, -MAX_ANGLE_RAD, MAX_ANGLE_RAD)
 
 
 class LeaderTrajectory(_Msg, frozen=True):
@@ -218,7 +229,8 @@ class LeaderTrajectory(_Msg, frozen=True):
     dt_s: float  # nominal control step (segments may have other durations)
     segments: tuple[SegmentMsg, ...]
     shape: ShapeMsg  # the formation in the leader frame at t0
-    migrations: tuple[MigrationMsg, ...] = ()
+    migration_radius_m: float = 0.0  # a turn pivots the leader about the point this far behind it
+    migrations: tuple[MigrationMsg, ...] = ()  # one per segment with alpha != 0, in order
 
     def __post_init__(self) -> None:
         _int("epoch", self.epoch, 1, MAX_EPOCH)
@@ -232,11 +244,14 @@ class LeaderTrajectory(_Msg, frozen=True):
         _num("dt_s", self.dt_s, 1.0e-3, 60.0)
         if not 1 <= len(self.segments) <= MAX_SEGMENTS:
             raise InputError(f"segments: must have 1..{MAX_SEGMENTS} entries, got {len(self.segments)}")
-        if len(self.migrations) > len(self.segments):
-            raise InputError("migrations: more than segments")
+        _num("migration_radius_m", self.migration_radius_m, 0.0, 1.0e3)
+        turns = [j for j, sg in enumerate(self.segments) if sg.alpha_rad != 0.0]
+        if [m.segment for m in self.migrations] != turns:
+            raise InputError(f"migrations: must list the turning segments {turns}, "
+                             f"got {[m.segment for m in self.migrations]}")
         for m in self.migrations:
-            if m.segment >= len(self.segments):
-                raise InputError(f"migrations: segment {m.segment} out of range")
+            if m.alpha_rad != self.segments[m.segment].alpha_rad:
+                raise InputError(f"migrations: alpha of segment {m.segment} differs from the segment's")
 
     def sender(self) -> str:
         return self.planner_id
@@ -249,8 +264,29 @@ class LeaderTrajectory(_Msg, frozen=True):
     def t_end_s(self) -> float:
         return self.t0_s + self.duration_s
 
-    # conversions to/from swarmpilot.formation live in swarmpilot.comms.convert (imported lazily
-    # there) so that this module stays importable while the formation package evolves.
+    def to_formation(self) -> Any:
+        """The swarmpilot.formation.LeaderTrajectory this message describes (raises FormationError,
+        an InputError, if the formation model refuses it)."""
+        from swarmpilot.comms.convert import trajectory_from_msg
+
+        return trajectory_from_msg(self)
+
+    def formation_shape(self) -> Any:
+        """The swarmpilot.formation.FormationShape to fly now (lateral scale applied)."""
+        from swarmpilot.comms.convert import shape_from_msg
+
+        return shape_from_msg(self.shape, scaled=True)
+
+    @classmethod
+    def from_formation(cls, traj: Any, shape: Any, *, epoch: int, seq: int, planner_id: str,
+                       planner_priority: int, dt_s: float, lateral_scale: float = 1.0,
+                       start_v_h_m_s: float | None = None) -> LeaderTrajectory:
+        """Build the message from a formation LeaderTrajectory and the unscaled FormationShape."""
+        from swarmpilot.comms.convert import trajectory_to_msg
+
+        return trajectory_to_msg(traj, shape, epoch=epoch, seq=seq, planner_id=planner_id,
+                                 planner_priority=planner_priority, dt_s=dt_s,
+                                 lateral_scale=lateral_scale, start_v_h_m_s=start_v_h_m_s)
 
 
 # ---------------------------------------------------------------------------------------------

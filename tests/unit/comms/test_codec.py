@@ -48,10 +48,10 @@ def state(**kw) -> VehicleState:
 def trajectory(**kw) -> LeaderTrajectory:
     seg = tuple(SegmentMsg(0.2, 0.5, 0.0, 0.1 * i, 0.0) for i in range(5))
     seg += (SegmentMsg(1.0, 0.0, 0.0, 0.0, 0.5),)
-    mig = (MigrationMsg(5, 0.5, (3.0, 1.0, 1.5), 0.8, shape()),)
+    mig = (MigrationMsg(5, T + 1.0, 0.5),)
     base = dict(epoch=2, seq=7, planner_id="gcs", planner_priority=0, t0_s=T,
                 start_pos_map_m=(0.0, 0.0, 1.5), start_heading_rad=0.0, start_v_h_m_s=0.3, dt_s=0.2,
-                segments=seg, shape=shape(), migrations=mig)
+                segments=seg, shape=shape(), migration_radius_m=0.9, migrations=mig)
     base.update(kw)
     return LeaderTrajectory(**base)
 
@@ -168,13 +168,25 @@ def test_non_finite_or_out_of_range_fields_are_refused_when_built_and_when_decod
     assert counters.by_reason() == {codec.INVALID: 1}
 
 
-def test_trajectory_validation_rejects_bad_segments_and_migration_indices():
+def test_trajectory_validation_rejects_bad_segments_and_migration_lists():
     with pytest.raises(InputError, match="duration_s"):
-        SegmentMsg(0.0, 0.5, 0.0, 0.0)
+        SegmentMsg(-0.1, 0.5, 0.0, 0.0)
+    with pytest.raises(InputError, match="v_h_m_s"):
+        SegmentMsg(0.2, -0.5, 0.0, 0.0)
+    with pytest.raises(InputError, match="turn needs"):
+        SegmentMsg(0.2, 0.5, 0.0, 0.0, 0.3)  # as formation.LeaderSegment: turn only when stopped
     with pytest.raises(InputError, match="segments"):
         trajectory(segments=(), migrations=())
     with pytest.raises(InputError, match="migrations"):
-        trajectory(migrations=(MigrationMsg(99, 0.5, (0, 0, 1), 0.0, shape()),))
+        trajectory(migrations=(MigrationMsg(99, T, 0.5),))  # out of range
+    with pytest.raises(InputError, match="migrations"):
+        trajectory(migrations=())  # segment 5 turns but is not listed
+    with pytest.raises(InputError, match="differs"):
+        trajectory(migrations=(MigrationMsg(5, T + 1.0, 0.4),))
+    with pytest.raises(InputError, match="p_m"):
+        SlotMsg(1, 0.0, 0.4, 0.0)  # a follower sits behind the leader
+    with pytest.raises(InputError, match="followers"):
+        ShapeMsg(followers=())
     with pytest.raises(InputError, match="epoch"):
         trajectory(epoch=0)
     with pytest.raises(InputError, match="duplicate"):
