@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+import math
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -9,8 +11,67 @@ from typing import Any
 import numpy as np
 
 from swarmpilot.errors import InputError
+from swarmpilot.formation import FormationShape, r_min_m, straight_slots_map_m
+from swarmpilot.formation.trajectory import LeaderSegment, LeaderTrajectory
+from swarmpilot.geometry import ConvexPolytope, batch_signed_point_distances
+from swarmpilot.planning import nlp as nlpmod
+from swarmpilot.planning.global_path import CostToGo, GridMap, merged_corners
+from swarmpilot.planning.guess import Step, chase, cold_steps, legs_from_path, warm_steps
 from swarmpilot.planning.params import PlannerParams
-from swarmpilot.planning.types import LeaderState, Plan, PlanStatus, failed
+from swarmpilot.planning.types import LeaderState, Plan, PlannedTurn, PlanStatus, failed
+
+_TURN_MIN_RAD = math.radians(1.0)
+_IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+class _ShapeInfo:
+    """Quantities of the current shape the NLP needs (envelope, offsets, limits)."""
+
+    def __init__(self, shape: FormationShape, params: PlannerParams) -> None:
+        self.shape = shape
+        c, radius = shape.envelope()
+        eps = params.migration_eps_m if params.migration_eps_m is not None else shape.vehicle_radius_m
+        self.r_mig = radius + eps
+        slots = shape.slots_leader_frame_m()
+        self.o = slots[:, :2] - c[:2]          # body offsets from the envelope centre
+        self.h = slots[:, 2].copy()
+        self.p = shape.p_m.copy()
+        self.r_min = params.r_min_m if params.r_min_m is not None else r_min_m(shape, params.rho_max)
+        self.q_abs_max = float(np.max(np.abs(shape.q_m)))
+        self.lam_lb = max(params.lambda_min, _min_lambda(shape))
+
+    def q_of(self, A: np.ndarray, lam: float) -> np.ndarray:
+        """(S, n) lateral offsets after a cumulative turn A (S,) at lateral scale lam."""
+        A = np.asarray(A)[:, None]
+        return lam * (-np.sin(A) * self.o[None, :, 0] + np.cos(A) * self.o[None, :, 1])
+
+    def p_of(self, A: np.ndarray) -> np.ndarray:
+        """(S, n) arc length behind the leader after a cumulative turn A."""
+        A = np.asarray(A)[:, None]
+        along = np.cos(A) * self.o[None, :, 0] + np.sin(A) * self.o[None, :, 1]
+        p_turned = self.r_mig - along
+        return np.where(np.abs(A) < 1e-9, self.p[None, :], p_turned)
+
+
+def _min_lambda(shape: FormationShape) -> float:
+    """Smallest lateral scale keeping every pair of slots >= the minimum separation apart."""
+    pts = shape.slots_leader_frame_m()
+    if len(pts) < 2:
+        return 0.0
+
+    def ok(lam: float) -> bool:
+        s = pts * np.array([1.0, lam, 1.0])
+        d = np.linalg.norm(s[:, None] - s[None], axis=-1)
+        d[np.diag_indices(len(s))] = np.inf
+        return bool(d.min() >= shape.min_separation_m - 1e-9)
+
+    if ok(0.0):
+        return 0.0
+    lo, hi = 0.0, 1.0
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if ok(mid) else (mid, hi)
+    return hi
 
 
 class Planner:
@@ -20,31 +81,413 @@ class Planner:
     shape: formation.FormationShape now (after migrations); its leader must sit on the envelope
         sphere in the direction of motion (formation.migrate guarantees it).
     bounds_min_m, bounds_max_m: (3,) world box, floor and ceiling included, m.
-    Building is cheap; the CasADi solver is built on the first replan and cached.
+    Building is cheap; the CasADi solver is built on the first replan and cached per layout.
     """
 
-    def __init__(self, params: PlannerParams, shape: Any, bounds_min_m: Sequence[float],
+    def __init__(self, params: PlannerParams, shape: FormationShape, bounds_min_m: Sequence[float],
                  bounds_max_m: Sequence[float]) -> None:
         self.params = params
         self.shape = shape
         self.bounds_min_m = np.asarray(bounds_min_m, dtype=float).reshape(3)
         self.bounds_max_m = np.asarray(bounds_max_m, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(self.bounds_min_m)) and np.all(np.isfinite(self.bounds_max_m))):
+            raise InputError("planner bounds: must be finite")
         if np.any(self.bounds_max_m <= self.bounds_min_m):
             raise InputError("planner bounds: max_m must exceed min_m on every axis")
+        self._nlps: dict[tuple[nlpmod.Layout, str], nlpmod.Nlp] = {}
+        self._ctg_key: Any = None
+        self._ctg: CostToGo | None = None
+        self._refine_rounds = 3
+        self.last_stats: dict[str, Any] = {}
 
-    def replan(self, now_s: float, leader: LeaderState, obstacles: Sequence[Any],
+    # ------------------------------------------------------------------ public
+    def replan(self, now_s: float, leader: LeaderState, obstacles: Sequence[ConvexPolytope],
                target_pos_m: Sequence[float], target_radius_m: float, *, warm: Plan | None = None,
-               shape: Any | None = None, follower_pos_map_m: np.ndarray | None = None) -> Plan:
+               shape: FormationShape | None = None, follower_pos_map_m: np.ndarray | None = None,
+               cold: bool | None = None) -> Plan:
         """Plan from `leader` at absolute time now_s into the target sphere.
 
         obstacles: the known map, geometry.ConvexPolytope each.
         warm: the previous plan (its solution, shifted to now_s, seeds the solver and its turn
-            pattern is tried first); None for a cold start (global path, all patterns).
-        shape: the formation shape now if it changed since construction (migration, lambda).
-        follower_pos_map_m: (n, 3) followers' current positions, used for the start check
+            pattern is solved first); None for a cold start (global path, all turn patterns).
+        shape: the formation shape now if it changed since construction (after a migration).
+            Pass the unscaled shape: the plan chooses its own lateral scale (plan.lambda_lateral).
+        follower_pos_map_m: (n, 3) followers' current positions, for the start check
             (default: their straight slots behind the leader).
+        cold: force (True) or forbid (False) the full pattern enumeration; default: cold when
+            there is no usable warm plan or the warm solve fails.
         Returns a Plan; never raises for an infeasible or failed problem (see PlanStatus).
+        Raises InputError only for malformed arguments (non-finite numbers, wrong shapes).
         """
-        t_start = time.perf_counter()
-        return failed(PlanStatus.SOLVER_FAILED, now_s, time.perf_counter() - t_start,
-                      "planner not implemented yet (issue 5, in progress)")
+        t_wall = time.perf_counter()
+        prm = self.params
+        if shape is not None:
+            self.shape = shape
+        info = _ShapeInfo(self.shape, prm)
+        target = np.asarray(target_pos_m, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(target)) and math.isfinite(target_radius_m) and target_radius_m > 0):
+            raise InputError("replan: target must be finite with a positive radius")
+        if not (np.all(np.isfinite(leader.pos_map_m)) and math.isfinite(leader.heading_rad)
+                and math.isfinite(leader.v_h_m_s)):
+            raise InputError("replan: leader state must be finite")
+        obstacles = list(obstacles)
+
+        def elapsed() -> float:
+            return time.perf_counter() - t_wall
+
+        if np.linalg.norm(leader.pos_map_m - target) <= target_radius_m:
+            return Plan(status=PlanStatus.AT_TARGET, t0_s=now_s, solve_time_s=elapsed(),
+                        message="the leader is inside the target sphere")
+        # --- start check: followers' positions now ---
+        fol = (np.asarray(follower_pos_map_m, float).reshape(-1, 3) if follower_pos_map_m is not None
+               else straight_slots_map_m(self.shape, leader.pos_map_m, leader.heading_rad))
+        why = self._start_problem(fol, obstacles)
+        if why:
+            return failed(PlanStatus.INFEASIBLE_START, now_s, elapsed(), why)
+        # --- global path ---
+        ctg = self._cost_to_go(obstacles, target, leader.pos_map_m[2], info)
+        poly = ctg.path(leader.pos_map_m[:2]) if ctg is not None else None
+        if poly is None:
+            return failed(PlanStatus.UNREACHABLE_TARGET, now_s, elapsed(),
+                          "no path into the target on the known map inflated by the formation")
+        corners = merged_corners(poly, math.radians(prm.corner_min_deg), 1.2)
+
+        lay = nlpmod.Layout(prm.n_steps, prm.m_steps, self.shape.n, prm.n_sub, prm.k_pairs, prm.n_faces)
+        nlp = self._nlp(lay)
+        results: list[tuple[float, Plan]] = []
+        outcomes: list[str] = []
+        iters = 0
+        n_cand = 0
+        candidates: list[tuple[str, list[Step]]] = []
+        if warm is not None and warm.ok and warm.trajectory is not None and cold is not True:
+            candidates.append(("warm", warm_steps(warm.trajectory, now_s, prm.n_steps, prm.m_steps,
+                                                  prm.dt_s, prm.delta_min_s)))
+        use_cold = cold is True or not candidates
+        cold_list = self._cold_candidates(leader, poly, target, corners, info)
+
+        def run(name: str, steps: list[Step]) -> None:
+            nonlocal iters, n_cand
+            n_cand += 1
+            plan, why, it = self._solve_candidate(nlp, now_s, leader, steps, obstacles, target,
+                                                  target_radius_m, info, warm_x=None)
+            iters += it
+            if plan is None:
+                outcomes.append(f"{name}: {why}")
+            else:
+                results.append((plan.cost, plan))
+
+        for name, steps in candidates:
+            run(name, steps)
+        if use_cold or not results:
+            for name, steps in cold_list:
+                run(name, steps)
+        if not results:
+            return failed(PlanStatus.SOLVER_FAILED, now_s, elapsed(),
+                          "no turn pattern gave a safe solution (" + "; ".join(outcomes[:4]) + ")",
+                          outcomes=outcomes, iterations=iters)
+        best = min(results, key=lambda r: r[0])[1]
+        return _replace(best, solve_time_s=elapsed(), iterations=iters, candidates=n_cand,
+                        diagnostics={"outcomes": outcomes, "corners": len(corners),
+                                     "costs": [round(c, 4) for c, _ in results]})
+
+    # ------------------------------------------------------------------ internals
+    def _start_problem(self, fol: np.ndarray, obstacles: list[ConvexPolytope]) -> str:
+        prm = self.params
+        lo, hi = self.bounds_min_m, self.bounds_max_m
+        for k, p in enumerate(fol):
+            if np.any(p < lo) or np.any(p > hi):
+                return f"follower {self.shape.followers[k].id} is outside the world bounds"
+        if obstacles:
+            d = batch_signed_point_distances(fol, obstacles)
+            i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+            if d[i, j] < prm.r_a_m - 0.05:
+                return (f"follower {self.shape.followers[i].id} is {d[i, j]:.2f} m from an obstacle, "
+                        f"inside r_a = {prm.r_a_m:.2f} m")
+        return ""
+
+    def _nlp(self, lay: nlpmod.Layout) -> nlpmod.Nlp:
+        key = (lay, self.params.solver)
+        if key not in self._nlps:
+            opts: dict[str, Any] = {}
+            if self.params.solver == "ipopt":
+                opts = {"ipopt.max_iter": self.params.max_iter}
+            else:
+                opts = {"max_iter": self.params.max_iter}
+            self._nlps[key] = nlpmod.build(lay, self.params.beta_1_m, self.params.solver, opts)
+        return self._nlps[key]
+
+    def _cost_to_go(self, obstacles, target, z, info: _ShapeInfo) -> CostToGo | None:
+        prm = self.params
+        z_lo = z + float(info.h.min()) - prm.r_a_m
+        z_hi = z + float(info.h.max()) + prm.r_a_m
+        key = (tuple(id(o) for o in obstacles), tuple(np.round(target, 6)), round(z_lo, 2), round(z_hi, 2),
+               round(info.q_abs_max, 4))
+        if key != self._ctg_key:
+            grid = GridMap(self.bounds_min_m, self.bounds_max_m, obstacles, z_lo, z_hi, prm.grid_resolution_m)
+            hard = prm.r_a_m + info.lam_lb * info.q_abs_max
+            soft = prm.r_a_m + info.q_abs_max + 0.15
+            self._ctg = CostToGo(grid, target, hard, soft)
+            self._ctg_key = key
+        return self._ctg
+
+    def _cold_candidates(self, leader, poly, target, corners, info) -> list[tuple[str, list[Step]]]:
+        prm = self.params
+        out: list[tuple[str, list[Step]]] = []
+        idx = list(range(len(corners)))
+        subsets: list[tuple[int, ...]] = []
+        for m in range(0, min(prm.max_turns, len(corners)) + 1):
+            subsets += list(itertools.combinations(idx, m))
+        # the global path's own answer first: a turn at every sharp corner (within max_turns)
+        subsets.sort(key=lambda s: (-len(s), s))
+        for sub in subsets[: prm.max_candidates]:
+            legs, heads = legs_from_path(leader.pos_map_m, poly, float(target[2]),
+                                         [corners[i] for i in sub], info.r_mig)
+            steps = cold_steps(legs, heads, prm.n_steps, prm.m_steps, leader.v_h_m_s, prm.dt_s,
+                               prm.v_cruise_frac * prm.v_h_max_m_s, prm.a_max_m_s2, prm.delta_min_s,
+                               prm.delta_max_s)
+            if steps is not None:
+                out.append((f"turns@{list(sub)}", steps))
+        return out
+
+    def _values(self, lay, leader, target, target_radius_m, info) -> dict[str, Any]:
+        prm = self.params
+        return {
+            "x0": [*leader.pos_map_m, leader.heading_rad], "v_now": leader.v_h_m_s, "r_mig": info.r_mig,
+            "r_min": info.r_min, "a_max": prm.a_max_m_s2, "dt": prm.dt_s, "o": info.o.reshape(-1),
+            "h": info.h, "target": target, "r_target": target_radius_m,
+            "bmin": self.bounds_min_m, "bmax": self.bounds_max_m,
+            "m_xy": prm.r_a_m + info.q_abs_max * 0.0, "h_lo": float(info.h.min()) - prm.r_a_m,
+            "h_hi": float(info.h.max()) + prm.r_a_m,
+            "r_a": prm.r_a_m + prm.nlp_margin_m, "r_s": prm.r_s_m, "w_obs": prm.w_obs, "c_osc": prm.c_osc,
+            "w_omega": prm.w_omega, "w_lam": prm.w_lambda,
+        }
+
+    def _follower_points(self, sp, sphi, sA, lam, info) -> np.ndarray:
+        """(S, n, 3) clearance points: each follower's lateral offset at each path sample."""
+        q = info.q_of(sA, lam)
+        left = np.stack([-np.sin(sphi), np.cos(sphi), np.zeros_like(sphi)], axis=1)
+        pts = sp[:, None, :] + q[:, :, None] * left[:, None, :]
+        pts[:, :, 2] += info.h[None, :]
+        return pts
+
+    def _activity(self, lay, ends, taus, flags, sp, sA, info) -> np.ndarray:
+        """(S, n) 1 where follower i will pass sample s, 0 on the last p_i before a turn or the end."""
+        step_ids, fracs = lay.sample_steps()
+        arc = np.zeros(lay.n_steps + 1)
+        for k in range(lay.n_steps):
+            arc[k + 1] = arc[k] + np.linalg.norm(ends[:2, k + 1] - ends[:2, k]) * (0.0 if flags[k] else 1.0)
+        # arc at each sample (linear within the step is enough for the exclusion)
+        s_arc = arc[step_ids] + fracs * (arc[step_ids + 1] - arc[step_ids])
+        # end of the leg each sample belongs to: next turn step or the end
+        leg_end = np.empty(lay.n_steps)
+        nxt = arc[-1]
+        for k in range(lay.n_steps - 1, -1, -1):
+            if flags[k]:
+                nxt = arc[k]
+            leg_end[k] = nxt
+        p_i = info.p_of(sA)
+        act = (s_arc[:, None] <= leg_end[step_ids][:, None] - p_i + 0.05).astype(float)
+        return act
+
+    def _solve_candidate(self, nlp: nlpmod.Nlp, now_s, leader, steps, obstacles, target, r_target,
+                         info: _ShapeInfo, warm_x=None):
+        prm = self.params
+        lay = nlp.layout
+        W, taus, flags, Xs = chase(steps, leader.pos_map_m, leader.heading_rad, info.r_mig,
+                                   (prm.v_v_min_m_s, prm.v_v_max_m_s), prm.v_h_max_m_s)
+        if len(W) != lay.n_steps:
+            return None, f"guess has {len(W)} steps, expected {lay.n_steps}", 0
+        lam0 = 1.0
+        x0 = nlpmod.pack_x(lay, W, Xs, np.clip(taus[lay.n_ctrl:], prm.delta_min_s, prm.delta_max_s), lam0)
+        vals = self._values(lay, leader, target, r_target, info)
+        vals.update(self._pairs(lay, np.zeros((lay.n_samples, 3)), np.zeros(lay.n_samples),
+                                np.zeros(lay.n_samples), np.ones((lay.n_samples, lay.n_fol)), info, [], 1.0))
+        vals["seg_on"] = self._seg_on(lay, flags)
+        p_guess = nlpmod.pack_params(lay, vals)
+        ends, sp, sphi, sA = (np.asarray(v) for v in nlp.traj_fn(x0, p_guess))
+        sp = sp.T
+        sphi = sphi.reshape(-1)
+        sA = sA.reshape(-1)
+        act = self._activity(lay, ends, taus, flags, sp, sA, info)
+        vals.update(self._pairs(lay, sp, sphi, sA, act, info, obstacles, lam=info.lam_lb))
+        p = nlpmod.pack_params(lay, vals)
+        lbx, ubx = self._bounds(lay, flags, info)
+        x_init = np.clip(x0, lbx, ubx)
+        it_total = 0
+        why = ""
+        for _round in range(self._refine_rounds):
+            sol = nlp.solver(x0=x_init, p=p, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+            stats = nlp.solver.stats()
+            it = int(stats.get("iter_count", 0))
+            it_total += it
+            self.last_stats = stats
+            ret = str(stats.get("return_status", ""))
+            success = bool(stats.get("success", False)) or ret in _IPOPT_OK
+            if not success:
+                return None, f"solver: {ret or 'failed'} after {it} iterations", it_total
+            x = np.asarray(sol["x"]).reshape(-1)
+            g = np.asarray(sol["g"]).reshape(-1)
+            viol = float(np.max(np.maximum(g - nlp.ubg, nlp.lbg - g)))
+            if viol > 1e-4:
+                return None, f"constraint violation {viol:.2e} after {it} iterations", it_total
+            plan, why = self._make_plan(nlp, now_s, x, p, flags, obstacles, info)
+            if plan is not None:
+                return plan, "", it_total
+            # the solution left the region the obstacle slots were chosen for: reselect, resolve
+            ends, sp, sphi, sA = (np.asarray(v) for v in nlp.traj_fn(x, p))
+            sp, sphi, sA = sp.T, sphi.reshape(-1), sA.reshape(-1)
+            lam = float(x[-1])
+            act = np.maximum(act, self._activity(lay, ends, taus_of(x, lay, prm.dt_s), flags, sp, sA, info))
+            vals.update(self._pairs(lay, sp, sphi, sA, act, info, obstacles, lam=lam))
+            p = nlpmod.pack_params(lay, vals)
+            x_init = x
+        return None, why, it_total
+
+    def _pairs(self, lay, sp, sphi, sA, act, info, obstacles, lam) -> dict[str, np.ndarray]:
+        """The k_pairs nearest (follower, obstacle) pairs of each sample, each obstacle reduced to
+        its n_faces faces of largest slack there (a max over fewer faces is still a lower bound)."""
+        S, n, K, F = lay.n_samples, lay.n_fol, lay.k_pairs, lay.n_faces
+        pair_w = np.zeros((S, K, n))
+        pair_w[:, :, 0] = 1.0
+        pair_obs = np.empty((S, K, F, 4))
+        pair_obs[:] = nlpmod.far_block(F)
+        pair_act = np.zeros((S, K))
+        if not obstacles:
+            return {"pair_w": pair_w, "pair_obs": pair_obs, "pair_act": pair_act}
+        pts = np.minimum  # placeholder to keep names short below
+        p1 = self._follower_points(sp, sphi, sA, 1.0, info)
+        p2 = self._follower_points(sp, sphi, sA, lam, info)
+        d1 = batch_signed_point_distances(p1.reshape(-1, 3), obstacles).reshape(S, n, -1)
+        d2 = batch_signed_point_distances(p2.reshape(-1, 3), obstacles).reshape(S, n, -1)
+        d = np.minimum(d1, d2)
+        # a sample also sees what its neighbours see (the solution moves between iterations)
+        d = np.minimum(d, np.minimum(np.roll(d, 1, axis=0), np.roll(d, -1, axis=0)))
+        d = np.where(act[:, :, None] > 0.5, d, np.inf)
+        flat = d.reshape(S, -1)
+        order = np.argsort(flat, axis=1)[:, :K]
+        rng = self.params.select_range_m
+        for s in range(S):
+            for kk, c in enumerate(order[s]):
+                if not flat[s, c] <= rng:
+                    break
+                i, j = divmod(int(c), len(obstacles))
+                ob = obstacles[j]
+                slack = ob.normals @ p2[s, i] - ob.offsets
+                faces = np.argsort(-slack)[:F]
+                pair_w[s, kk] = 0.0
+                pair_w[s, kk, i] = 1.0
+                pair_obs[s, kk] = nlpmod.obstacle_block(ob.normals[faces], ob.offsets[faces], F)
+                pair_act[s, kk] = 1.0
+        del pts
+        return {"pair_w": pair_w, "pair_obs": pair_obs, "pair_act": pair_act}
+
+    @staticmethod
+    def _seg_on(lay, flags) -> np.ndarray:
+        """(S,) 0 for the first sample of a turn step (the segment before it crosses the migration)."""
+        step_ids, _ = lay.sample_steps()
+        on = np.ones(lay.n_samples)
+        seen = set()
+        for s, k in enumerate(step_ids):
+            if flags[k] and k not in seen:
+                on[s] = 0.0
+            seen.add(int(k))
+        return on
+
+    def _bounds(self, lay, flags, info) -> tuple[np.ndarray, np.ndarray]:
+        prm = self.params
+        om_max = prm.v_h_max_m_s / info.r_min
+        lb, ub = [], []
+        inf5 = [np.inf] * 5
+        for k in range(lay.n_steps):
+            if flags[k]:
+                lb += [prm.v_v_min_m_s, 0.0, 0.0, -math.pi]
+                ub += [prm.v_v_max_m_s, 0.0, 0.0, math.pi]
+            else:
+                lb += [prm.v_v_min_m_s, 0.0, -om_max, 0.0]
+                ub += [prm.v_v_max_m_s, prm.v_h_max_m_s, om_max, 0.0]
+            lb += [-v for v in inf5]
+            ub += inf5
+        lb += [prm.delta_min_s] * lay.n_plan
+        ub += [prm.delta_max_s] * lay.n_plan
+        lb.append(info.lam_lb)
+        ub.append(1.0)
+        return np.array(lb), np.array(ub)
+
+    def _make_plan(self, nlp: nlpmod.Nlp, now_s, x, p, flags, obstacles, info) -> tuple[Plan | None, str]:
+        prm = self.params
+        lay = nlp.layout
+        W, _X, delta, lam = nlpmod.unpack_x(lay, x)
+        lam = float(lam)
+        taus = np.concatenate([np.full(lay.n_ctrl, prm.dt_s), delta])
+        segs = []
+        for k in range(lay.n_steps):
+            vv, vh, om, al = (float(v) for v in W[k])
+            if flags[k]:
+                vh, om = 0.0, 0.0
+                if abs(al) < _TURN_MIN_RAD:
+                    al = 0.0
+            else:
+                al = 0.0
+                vh = max(vh, 0.0)
+            segs.append(LeaderSegment(float(taus[k]), vh, vv, om, al))
+        x0 = nlp.traj_fn(x, p)[0][:, 0]
+        x0 = np.asarray(x0).reshape(-1)
+        traj = LeaderTrajectory(now_s, tuple(x0[:3]), float(x0[3]), tuple(segs), migration_radius_m=info.r_mig)
+        # exact check of the clearance of the followers' points along the plan
+        min_clear = self._check_clearance(traj, obstacles, info, lam)
+        if min_clear < prm.r_a_m - prm.check_tol_m:
+            return None, f"exact check: clearance {min_clear:.3f} m < r_a"
+        costs = np.asarray(nlp.cost_fn(x, p)).reshape(-1)
+        turns = []
+        kt = traj.knot_times_s
+        for j, sg in enumerate(traj.segments):
+            if sg.alpha_rad != 0.0:
+                turns.append(PlannedTurn(float(kt[j]), sg.alpha_rad, traj.knots[j].copy(),
+                                         traj.knots_after_turn[j].copy(),
+                                         float(traj.knot_headings_rad[j] + sg.alpha_rad)))
+        n_turns = len(turns)
+        cost = float(costs[0]) + prm.c1 * n_turns
+        turn_now = segs[0].alpha_rad if segs[0].alpha_rad != 0.0 else 0.0
+        inputs = np.column_stack([W[:, 0], W[:, 1], W[:, 2], taus, W[:, 3]])
+        return Plan(status=PlanStatus.OK, t0_s=now_s, solve_time_s=0.0, trajectory=traj,
+                    turns=tuple(turns), n_maneuvers=n_turns, turn_now_rad=turn_now, lambda_lateral=lam,
+                    min_clearance_m=min_clear, cost=cost, inputs=inputs, t_end_s=traj.end_time_s,
+                    diagnostics={"cost_terms": {"obstacle": float(costs[1]), "time": float(costs[2]),
+                                                "oscillation": float(costs[3]), "lambda": float(costs[4]),
+                                                "turns": prm.c1 * n_turns}}), ""
+
+    def _check_clearance(self, traj: LeaderTrajectory, obstacles, info: _ShapeInfo, lam: float) -> float:
+        """Smallest exact distance of the followers' path points to the obstacles (followers reach
+        a path point at arc s only if s <= end of its leg - p_i)."""
+        if not obstacles:
+            return math.inf
+        kt = traj.knot_times_s
+        t = np.linspace(kt[0], kt[-1], max(50, int((kt[-1] - kt[0]) / 0.05)))
+        smp = traj.sample(t)
+        # cumulative turn and leg end (arc) at each sample time
+        turn_t = [(float(kt[j]), sg.alpha_rad) for j, sg in enumerate(traj.segments) if sg.alpha_rad != 0.0]
+        A = np.zeros_like(t)
+        for tm, al in turn_t:
+            A += np.where(t >= tm, al, 0.0)
+        arc = smp.arc_length_m
+        leg_end = np.full_like(t, traj.total_arc_length_m)
+        for tm, _ in reversed(turn_t):
+            s_turn = traj.sample(np.array([tm])).arc_length_m[0]
+            leg_end = np.where(t < tm, s_turn, leg_end)
+        pts = self._follower_points(smp.pos_map_m, smp.heading_rad, A, lam, info)
+        p_i = info.p_of(A)
+        reach = arc[:, None] <= leg_end[:, None] - p_i + 1e-6
+        d = batch_signed_point_distances(pts.reshape(-1, 3), obstacles).min(axis=1).reshape(pts.shape[:2])
+        d = np.where(reach, d, np.inf)
+        return float(d.min())
+
+
+def taus_of(x: np.ndarray, lay: nlpmod.Layout, dt: float) -> np.ndarray:
+    _, _, delta, _ = nlpmod.unpack_x(lay, x)
+    return np.concatenate([np.full(lay.n_ctrl, dt), delta])
+
+
+def _replace(plan: Plan, **kw: Any) -> Plan:
+    from dataclasses import replace
+
+    return replace(plan, **kw)
