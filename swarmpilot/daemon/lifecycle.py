@@ -118,3 +118,12 @@ class Lifecycle:
     @property
     def airborne(self) -> bool:
         return self.state in AIRBORNE
+
+
+# The lifecycle names of VehicleState.lifecycle (swarmpilot.comms.messages.LIFECYCLE_STATES).
+WIRE_NAME: dict[State, str] = {
+    State.CONFIGURED: "configuration", State.LINKING: "link", State.PREFLIGHT: "preflight",
+    State.READY: "ready", State.TAKEOFF: "takeoff", State.FORMATION: "formation",
+    State.MISSION: "mission", State.HOLD: "hold", State.LANDING: "landing", State.LANDED: "landed",
+    State.FAILED: "fault",
+}
