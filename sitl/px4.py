@@ -140,8 +140,10 @@ class Px4FlightStack(FlightStack):
         self.hold_yaw = 0.0
         self.takeoff_alt = 2.5
         self.yaw_lock = 0.0
-        self.pending_acks: deque[tuple[float, int, int, Link]] = deque()  # (due t, cmd, result, link)
+        # (due t, command, result, link, requester sysid, requester compid)
+        self.pending_acks: deque[tuple[float, int, int, Link, int, int]] = deque()
         self.statustexts: deque[tuple[int, str]] = deque()
+        self._text_id = 0  # MAVLink 2 STATUSTEXT chunk sequence id
         self.battery_mah = 0.0
         self.last_mode_sent: tuple[int, int] | None = None
         self.t_last_cm = -math.inf
@@ -183,7 +185,7 @@ class Px4FlightStack(FlightStack):
         self.crashed = True
         self.crash_reason = reason
         self.armed = False
-        self._statustext(M.MAV_SEVERITY_EMERGENCY, f"Crash detected: {reason}"[:50])
+        self._statustext(M.MAV_SEVERITY_EMERGENCY, f"Crash detected: {reason}")
 
     # ---------- incoming ----------
     def handle(self, msg: mavlink.MAVLink_message, link: Link, t: float) -> None:
@@ -566,8 +568,17 @@ class Px4FlightStack(FlightStack):
             self.last_mode_sent = mode
         while self.statustexts:
             sev, text = self.statustexts.popleft()
+            raw = text.encode()
+            # Longer than 50 bytes: MAVLink 2 chunks with a common id (PX4 does the same).
+            chunks = [raw[k:k + 50] for k in range(0, len(raw), 50)] or [b""]
+            if len(chunks) > 1:
+                self._text_id = self._text_id % 65535 + 1
+            text_id = self._text_id if len(chunks) > 1 else 0
+            if len(raw) % 50 == 0 and len(chunks) > 1:
+                chunks.append(b"")
             for ls in self.links:
-                ls.link.send(M.MAVLink_statustext_message(sev, text.encode()[:50], 0, 0))
+                for seq, ch in enumerate(chunks):
+                    ls.link.send(M.MAVLink_statustext_message(sev, ch, text_id, seq))
 
     def _param_value(self, name: str) -> mavlink.MAVLink_message:
         ptype = self.params.type_of(name)
