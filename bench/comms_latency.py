@@ -91,7 +91,9 @@ def codec_cost(number: int = 2000) -> list[tuple[str, float, float, float]]:
     return rows
 
 
-def failover(runs: int) -> list[float]:
+def failover(runs: int, sig: int = signal.SIGKILL) -> list[float]:
+    """SIGKILL: the process dies (TCP closes, tokens vanish at once). SIGSTOP: it hangs with its links
+    open, so only the 1 s transport lease notices."""
     out = []
     for _ in range(runs):
         ports = free_tcp_ports(6)
@@ -112,7 +114,7 @@ def failover(runs: int) -> list[float]:
                 while follower.leader_id != "gcs" and time.monotonic() < deadline:
                     time.sleep(0.02)
                 time.sleep(0.3)
-                t_kill = gcs.kill(signal.SIGKILL)
+                t_kill = gcs.kill(sig)
                 deadline = time.monotonic() + 15
                 while follower.leader_id != "1" and time.monotonic() < deadline:
                     time.sleep(0.005)
@@ -152,13 +154,15 @@ def main() -> int:
         print(f"{name:<28}{enc_us:>9.2f}{dec_us:>17.2f}{raw_us:>22.2f}")
 
     if a.failover_runs > 0:
-        fo = [x * 1e3 for x in failover(a.failover_runs)]
-        print("\nfailover, SIGKILL of the leader of 3 candidates -> next leader's first trajectory accepted")
-        if fo:
-            print(f"runs {len(fo)}/{a.failover_runs}  median {statistics.median(fo):.1f} ms  "
-                  f"max {max(fo):.1f} ms  (target <= 2000 ms)")
-        else:
-            print("no successful run")
+        print("\nfailover of the leader of 3 candidates -> next leader's first trajectory accepted "
+              "(target <= 2000 ms)")
+        for sig, label in ((signal.SIGKILL, "SIGKILL (dies)"), (signal.SIGSTOP, "SIGSTOP (hangs, lease 1 s)")):
+            fo = [x * 1e3 for x in failover(a.failover_runs, sig)]
+            if fo:
+                print(f"{label:<28} runs {len(fo)}/{a.failover_runs}  median {statistics.median(fo):7.1f} ms  "
+                      f"max {max(fo):7.1f} ms")
+            else:
+                print(f"{label:<28} no successful run")
     return 0
 
 

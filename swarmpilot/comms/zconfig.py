@@ -82,10 +82,15 @@ def loopback_overrides(listen_port: int, connect_ports: Sequence[int] = (),
     }
 
 
-def free_tcp_ports(n: int, start: int = 17447, stop: int = 19000) -> list[int]:
+# Tests and benchmarks of comms/gcs take their Zenoh ports from 17400-17499 (17500-17599 belongs to
+# the daemon's tests; 17540+i is also the simulator's perception UDP port).
+TEST_PORTS = (17400, 17500)
+
+
+def free_tcp_ports(n: int, start: int = TEST_PORTS[0], stop: int = TEST_PORTS[1]) -> list[int]:
     """n loopback TCP ports that are free now, searched upward from `start` (racy, but rarely)."""
     ports: list[int] = []
-    port = start + (os.getpid() * 7) % 500  # spread parallel test runs apart
+    port = start + (os.getpid() * 7) % (stop - start)  # spread parallel test runs apart
     tried = 0
     while len(ports) < n and tried < stop - start:
         tried += 1

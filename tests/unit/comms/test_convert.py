@@ -57,3 +57,43 @@ def test_a_turn_while_moving_is_refused_by_the_message_as_by_the_formation_model
     ok = LeaderTrajectory.from_formation(_traj(), shape, epoch=1, seq=1, planner_id="gcs",
                                          planner_priority=0, dt_s=0.25)
     assert ok.start_v_h_m_s == pytest.approx(0.4)
+
+
+def test_a_mission_file_becomes_a_message_without_hidden_obstacles_and_comes_back_equivalent():
+    from swarmpilot.comms.convert import mission_from_msg, mission_to_msg
+    from swarmpilot.comms.messages import Mission
+    from swarmpilot.config import load_mission
+
+    m = load_mission("config/missions/office.yaml")
+    msg = mission_to_msg(m, "gcs", T0)
+    assert "late-panel" not in {o.id for o in msg.obstacles}
+    assert len(msg.obstacles) == len(m.world.known_obstacles)
+    wire = Decoder(Mission, DropCounters()).decode(encode(msg))
+    assert wire == msg
+    back = mission_from_msg(wire)
+    assert back.planner == m.planner
+    assert back.formation == m.formation
+    np.testing.assert_allclose(back.target_pos_m, m.target_pos_m)
+    for a, b in zip(back.world.obstacles, m.world.known_obstacles, strict=True):
+        assert a.id == b.id and a.kind == b.kind
+        np.testing.assert_allclose(a.polytope.aabb_min_m, b.polytope.aabb_min_m)
+        np.testing.assert_allclose(a.polytope.aabb_max_m, b.polytope.aabb_max_m)
+    # The shared map's sensed obstacles join the rebuilt world.
+    panel = m.world.obstacle("late-panel")
+    from swarmpilot.comms.convert import obstacle_to_msg
+
+    withpanel = mission_from_msg(wire, [obstacle_to_msg(panel, "2", T0, source="sensed")])
+    assert withpanel.world.obstacle("late-panel").kind == "box"
+
+
+def test_a_mission_with_refused_planner_parameters_is_a_one_line_config_error():
+    import msgspec
+
+    from swarmpilot.comms.convert import mission_from_msg, mission_to_msg
+    from swarmpilot.config import load_mission
+    from swarmpilot.errors import ConfigError
+
+    msg = mission_to_msg(load_mission("config/missions/corridor.yaml"), "gcs", T0)
+    bad = msgspec.structs.replace(msg, planner={**msg.planner, "rho_max": 0.5, "future_knob": 3.0})
+    with pytest.raises(ConfigError, match="rho_max"):
+        mission_from_msg(bad)

@@ -88,4 +88,4 @@ def test_bad_files_and_overrides_give_one_line_config_errors(tmp_path):
 
 def test_free_ports_are_distinct_and_in_range():
     ports = free_tcp_ports(3)
-    assert len(set(ports)) == 3 and all(17447 <= p < 19000 for p in ports)
+    assert len(set(ports)) == 3 and all(17400 <= p < 17500 for p in ports)
