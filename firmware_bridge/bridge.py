@@ -85,6 +85,7 @@ class Bridge:
         self._last_heartbeat_mode: ArmedMode | None = None
         self._statustexts: list[StatusText] = []
         self._st_lock = threading.Lock()
+        self._st_open_id = 0
         self.stall_events: list[str] = []  # what the watchdog did, for logs and tests
         self.link.add_hook(self._on_message)
 
@@ -188,9 +189,21 @@ class Bridge:
         if isinstance(value, ArmedMode):
             self._last_heartbeat_mode = value
         if isinstance(value, StatusText):
-            with self._st_lock:
-                self._statustexts = (self._statustexts + [value])[-50:]
+            value = self._join_statustext(msg, value)
         self.telemetry.put(value)
+
+    def _join_statustext(self, msg: Any, value: StatusText) -> StatusText:
+        """MAVLink 2 splits texts over 50 bytes into chunks sharing an id; keep them as one text."""
+        text_id = int(getattr(msg, "id", 0) or 0)
+        with self._st_lock:
+            if text_id and int(getattr(msg, "chunk_seq", 0)) > 0 and self._st_open_id == text_id:
+                prev = self._statustexts[-1]
+                value = StatusText(prev.t_s, prev.severity, prev.text + value.text)
+                self._statustexts[-1] = value
+            else:
+                self._statustexts = (self._statustexts + [value])[-50:]
+                self._st_open_id = text_id
+        return value
 
     # commands
     def _require(self) -> None:
@@ -237,9 +250,18 @@ class Bridge:
                     if ack.result == MAV_RESULT_IN_PROGRESS:
                         next_retry = min(self._clock() + retry_s, deadline)
                         continue
+                    if attempts > 1:
+                        self._drain_duplicate_acks(sub, attempts - 1, retry_s)
                     if ack.result == MAV_RESULT_ACCEPTED:
                         return
                     raise CommandDenied(command, name, int(ack.result), self._recent_text(t0))
+
+    def _drain_duplicate_acks(self, sub: Any, n: int, window_s: float) -> None:
+        # A resent command is answered once per copy, and MAVLink acks carry no request id: swallow
+        # the copies now, or the next command with the same id (SET_MESSAGE_INTERVAL) takes one.
+        end = self._clock() + min(window_s, 0.5)
+        while n > 0 and sub.get(end - self._clock()) is not None:
+            n -= 1
 
     def _recent_text(self, since_s: float) -> str:
         time.sleep(0.05)  # a STATUSTEXT explaining a denial usually trails the ACK by a few ms
@@ -257,7 +279,7 @@ class Bridge:
             interval_us = 1e6 / hz if hz > 0 else -1.0
             try:
                 self.command_long(
-                    MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval_us), timeout_s=1.0, retry_s=0.3
+                    MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval_us), timeout_s=2.0, retry_s=0.7
                 )
                 out[msg_name] = "ok"
             except (CommandDenied, CommandTimeout) as exc:
@@ -504,7 +526,7 @@ class Bridge:
         OFFBOARD, confirm. ArduPilot: switch to GUIDED first (it drops setpoints in other modes)."""
         ap = self._supported()
         if self.streamer.current is None or initial is not None:
-            self.set_setpoint(initial or self.hold_here_setpoint())
+            self.streamer.set_setpoint(initial or self.hold_here_setpoint(), watch=False)
         if ap is Autopilot.ARDUPILOT:
             self.set_mode(OFFBOARD_MODE[ap])
             self.streamer.start()
@@ -542,7 +564,7 @@ class Bridge:
             self.command_long(MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, float(alt_m)))
             self._log(f"NAV_TAKEOFF to {alt_m:.2f} m")
             self._wait_altitude(target[2], timeout_s)
-            self.set_setpoint(MapSetpoint(target, start.yaw_map_rad))
+            self.streamer.set_setpoint(MapSetpoint(target, start.yaw_map_rad), watch=False)
             self.streamer.start()
             return
         self.start_offboard(start)
@@ -552,9 +574,10 @@ class Bridge:
         t0 = self._clock()
         duration = alt_m / v
         while (t := self._clock() - t0) < duration:
-            self.set_setpoint(MapSetpoint((x, y, z0 + v * t), start.yaw_map_rad, (0.0, 0.0, v)))
+            sp = MapSetpoint((x, y, z0 + v * t), start.yaw_map_rad, (0.0, 0.0, v))
+            self.streamer.set_setpoint(sp, watch=False)
             time.sleep(0.05)
-        self.set_setpoint(MapSetpoint(target, start.yaw_map_rad))
+        self.streamer.set_setpoint(MapSetpoint(target, start.yaw_map_rad), watch=False)
         self._wait_altitude(target[2], max(5.0, timeout_s - duration))
 
     def _wait_altitude(self, z_map_m: float, timeout_s: float, tol_m: float = 0.1) -> None:

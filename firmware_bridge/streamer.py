@@ -62,6 +62,7 @@ class SetpointStreamer:
         self._current: LocalNedSetpoint | None = None
         self._update_t: float | None = None
         self._stalled = False
+        self._watch = True
         self._sent = 0
         self._updates = 0
         self._stalls = 0
@@ -71,14 +72,17 @@ class SetpointStreamer:
         self._thread: threading.Thread | None = None
 
     # control-loop side
-    def set_setpoint(self, sp: MapSetpoint) -> None:
-        """Latest map-frame setpoint; converted to LOCAL_NED now, sent by the streamer thread."""
-        self.set_local_setpoint(self.frame.to_local(sp))
+    def set_setpoint(self, sp: MapSetpoint, *, watch: bool = True) -> None:
+        """Latest map-frame setpoint; converted to LOCAL_NED now, sent by the streamer thread.
+        watch=False exempts it from the watchdog: a fixed hold point the bridge itself keeps
+        (pre-stream, top of a takeoff), not the output of a control loop that may stall."""
+        self.set_local_setpoint(self.frame.to_local(sp), watch=watch)
 
-    def set_local_setpoint(self, sp: LocalNedSetpoint) -> None:
+    def set_local_setpoint(self, sp: LocalNedSetpoint, *, watch: bool = True) -> None:
         with self._lock:
             self._current = sp
             self._update_t = self._clock()
+            self._watch = watch
             self._updates += 1
             self._stalled = False
         if self._send_on_update:
@@ -110,7 +114,12 @@ class SetpointStreamer:
             sp = self._current
             if sp is None:
                 return None
-            if not self._stalled and self._update_t is not None and now - self._update_t > self.watchdog_s:
+            if (
+                self._watch
+                and not self._stalled
+                and self._update_t is not None
+                and now - self._update_t > self.watchdog_s
+            ):
                 self._stalled = True
                 self._stalls += 1
                 self._current = sp = sp.holding()
