@@ -1,0 +1,275 @@
+"""The follower's control law (no I/O): leader trajectory + own estimate + neighbours -> one setpoint.
+
+Pure apart from the injected clock: the daemon feeds it accepted trajectories and neighbour states
+and calls step() every tick; tests drive it with a fake clock.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarmpilot.comms.messages import LeaderTrajectory, VehicleState
+from swarmpilot.errors import InputError
+from swarmpilot.formation import FormationShape, LeaderPath, advance_path, follower_desired_states
+
+HOLD_REASONS = ("no_trajectory", "stale", "ended", "leader_lost", "not_in_shape", "command")
+# A neighbour state this uncertain (1-sigma, m) is no position: the safety filter ignores it.
+MAX_NEIGHBOUR_SIGMA_M = 5.0
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The vehicle's own state in the map frame."""
+
+    t_s: float
+    pos_map_m: tuple[float, float, float]
+    vel_map_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """Map-frame (ENU) setpoint with feed-forward: what goes to the bridge's streamer."""
+
+    pos_map_m: tuple[float, float, float]
+    vel_map_m_s: tuple[float, float, float]
+    acc_map_m_s2: tuple[float, float, float]
+    yaw_rad: float
+
+    @staticmethod
+    def hold(pos_map_m, yaw_rad: float) -> Setpoint:
+        p = tuple(float(v) for v in pos_map_m)
+        return Setpoint(p, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), float(yaw_rad))  # type: ignore[arg-type]
+
+    def as_dict(self) -> dict:
+        return {"pos_map_m": list(self.pos_map_m), "vel_map_m_s": list(self.vel_map_m_s),
+                "acc_map_m_s2": list(self.acc_map_m_s2), "yaw_rad": self.yaw_rad}
+
+
+@dataclass(frozen=True)
+class SafetyReport:
+    active: bool = False
+    nearest_id: int | None = None
+    nearest_m: float | None = None
+
+
+@dataclass(frozen=True)
+class FollowerOutput:
+    """One tick: the commanded setpoint, the curvilinear slot before the filter, why it holds."""
+
+    cmd: Setpoint | None
+    desired: Setpoint | None
+    hold: str | None  # one of HOLD_REASONS, None when following
+    leader_pos_map_m: tuple[float, float, float] | None = None
+    leader_heading_rad: float | None = None
+    leader_v_h_m_s: float | None = None
+    safety: SafetyReport = field(default_factory=SafetyReport)
+    formation_error_m: float | None = None
+
+
+def _t3(a) -> tuple[float, float, float]:
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+class SafetyFilter:
+    """Keeps the commanded position at least min_separation_m from every fresh neighbour: a command
+    inside a neighbour's ball is pushed out radially and loses the feed-forward towards it."""
+
+    def __init__(self, vehicle_id: int, min_separation_m: float, neighbour_timeout_s: float) -> None:
+        if not (min_separation_m > 0 and math.isfinite(min_separation_m)):
+            raise InputError(f"min_separation_m: must be > 0, got {min_separation_m!r}")
+        self.vehicle_id = vehicle_id
+        self.min_separation_m = float(min_separation_m)
+        self.neighbour_timeout_s = float(neighbour_timeout_s)
+        self._neighbours: dict[int, tuple[float, np.ndarray]] = {}  # id -> (received at, pos)
+        self.interventions = 0
+
+    def update(self, state: VehicleState, now_s: float) -> None:
+        if state.id == self.vehicle_id:
+            return
+        sigma2 = max(state.pos_cov_m2[0][0], state.pos_cov_m2[1][1], state.pos_cov_m2[2][2])
+        if "no_estimate" in state.health or sigma2 > MAX_NEIGHBOUR_SIGMA_M ** 2:
+            self._neighbours.pop(state.id, None)
+            return
+        self._neighbours[state.id] = (now_s, np.array(state.pos_map_m, dtype=float))
+
+    def neighbours(self, now_s: float) -> dict[int, np.ndarray]:
+        return {i: p for i, (t, p) in self._neighbours.items() if now_s - t <= self.neighbour_timeout_s}
+
+    def apply(self, sp: Setpoint, now_s: float, own_pos_map_m=None) -> tuple[Setpoint, SafetyReport]:
+        near = self.neighbours(now_s)
+        if not near:
+            return sp, SafetyReport()
+        pos = np.array(sp.pos_map_m, dtype=float)
+        vel = np.array(sp.vel_map_m_s, dtype=float)
+        acc = np.array(sp.acc_map_m_s2, dtype=float)
+        d_min = self.min_separation_m
+        active = False
+        # A few passes settle the push-outs from several neighbours (each pass is exact for one).
+        for _ in range(3):
+            moved = False
+            for nid in sorted(near):
+                p_n = near[nid]
+                d = pos - p_n
+                dist = float(np.linalg.norm(d))
+                if dist >= d_min - 1e-9:
+                    continue
+                if dist < 1e-6:  # on top of it: push away along the own position, else +z
+                    ref = None if own_pos_map_m is None else np.asarray(own_pos_map_m, dtype=float) - p_n
+                    d = ref if ref is not None and np.linalg.norm(ref) > 1e-6 else np.array([0.0, 0.0, 1.0])
+                    dist = float(np.linalg.norm(d))
+                u = d / dist
+                pos = p_n + u * d_min
+                for v in (vel, acc):
+                    toward = float(v @ u)
+                    if toward < 0.0:
+                        v -= toward * u
+                moved = active = True
+            if not moved:
+                break
+        dists = {nid: float(np.linalg.norm(pos - p)) for nid, p in near.items()}
+        nid = min(dists, key=dists.__getitem__)
+        if active:
+            self.interventions += 1
+            sp = Setpoint(_t3(pos), _t3(vel), _t3(acc), sp.yaw_rad)
+        return sp, SafetyReport(active, nid, dists[nid])
+
+
+class FollowerCore:
+    """Curvilinear leader-follower setpoints for one vehicle (DESIGN 4) with hold and safety rules.
+
+    set_trajectory() takes a LeaderTrajectory the election gate accepted; step(estimate, leader_lost)
+    returns the setpoint to stream now. Hold (the last command, zero velocity) when no trajectory
+    yet, none received for stale_after_s, the planner's token vanished, or this vehicle is not in
+    the trajectory's shape. Past the trajectory's end the leader stands still at its end, so the
+    follower converges on its final slot and the output reports hold='ended'.
+    """
+
+    def __init__(self, vehicle_id: int, *, stale_after_s: float = 1.0,
+                 min_separation_m: float | None = None, neighbour_timeout_s: float = 1.0,
+                 max_speed_m_s: float = 2.0, clock: Callable[[], float]) -> None:
+        self.vehicle_id = vehicle_id
+        self.stale_after_s = float(stale_after_s)
+        self.max_speed_m_s = float(max_speed_m_s)
+        self._clock = clock
+        self._min_sep_cfg = min_separation_m
+        self.safety = SafetyFilter(vehicle_id, min_separation_m or 0.3, neighbour_timeout_s)
+        self.traj_msg: LeaderTrajectory | None = None
+        self._traj = None  # formation.LeaderTrajectory
+        self._shape: FormationShape | None = None
+        self._path: LeaderPath | None = None
+        self._received_s: float | None = None
+        self.last_cmd: Setpoint | None = None
+        self.counters: dict[str, int] = {"bad_trajectory": 0, "tick_error": 0, "holds": 0}
+        self._hold: str | None = None
+
+    # inputs ------------------------------------------------------------------------------------
+    def set_trajectory(self, msg: LeaderTrajectory) -> bool:
+        """Adopt a gate-accepted trajectory; False (and counted) if the formation model refuses it."""
+        try:
+            traj = msg.to_formation()
+            shape = msg.formation_shape()
+            path = LeaderPath()
+            now = self._clock()
+            shape, _ = advance_path(shape, path, traj, now)
+        except (InputError, ValueError, IndexError):
+            self.counters["bad_trajectory"] += 1
+            return False
+        self.traj_msg, self._traj, self._shape, self._path = msg, traj, shape, path
+        self._received_s = self._clock()
+        if self._min_sep_cfg is None:
+            sep = shape.min_separation_m or 2.0 * shape.vehicle_radius_m
+            self.safety.min_separation_m = float(sep)
+        return True
+
+    def update_neighbour(self, state: VehicleState) -> None:
+        self.safety.update(state, self._clock())
+
+    @property
+    def trajectory_age_s(self) -> float | None:
+        return None if self._received_s is None else self._clock() - self._received_s
+
+    @property
+    def shape(self) -> FormationShape | None:
+        return self._shape
+
+    def hold_reason(self, leader_lost: bool) -> str | None:
+        if self._traj is None:
+            return "no_trajectory"
+        if leader_lost:
+            return "leader_lost"
+        age = self.trajectory_age_s
+        if age is not None and age > self.stale_after_s:
+            return "stale"
+        return None
+
+    # control -----------------------------------------------------------------------------------
+    def desired_now(self) -> tuple[Setpoint, tuple] | None:
+        """This vehicle's curvilinear slot now (and the leader state), None if not in the shape."""
+        if self._traj is None or self._path is None or self._shape is None:
+            return None
+        now = self._clock()
+        shape, _ = advance_path(self._shape, self._path, self._traj, now)
+        self._shape = shape
+        if self.vehicle_id not in shape.ids:
+            return None
+        st = self._traj.state_at(now)
+        des = follower_desired_states(shape, self._path, st.v_h_m_s, st.v_v_m_s)
+        k = shape.index_of(self.vehicle_id)
+        vel = np.array(des.vel_map_m_s[k], dtype=float)
+        acc = np.array(des.acc_map_m_s2[k], dtype=float)
+        speed = float(np.linalg.norm(vel))
+        if speed > self.max_speed_m_s:
+            vel *= self.max_speed_m_s / speed
+        sp = Setpoint(_t3(des.pos_map_m[k]), _t3(vel), _t3(acc), float(des.yaw_rad[k]))
+        return sp, (st.pos_map_m, st.heading_rad, st.v_h_m_s)
+
+    def step(self, estimate: Estimate | None, leader_lost: bool = False,
+             hold_at: Setpoint | None = None) -> FollowerOutput:
+        """The setpoint for now. hold_at: where to hold when there is nothing to follow yet (the slot)."""
+        now = self._clock()
+        own = estimate.pos_map_m if estimate is not None else None
+        reason = self.hold_reason(leader_lost)
+        desired = None
+        leader = None
+        if self._traj is not None:
+            try:
+                got = self.desired_now()
+            except (InputError, ValueError, FloatingPointError):
+                self.counters["tick_error"] += 1
+                got = None
+            if got is None:
+                reason = reason or "not_in_shape"
+            else:
+                desired, leader = got
+        if reason is None and self._traj is not None and now > self._traj.end_time_s:
+            reason = "ended"
+        if reason is None or (reason == "ended" and desired is not None):
+            cmd = desired
+        else:
+            base = self.last_cmd if self.last_cmd is not None else hold_at
+            if base is None and estimate is not None:
+                base = Setpoint.hold(estimate.pos_map_m, estimate.yaw_rad)
+            cmd = Setpoint.hold(base.pos_map_m, base.yaw_rad) if base is not None else None
+        if reason is not None and self._hold is None:
+            self.counters["holds"] += 1
+        self._hold = reason
+        report = SafetyReport()
+        if cmd is not None:
+            cmd, report = self.safety.apply(cmd, now, own)
+            self.last_cmd = cmd
+        err = None
+        if estimate is not None and desired is not None:
+            err = float(np.linalg.norm(np.subtract(estimate.pos_map_m, desired.pos_map_m)))
+        return FollowerOutput(cmd, desired, reason,
+                              _t3(leader[0]) if leader else None,
+                              float(leader[1]) if leader else None,
+                              float(leader[2]) if leader else None, report, err)
+
+    def reset_hold(self, sp: Setpoint) -> None:
+        """Make `sp` the position to hold from (after takeoff, or a commanded hold)."""
+        self.last_cmd = sp

@@ -1,0 +1,191 @@
+"""Follower control law: curvilinear slots with feed-forward, hold rules and the separation filter."""
+
+import math
+
+import numpy as np
+import pytest
+
+from swarmpilot.comms.messages import LeaderTrajectory, VehicleState
+from swarmpilot.daemon.follower import Estimate, FollowerCore, SafetyFilter, Setpoint
+from swarmpilot.formation import FollowerSlot, FormationShape, LeaderSegment
+from swarmpilot.formation import LeaderTrajectory as FTraj
+
+T0 = 1.8e9  # wall-clock seconds, like the daemons' time base
+SHAPE = FormationShape("t", 0.15, (FollowerSlot(1, 0.5, 0.4, 0.0), FollowerSlot(2, 0.5, -0.4, 0.2)))
+
+
+class Clock:
+    def __init__(self, t: float = T0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def traj_msg(segments, *, t0=T0, start=(2.0, 1.0, 1.2), heading=0.0, seq=0, shape=SHAPE, radius=0.0):
+    ft = FTraj(t0, start, heading, tuple(LeaderSegment(*s) for s in segments), radius)
+    return LeaderTrajectory.from_formation(ft, shape, epoch=1, seq=seq, planner_id="p", planner_priority=1,
+                                           dt_s=0.1)
+
+
+def state(vid, pos, t=T0, health=(), sigma2=0.01):
+    cov = ((sigma2, 0.0, 0.0), (0.0, sigma2, 0.0), (0.0, 0.0, sigma2))
+    return VehicleState(id=vid, t_s=t, pos_map_m=tuple(pos), vel_map_m_s=(0.0, 0.0, 0.0), yaw_rad=0.0,
+                        pos_cov_m2=cov, lifecycle="mission", mode="OFFBOARD", armed=True, health=health)
+
+
+def est(pos, t=T0):
+    return Estimate(t, tuple(pos))
+
+
+def test_on_a_straight_leg_the_slot_trails_by_p_with_the_leaders_velocity_fed_forward():
+    clk = Clock()
+    f = FollowerCore(1, stale_after_s=10.0, clock=clk)
+    assert f.set_trajectory(traj_msg([(10.0, 0.5, 0.0, 0.0)]))
+    clk.t = T0 + 4.0
+    out = f.step(est((3.5, 1.4, 1.2)))
+    assert out.hold is None
+    # leader at x = 2 + 0.5 * 4 = 4.0; follower 0.5 m behind, 0.4 m left, same height
+    assert out.desired.pos_map_m == pytest.approx((3.5, 1.4, 1.2), abs=1e-9)
+    assert out.cmd.vel_map_m_s == pytest.approx((0.5, 0.0, 0.0), abs=1e-9)
+    assert out.cmd.acc_map_m_s2 == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
+    assert out.leader_pos_map_m == pytest.approx((4.0, 1.0, 1.2))
+    assert out.formation_error_m == pytest.approx(0.0, abs=1e-9)
+
+
+def test_on_a_left_circle_the_left_follower_flies_the_inner_radius_slower_with_centripetal_feed_forward():
+    r, v = 2.0, 0.5
+    om = v / r
+    clk = Clock()
+    f = FollowerCore(1, stale_after_s=10.0, clock=clk)  # slot q = +0.4 (left, inside a left turn)
+    f.set_trajectory(traj_msg([(20.0, v, 0.0, om)], start=(0.0, 0.0, 1.0)))
+    clk.t = T0 + 8.0
+    sp = f.step(None).cmd
+    centre = np.array([0.0, r])
+    rad = np.linalg.norm(np.array(sp.pos_map_m[:2]) - centre)
+    assert rad == pytest.approx(r - 0.4, abs=1e-6)
+    assert np.linalg.norm(sp.vel_map_m_s) == pytest.approx(v * (1 - 0.4 / r), rel=1e-6)
+    acc = np.array(sp.acc_map_m_s2[:2])
+    to_centre = centre - np.array(sp.pos_map_m[:2])
+    assert np.linalg.norm(acc) == pytest.approx(v * v * (1 - 0.4 / r) / r, rel=1e-6)
+    assert float(acc @ to_centre) > 0  # centripetal: towards the centre
+
+
+def test_a_stale_trajectory_holds_the_last_command_with_zero_velocity_until_a_fresh_one_arrives():
+    clk = Clock()
+    f = FollowerCore(1, stale_after_s=1.0, clock=clk)
+    f.set_trajectory(traj_msg([(30.0, 0.5, 0.0, 0.0)]))
+    clk.t = T0 + 0.9
+    moving = f.step(None)
+    assert moving.hold is None and moving.cmd.vel_map_m_s[0] == pytest.approx(0.5)
+    clk.t = T0 + 1.5  # no update for 1.5 s > 1.0 s
+    held = f.step(None)
+    assert held.hold == "stale"
+    assert held.cmd.pos_map_m == moving.cmd.pos_map_m and held.cmd.vel_map_m_s == (0.0, 0.0, 0.0)
+    clk.t = T0 + 3.0
+    assert f.step(None).cmd.pos_map_m == moving.cmd.pos_map_m  # still holding, not drifting
+    f.set_trajectory(traj_msg([(30.0, 0.5, 0.0, 0.0)], seq=1))
+    resumed = f.step(None)
+    assert resumed.hold is None and resumed.cmd.pos_map_m[0] == pytest.approx(2.0 + 1.5 - 0.5)
+    assert f.counters["holds"] == 1
+
+
+def test_leader_loss_holds_at_once_even_with_a_fresh_trajectory():
+    clk = Clock()
+    f = FollowerCore(1, stale_after_s=5.0, clock=clk)
+    f.set_trajectory(traj_msg([(30.0, 0.5, 0.0, 0.0)]))
+    clk.t = T0 + 1.0
+    a = f.step(None)
+    clk.t = T0 + 1.2
+    b = f.step(None, leader_lost=True)
+    assert b.hold == "leader_lost" and b.cmd.pos_map_m == a.cmd.pos_map_m and b.cmd.vel_map_m_s == (0, 0, 0)
+
+
+def test_past_the_end_the_leader_stands_and_the_follower_converges_on_its_final_slot():
+    clk = Clock()
+    f = FollowerCore(1, stale_after_s=100.0, clock=clk)
+    f.set_trajectory(traj_msg([(2.0, 0.5, 0.0, 0.0)]))
+    clk.t = T0 + 5.0
+    out = f.step(None)
+    assert out.hold == "ended"
+    assert out.cmd.pos_map_m == pytest.approx((2.5, 1.4, 1.2))  # leader stopped at x = 3.0
+    assert out.cmd.vel_map_m_s == pytest.approx((0.0, 0.0, 0.0))
+
+
+def test_without_a_trajectory_it_holds_where_it_was_told_and_a_vehicle_outside_the_shape_holds():
+    clk = Clock()
+    f = FollowerCore(1, clock=clk)
+    slot = Setpoint.hold((1.0, 2.0, 1.5), 0.3)
+    out = f.step(est((1.1, 2.0, 1.4)), hold_at=slot)
+    assert out.hold == "no_trajectory" and out.cmd == slot
+    g = FollowerCore(9, clock=clk)
+    g.set_trajectory(traj_msg([(10.0, 0.5, 0.0, 0.0)]))
+    out = g.step(est((0.0, 0.0, 1.0)))
+    assert out.hold == "not_in_shape" and out.cmd.pos_map_m == (0.0, 0.0, 1.0)
+
+
+def test_a_trajectory_the_formation_model_refuses_is_counted_and_the_previous_one_kept():
+    clk = Clock()
+    f = FollowerCore(1, stale_after_s=10.0, clock=clk)
+    good = traj_msg([(30.0, 0.5, 0.0, 0.0)])
+    assert f.set_trajectory(good)
+    # A half turn about the leader itself puts it behind every follower (p <= 0): refused.
+    bad = traj_msg([(1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0, math.pi), (5.0, 0.5, 0.0, 0.0)], seq=1)
+    clk.t = T0 + 2.0
+    assert not f.set_trajectory(bad)
+    assert f.counters["bad_trajectory"] == 1 and f.traj_msg is good
+    assert f.step(None).hold is None
+
+
+def test_the_safety_filter_pushes_the_command_out_of_a_neighbours_ball_and_drops_approach_velocity():
+    clk = Clock()
+    sf = SafetyFilter(1, 0.3, neighbour_timeout_s=1.0)
+    sf.update(state(2, (1.1, 0.0, 1.0)), clk())
+    sp = Setpoint((1.0, 0.0, 1.0), (0.5, 0.2, 0.0), (0.3, 0.0, 0.0), 0.0)
+    out, rep = sf.apply(sp, clk())
+    assert rep.active and rep.nearest_id == 2 and rep.nearest_m == pytest.approx(0.3)
+    assert out.pos_map_m == pytest.approx((0.8, 0.0, 1.0))
+    assert out.vel_map_m_s == pytest.approx((0.0, 0.2, 0.0))  # the +x part went towards the neighbour
+    assert out.acc_map_m_s2 == pytest.approx((0.0, 0.0, 0.0))
+    far = Setpoint((0.5, 0.0, 1.0), (0.5, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+    same, rep = sf.apply(far, clk())
+    assert same == far and not rep.active and rep.nearest_m == pytest.approx(0.6)
+    assert sf.interventions == 1
+
+
+def test_the_safety_filter_ignores_itself_stale_neighbours_and_ones_without_an_estimate():
+    clk = Clock()
+    sf = SafetyFilter(1, 0.3, neighbour_timeout_s=1.0)
+    sf.update(state(1, (1.0, 0.0, 1.0)), clk())
+    sf.update(state(3, (1.0, 0.05, 1.0), health=("no_estimate",)), clk())
+    sf.update(state(4, (1.0, -0.05, 1.0), sigma2=100.0), clk())
+    sf.update(state(2, (1.1, 0.0, 1.0)), clk())
+    clk.t += 1.5
+    sp = Setpoint((1.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+    out, rep = sf.apply(sp, clk())
+    assert out == sp and not rep.active and rep.nearest_id is None
+
+
+def test_between_two_close_neighbours_the_command_keeps_the_separation_from_both():
+    clk = Clock()
+    sf = SafetyFilter(1, 0.3, neighbour_timeout_s=1.0)
+    sf.update(state(2, (0.0, 0.2, 1.0)), clk())
+    sf.update(state(3, (0.0, -0.2, 1.0)), clk())
+    out, rep = sf.apply(Setpoint((0.05, 0.0, 1.0), (0, 0, 0), (0, 0, 0), 0.0), clk())
+    for p in ((0.0, 0.2, 1.0), (0.0, -0.2, 1.0)):
+        assert np.linalg.norm(np.subtract(out.pos_map_m, p)) >= 0.3 - 1e-6
+    assert rep.active
+
+
+def test_the_follower_applies_the_filter_with_the_formations_separation_by_default():
+    clk = Clock()
+    f = FollowerCore(1, stale_after_s=10.0, clock=clk)
+    f.set_trajectory(traj_msg([(10.0, 0.5, 0.0, 0.0)]))
+    assert f.safety.min_separation_m == pytest.approx(0.3)  # 2 * vehicle radius
+    clk.t = T0 + 2.0
+    slot = f.step(None).desired.pos_map_m
+    f.update_neighbour(state(2, (slot[0] + 0.1, slot[1], slot[2]), t=clk()))
+    out = f.step(None)
+    assert out.safety.active
+    assert np.linalg.norm(np.subtract(out.cmd.pos_map_m, (slot[0] + 0.1, slot[1], slot[2]))) == \
+        pytest.approx(0.3)
