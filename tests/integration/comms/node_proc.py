@@ -2,7 +2,8 @@
 
 Usage: python node_proc.py ROLE JSON_ARGS. Prints one JSON object per line on stdout ({"ev": ...});
 stops cleanly (closing its session) on SIGTERM or when stdin closes.
-Roles: vehicle, candidate, mapper, late_joiner, junk, echo_pub.
+Roles: vehicle, candidate, mapper, late_joiner, junk, echo_pub, daemon_stub (a vehicle that follows the
+daemon's lifecycle rules of docs/daemon.md without any autopilot, for the ground-station tests).
 """
 
 from __future__ import annotations
@@ -86,6 +87,72 @@ def run_vehicle(s: SwarmSession, args: dict) -> None:
     period = 1.0 / float(args.get("rate_hz", 20.0))
     while not STOP.wait(period):
         s.publish_state(state(vid, follower.leader_id, follower.epoch))
+
+
+def run_daemon_stub(s: SwarmSession, args: dict) -> None:
+    """Lifecycle as docs/daemon.md: preflight -> ready; takeoff needs the mission; formation after a
+    short climb; start in formation/hold; hold; land/abort -> landing -> landed."""
+    vid = int(args["node"])
+    lock = threading.Lock()
+    st = {"lc": "preflight", "mission": None, "since": time.time(), "armed": False}
+    climb_s = float(args.get("climb_s", 0.4))
+    reject = set(args.get("reject", []))
+
+    def set_lc(lc: str) -> None:
+        st["lc"], st["since"] = lc, time.time()
+        emit("lifecycle", state=lc)
+
+    def on_mission(m) -> None:
+        with lock:
+            st["mission"] = m.name
+        emit("mission", name=m.name, obstacles=len(m.obstacles))
+
+    accepts = {"takeoff": ("ready", "landed"), "start": ("formation", "hold"),
+               "hold": ("takeoff", "formation", "mission"),
+               "land": ("takeoff", "formation", "mission", "hold"),
+               "abort": ("takeoff", "formation", "mission", "hold", "landing")}
+
+    def on_command(cmd):
+        with lock:
+            lc = st["lc"]
+            ok, why = lc in accepts[cmd.kind], f"{cmd.kind} is not accepted in state {lc}"
+            if ok and cmd.kind == "takeoff" and st["mission"] is None:
+                ok, why = False, "no mission"
+            if cmd.kind in reject:
+                ok, why = False, "refused by test"
+            if ok:
+                set_lc({"takeoff": "takeoff", "start": "mission", "hold": "hold", "land": "landing",
+                        "abort": "landing"}[cmd.kind])
+                st["armed"] = st["armed"] or cmd.kind == "takeoff"
+        emit("command", kind=cmd.kind, request_id=cmd.request_id, ok=ok)
+        return CommandAck(request_id=cmd.request_id, vehicle_id=vid, result="accepted" if ok else "rejected",
+                          reason="" if ok else why, lifecycle=lc, t_s=time.time())
+
+    s.subscribe_mission(on_mission)
+    s.serve_commands(vid, on_command)
+    s.join_map(timeout_s=0.3)
+    s.declare_vehicle_alive(vid)
+    m = s.fetch_mission(0.3)
+    if m is not None:
+        on_mission(m)
+    emit("ready")
+    while not STOP.wait(0.1):
+        with lock:
+            age = time.time() - st["since"]
+            if st["lc"] == "preflight" and age > float(args.get("preflight_s", 0.5)):
+                set_lc("ready")
+            elif st["lc"] == "takeoff" and age > climb_s:
+                set_lc("formation")
+            elif st["lc"] == "landing" and age > climb_s:
+                set_lc("landed")
+                st["armed"] = False
+            lc, armed = st["lc"], st["armed"]
+        z = 0.0 if lc in ("preflight", "ready", "landed") else 1.2
+        s.publish_state(VehicleState(id=vid, t_s=time.time(), pos_map_m=(1.0 * vid, 2.0, z),
+                                     vel_map_m_s=(0.0, 0.0, 0.0), yaw_rad=0.0,
+                                     pos_cov_m2=((0.01, 0, 0), (0, 0.01, 0), (0, 0, 0.01)), lifecycle=lc,
+                                     mode="OFFBOARD" if armed else "POSCTL", armed=armed, battery_v=15.1,
+                                     battery_frac=0.8, formation_error_m=0.02 if lc == "mission" else None))
 
 
 def run_candidate(s: SwarmSession, args: dict) -> None:
@@ -177,7 +244,8 @@ def run_echo_pub(s: SwarmSession, args: dict) -> None:
 
 
 ROLES = {"vehicle": run_vehicle, "candidate": run_candidate, "mapper": run_mapper,
-         "late_joiner": run_late_joiner, "junk": run_junk, "echo_pub": run_echo_pub}
+         "late_joiner": run_late_joiner, "junk": run_junk, "echo_pub": run_echo_pub,
+         "daemon_stub": run_daemon_stub}
 
 
 def main() -> None:
