@@ -1,0 +1,295 @@
+"""The leader-planner service: on the elected node, step MissionPlannerLoop and publish its trajectory.
+
+Runs next to a vehicle daemon (a vehicle that is a candidate) or alone (a ground-station candidate).
+Inputs come only from Zenoh: the mission, the shared map, the followers' states. A new leader resumes
+from the last accepted trajectory (evaluated when the previous leader vanished) with the slots where
+the followers are holding, so that nobody jumps.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+import typing
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from swarmpilot.comms.messages import LeaderTrajectory, Mission, Obstacle, VehicleState
+from swarmpilot.errors import InputError
+
+log = logging.getLogger(__name__)
+
+FLYING_STATES = frozenset({"mission", "hold"})  # the followers' lifecycle once `start` was accepted
+REPUBLISH_S = 0.3  # publish at least this often while leading (the followers' freshness)
+
+
+def planner_params_from_msg(mission: Mission) -> Any:
+    """PlannerParams from the mission's numeric overrides (integers arrive as floats)."""
+    from swarmpilot.planning.params import PlannerParams
+
+    hints = typing.get_type_hints(PlannerParams, include_extras=True)
+    data: dict[str, Any] = {}
+    for k, v in mission.planner.items():
+        hint = str(hints.get(k, ""))
+        data[k] = int(v) if "int" in hint and "float" not in hint and float(v).is_integer() else float(v)
+    try:
+        return PlannerParams(**data)
+    except ValueError as exc:
+        raise InputError(f"mission {mission.name}: planner: {str(exc).splitlines()[0]}") from None
+
+
+def polytope_of(ob: Obstacle) -> Any:
+    from swarmpilot.geometry import ConvexPolytope
+
+    if ob.box_min_m is not None and ob.box_max_m is not None:
+        return ConvexPolytope.from_box(ob.box_min_m, ob.box_max_m)
+    return ConvexPolytope.from_vertices(np.asarray(ob.vertices_map_m(), dtype=float))
+
+
+def default_loop_factory(mission: Mission, shape: Any, obstacles: dict[str, Any], start_pos_map_m: Any,
+                         start_heading_rad: float) -> Any:
+    from swarmpilot.planning import MissionPlannerLoop
+
+    return MissionPlannerLoop(planner_params_from_msg(mission), shape, np.array(mission.bounds_min_m),
+                              np.array(mission.bounds_max_m), obstacles, np.array(mission.target_pos_map_m),
+                              mission.target_radius_m, np.asarray(start_pos_map_m, dtype=float),
+                              float(start_heading_rad))
+
+
+def resume_pose(traj: LeaderTrajectory, t_s: float) -> tuple[np.ndarray, float, Any]:
+    """Leader pose of `traj` at t_s and the shape that keeps every follower where `traj` put it then
+    (they hold there on leader loss): a straight history behind the leader (reframe_shape)."""
+    from swarmpilot.formation import LeaderPath, advance_path, follower_desired_states, reframe_shape
+
+    ft = traj.to_formation()
+    shape = traj.formation_shape()
+    path = LeaderPath()
+    shape, _ = advance_path(shape, path, ft, t_s)
+    st = ft.state_at(t_s)
+    pos = follower_desired_states(shape, path).pos_map_m
+    try:
+        shape = reframe_shape(pos, shape.ids, st.pos_map_m, st.heading_rad, shape.vehicle_radius_m,
+                              name=shape.name, min_separation_m=shape.min_separation_m)
+    except InputError as exc:  # the followers would be ahead of the leader: keep the curved shape
+        log.warning("resume: keeping the trajectory's shape (%s)", exc)
+    return np.asarray(st.pos_map_m, dtype=float), float(st.heading_rad), shape
+
+
+class PlannerService:
+    """Election candidate + mission loop. start() wires it to the session and starts its thread;
+    step_once(now) is one iteration (tests call it directly)."""
+
+    def __init__(self, session: Any, candidate: Any, *, clock: Callable[[], float] = time.time,
+                 flightlog: Any = None, replan_rate_hz: float = 10.0,
+                 loop_factory: Callable[..., Any] = default_loop_factory,
+                 election_params: Any = None, map_store: Any = None, join_map: bool = True,
+                 node: Any = None) -> None:
+        from swarmpilot.comms.mapstore import MapStore
+        from swarmpilot.daemon.flightlog import FlightLog
+
+        self.session = session
+        self.candidate = candidate
+        self.clock = clock
+        self.flightlog = flightlog or FlightLog(None, candidate.id)
+        self.period_s = 1.0 / replan_rate_hz
+        self.loop_factory = loop_factory
+        self.election_params = election_params
+        self.map = map_store if map_store is not None else MapStore()
+        self._join_map = join_map
+        self.node = node
+        self._lock = threading.Lock()
+        self.mission: Mission | None = None
+        self._states: dict[int, VehicleState] = {}
+        self._loop: Any = None
+        self._loop_mission: Mission | None = None
+        self._known: set[str] = set()
+        self._lost_at: dict[str, float] = {}  # planner id -> when its token vanished
+        self._last_pub_s = -math.inf
+        self._last_traj_obj: Any = None
+        self.published = 0
+        self.counters: dict[str, int] = {"step_error": 0, "bad_obstacle": 0, "publish_refused": 0}
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> PlannerService:
+        from swarmpilot.comms.election_node import ElectionNode
+
+        s = self.session
+        if self.node is None:
+            self.node = ElectionNode(s, self.candidate, self.election_params, on_change=self._on_change)
+        s.subscribe_mission(self._on_mission)
+        s.subscribe_states(self._on_state)
+        s.watch_planners(self._on_planner)
+        s.serve_mission(lambda: self.mission)
+        if self._join_map:
+            try:
+                s.join_map(self.map, serve=True)
+            except Exception as exc:
+                log.warning("map snapshot failed: %s", exc)
+        try:
+            m = s.fetch_mission()
+            if m is not None:
+                self._on_mission(m)
+        except Exception as exc:
+            log.warning("mission query failed: %s", exc)
+        self.node.start()
+        self._thread = threading.Thread(target=self._run, name="planner", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        if self.node is not None:
+            self.node.stop()
+
+    # callbacks -----------------------------------------------------------------------------------
+    def _on_mission(self, m: Mission) -> None:
+        with self._lock:
+            if self.mission is not None and self.mission.t_s >= m.t_s:
+                return
+            self.mission = m
+        for ob in m.obstacles:
+            self.map.put(ob)
+        log.info("planner: mission %s from %s", m.name, m.issuer)
+
+    def _on_state(self, st: VehicleState) -> None:
+        with self._lock:
+            self._states[st.id] = st
+
+    def _on_planner(self, cand: Any, alive: bool) -> None:
+        if not alive:
+            self._lost_at[cand.id] = self.clock()
+
+    def _on_change(self, view: Any) -> None:
+        self.flightlog.write("election", leader=view.leader.id if view.leader else None, epoch=view.epoch,
+                             is_self=view.is_self)
+        if not view.is_self:
+            self._loop = None  # a later term starts from the then last trajectory
+
+    # loop ----------------------------------------------------------------------------------------
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                self.step_once(self.clock())
+            except Exception:
+                self.counters["step_error"] += 1
+                if self.counters["step_error"] <= 5:
+                    log.exception("planner step failed (counted)")
+            next_t += self.period_s
+            delay = next_t - time.monotonic()
+            if delay < 0:
+                next_t = time.monotonic()
+                delay = 0.0
+            self._stop.wait(delay)
+
+    def followers_flying(self, mission: Mission) -> bool:
+        ids = [f.id for f in mission.shape.followers]
+        with self._lock:
+            return all(i in self._states and self._states[i].lifecycle in FLYING_STATES for i in ids)
+
+    def _build(self, mission: Mission, now: float) -> Any:
+        from swarmpilot.comms.convert import shape_from_msg
+
+        obstacles: dict[str, Any] = {}
+        for ob in self.map.obstacles():
+            try:
+                obstacles[ob.id] = polytope_of(ob)
+            except (InputError, ValueError):
+                self.counters["bad_obstacle"] += 1
+        self._known = set(obstacles)
+        last = self.node.last_trajectory if self.node is not None else None
+        if last is not None and last.t0_s >= mission.t_s:
+            t_eval = min(now, self._lost_at.get(last.planner_id, now))
+            pos, heading, shape = resume_pose(last, t_eval)
+            log.info("planner: resuming from %s epoch %d seq %d at t=%.2f", last.planner_id, last.epoch,
+                     last.seq, t_eval - last.t0_s)
+        else:
+            pos, heading = np.array(mission.start_pos_map_m), mission.start_yaw_rad
+            shape = shape_from_msg(mission.shape)
+        return self.loop_factory(mission, shape, obstacles, pos, heading)
+
+    def step_once(self, now: float) -> LeaderTrajectory | None:
+        node = self.node
+        if node is None or not node.is_leader:
+            self._loop = None
+            return None
+        mission = self.mission
+        if mission is None:
+            return None
+        if self._loop is None or self._loop_mission is not mission:
+            if not self.followers_flying(mission):
+                return None  # the leader moves only once every follower took off and was started
+            self._loop = self._build(mission, now)
+            self._loop_mission = mission
+            self._last_traj_obj = None
+        loop = self._loop
+        for ob in self.map.obstacles():
+            if ob.id not in self._known:
+                try:
+                    loop.add_obstacle(ob.id, polytope_of(ob))
+                    log.info("planner: obstacle %s (%s from %s) added", ob.id, ob.source, ob.origin)
+                except (InputError, ValueError):
+                    self.counters["bad_obstacle"] += 1
+                self._known.add(ob.id)
+        ids = [f.id for f in mission.shape.followers]
+        shape_now = getattr(loop, "shape_now", None)
+        order = list(shape_now().ids) if callable(shape_now) else ids
+        pos, vel = self._follower_arrays(order)
+        step = loop.step(now, pos, vel)
+        fresh = (step.plan is not None or step.migration is not None or step.trajectory is not self._last_traj_obj
+                 or now - self._last_pub_s >= REPUBLISH_S)
+        if not fresh:
+            return None
+        msg = LeaderTrajectory.from_formation(step.trajectory, step.shape, epoch=max(1, node.view.epoch), seq=0,
+                                              planner_id=self.candidate.id,
+                                              planner_priority=self.candidate.priority, dt_s=0.1)
+        out = node.publish(msg)
+        if out is None:
+            self.counters["publish_refused"] += 1
+            return None
+        self._last_pub_s = now
+        self._last_traj_obj = step.trajectory
+        self.published += 1
+        if step.plan is not None or step.migration is not None:
+            plan = step.plan
+            self.flightlog.write(
+                "plan", status=str(getattr(step.status, "value", step.status)), epoch=out.epoch, seq=out.seq,
+                leader_pos_map_m=list(np.asarray(step.leader.pos_map_m, dtype=float)),
+                heading_rad=float(step.leader.heading_rad),
+                solve_ms=1000.0 * float(plan.solve_time_s) if plan is not None else None,
+                migration=None if step.migration is None else {"alpha_rad": float(step.migration.alpha_rad)},
+                message=step.message)
+        return out
+
+    def _follower_arrays(self, ids: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Followers' positions/velocities in `ids` order; a missing one at its last trajectory slot."""
+        pos = np.zeros((len(ids), 3))
+        vel = np.zeros((len(ids), 3))
+        with self._lock:
+            for k, i in enumerate(ids):
+                st = self._states.get(i)
+                if st is not None:
+                    pos[k], vel[k] = st.pos_map_m, st.vel_map_m_s
+                else:
+                    pos[k] = np.nan
+        if np.isnan(pos).any():  # unknown: put it where the formation says (the loop needs a number)
+            m = self.mission
+            if m is not None:
+                from swarmpilot.comms.convert import shape_from_msg
+                from swarmpilot.formation import straight_slots_map_m
+
+                shape = shape_from_msg(m.shape)
+                slots = straight_slots_map_m(shape, np.array(m.start_pos_map_m), m.start_yaw_rad)
+                for k, i in enumerate(ids):
+                    if np.isnan(pos[k]).any() and i in shape.ids:
+                        pos[k] = slots[shape.index_of(i)]
+            pos = np.nan_to_num(pos)
+        return pos, vel

@@ -1,0 +1,610 @@
+"""The vehicle daemon: lifecycle, commands, follower loop, state publication, sensed obstacles, logs.
+
+Threads: Zenoh callbacks only store what arrived (trajectory, neighbour states, mission, commands);
+the main loop (tick(), >= 20 Hz) owns the lifecycle and the follower; one worker thread runs the
+bridge's blocking sequences (link, preflight, takeoff, land) one at a time and reports back as events.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from swarmpilot.comms.messages import Command, CommandAck, LeaderTrajectory, Mission, Obstacle, VehicleState
+from swarmpilot.daemon.follower import Estimate, FollowerCore, FollowerOutput, Setpoint
+from swarmpilot.daemon.lifecycle import AIRBORNE, WIRE_NAME, Event, Lifecycle, State, Transition
+from swarmpilot.errors import InputError
+
+log = logging.getLogger(__name__)
+
+LINK_LOST_AFTER_S = 3.0  # autopilot HEARTBEAT silence that counts as a lost link
+COUNTERS_EVERY_S = 5.0
+EST_COV_M2 = 0.01  # LOCAL_POSITION_NED has no covariance: a nominal 0.1 m 1-sigma
+_GROUND = frozenset({State.CONFIGURED, State.LINKING, State.PREFLIGHT, State.READY, State.LANDED,
+                     State.FAILED})
+
+
+class Worker:
+    """One background thread for the bridge's blocking calls; synchronous=True runs jobs inline (tests)."""
+
+    def __init__(self, synchronous: bool = False) -> None:
+        self.synchronous = synchronous
+        self._q: queue.Queue[tuple[str, Callable[[], None]] | None] = queue.Queue()
+        self._thread: threading.Thread | None = None
+        self.busy: str | None = None
+
+    def start(self) -> None:
+        if not self.synchronous and self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="bridge-worker", daemon=True)
+            self._thread.start()
+
+    def submit(self, name: str, job: Callable[[], None]) -> None:
+        if self.synchronous:
+            self._do(name, job)
+        else:
+            self._q.put((name, job))
+
+    def _do(self, name: str, job: Callable[[], None]) -> None:
+        self.busy = name
+        try:
+            job()
+        except Exception:  # a job reports its own failures; this is a bug guard
+            log.exception("worker job %s raised", name)
+        finally:
+            self.busy = None
+
+    def _run(self) -> None:
+        while True:
+            item = self._q.get()
+            if item is None:
+                return
+            self._do(*item)
+
+    @property
+    def idle(self) -> bool:
+        return self.busy is None and self._q.empty()
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        if self._thread is not None:
+            self._q.put(None)
+            self._thread.join(timeout_s)
+            self._thread = None
+
+
+def _slot_of(mission: Mission, vid: int) -> tuple[Setpoint, float] | None:
+    """This vehicle's start slot (DESIGN 4: straight history behind the leader's start pose)."""
+    from swarmpilot.comms.convert import shape_from_msg
+    from swarmpilot.formation import straight_slots_map_m
+
+    shape = shape_from_msg(mission.shape, scaled=True)
+    if vid not in shape.ids:
+        return None
+    slots = straight_slots_map_m(shape, np.array(mission.start_pos_map_m), mission.start_yaw_rad)
+    return Setpoint.hold(slots[shape.index_of(vid)], mission.start_yaw_rad), float(slots[shape.index_of(vid)][2])
+
+
+def column_blocked(obstacles: list[Obstacle], pos_map_m, radius_m: float, floor_z_m: float = 0.0) -> str | None:
+    """The id of a mapped obstacle inside the vertical column a landing would descend through, or None.
+    Conservative: obstacles are taken as their axis-aligned bounding boxes."""
+    x, y, z = (float(v) for v in pos_map_m)
+    for ob in obstacles:
+        v = np.asarray(ob.vertices_map_m(), dtype=float)
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        if (lo[0] - radius_m <= x <= hi[0] + radius_m and lo[1] - radius_m <= y <= hi[1] + radius_m
+                and lo[2] < z and hi[2] > floor_z_m):
+            return ob.id
+    return None
+
+
+class VehicleDaemon:
+    """swarmpilotd for one vehicle. Constructing does no I/O; start() opens, tick() runs one loop period.
+
+    bridge: a firmware_bridge.Bridge (or a fake with the same calls); session: a comms SwarmSession
+    (or a fake); clock: wall clock (the swarm's time base: trajectories, message stamps)."""
+
+    def __init__(self, cfg: Any, *, bridge: Any, session: Any, clock: Callable[[], float] = time.time,
+                 flightlog: Any = None, notifier: Any = None, worker: Worker | None = None,
+                 map_store: Any = None) -> None:
+        from swarmpilot.comms.mapstore import MapStore
+        from swarmpilot.daemon.flightlog import FlightLog
+
+        self.cfg = cfg
+        self.vid: int = cfg.vehicle_id
+        self.node_id: str = cfg.node_id
+        self.bridge = bridge
+        self.session = session
+        self.clock = clock
+        self.flightlog = flightlog or FlightLog(None, self.node_id)
+        self.notifier = notifier
+        self.worker = worker or Worker()
+        self.map = map_store if map_store is not None else MapStore()
+        fc = cfg.follower
+        self.lifecycle = Lifecycle(clock, self._on_transition)
+        self.follower = FollowerCore(self.vid, stale_after_s=fc.stale_after_s,
+                                     min_separation_m=fc.min_separation_m,
+                                     neighbour_timeout_s=fc.neighbour_timeout_s,
+                                     max_speed_m_s=fc.max_speed_m_s, clock=clock)
+        self.counters: Counter[str] = Counter()
+        self._events: queue.SimpleQueue[tuple[Event, str]] = queue.SimpleQueue()
+        self._commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
+        self._states: queue.SimpleQueue[VehicleState] = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._new_traj: LeaderTrajectory | None = None
+        self.mission: Mission | None = None
+        self._slot: Setpoint | None = None
+        self._slot_z: float | None = None
+        self.gate: Any = None  # comms TrajectoryFollower, set in start()
+        self._hold_cause: str | None = None  # "command" or "trajectory" while in HOLD
+        self._held: Setpoint | None = None
+        self._at_target_since: float | None = None
+        self._stop_reason: str | None = None
+        self._sigterm_action: str | None = None
+        self.done = threading.Event()  # set when the daemon may exit
+        self.exit_code = 0
+        self._last_state_t = -math.inf
+        self._last_log_t = -math.inf
+        self._last_counters_t = clock()
+        self.last_output: FollowerOutput | None = None
+        self._health: set[str] = set()
+        self._link_up = False
+
+    # wiring --------------------------------------------------------------------------------------
+    def start(self, gate: Any = None, serve_epoch: bool = True) -> VehicleDaemon:
+        """Subscribe on the bus, then begin linking (on the worker). gate: a TrajectoryFollower-like
+        object; by default one is made on the session."""
+        from swarmpilot.comms.election_node import TrajectoryFollower
+
+        s = self.session
+        self.gate = gate or TrajectoryFollower(s, self._on_trajectory).start(serve_epoch=serve_epoch)
+        s.subscribe_states(self._on_state)
+        s.subscribe_mission(self._on_mission)
+        s.serve_commands(self.vid, self._on_command)
+        s.declare_vehicle_alive(self.vid)
+        try:
+            s.join_map(self.map, serve=True)
+        except Exception as exc:  # no map yet is fine: the subscription keeps it in sync
+            log.warning("map snapshot failed: %s", exc)
+        try:
+            m = s.fetch_mission()
+            if m is not None:
+                self._on_mission(m)
+        except Exception as exc:
+            log.warning("mission query failed: %s", exc)
+        self.worker.start()
+        self.flightlog.write("start", node_id=self.node_id, vehicle_id=self.vid,
+                             config=str(self.cfg.path) if self.cfg.path else None,
+                             pid=__import__("os").getpid(), candidate=self.cfg.planner.candidate,
+                             priority=self.cfg.planner.priority,
+                             origin_map_m=list(self.cfg.frame.origin_map_m))
+        self.lifecycle.fire(Event.START)
+        self.worker.submit("link", self._job_link)
+        return self
+
+    # Zenoh callbacks: store only ------------------------------------------------------------------
+    def _on_trajectory(self, traj: LeaderTrajectory) -> None:
+        with self._lock:
+            self._new_traj = traj
+
+    def _on_state(self, st: VehicleState) -> None:
+        if st.id != self.vid:
+            self._states.put(st)
+
+    def _on_mission(self, m: Mission) -> None:
+        slot = _slot_of(m, self.vid)
+        if slot is None:
+            self.counters["mission_without_my_slot"] += 1
+            log.warning("mission %s has no slot for vehicle %d: ignored", m.name, self.vid)
+            return
+        with self._lock:
+            if self.mission is not None and self.mission.t_s >= m.t_s:
+                return
+            self.mission = m
+            self._slot, self._slot_z = slot
+        self.flightlog.write("mission", name=m.name, issuer=m.issuer, target_pos_map_m=m.target_pos_map_m,
+                             slot_map_m=slot[0].pos_map_m)
+        log.info("mission %s from %s: slot at %s", m.name, m.issuer, tuple(round(v, 2) for v in slot[0].pos_map_m))
+
+    _ACCEPTS = {"takeoff": Event.CMD_TAKEOFF, "start": Event.CMD_START, "hold": Event.CMD_HOLD,
+                "land": Event.CMD_LAND, "abort": Event.CMD_ABORT}
+
+    def _on_command(self, cmd: Command) -> CommandAck:
+        """Answer at once (Zenoh thread); the main loop executes. Refusals name the reason."""
+        state = self.lifecycle.state
+        reason = ""
+        ev = self._ACCEPTS[cmd.kind]
+        if self._stop_reason is not None:
+            reason = "the daemon is stopping"
+        elif (state, ev) not in _accepted_pairs():
+            reason = f"{cmd.kind} is not accepted in state {state.value}"
+        elif cmd.kind == "takeoff" and self.mission is None:
+            reason = "no mission yet (the slot height comes from it)"
+        elif cmd.kind == "takeoff" and self.worker.busy is not None:
+            reason = f"busy ({self.worker.busy})"
+        result = "rejected" if reason else "accepted"
+        if not reason:
+            self._commands.put(cmd)
+        self.flightlog.write("command", kind=cmd.kind, request_id=cmd.request_id, issuer=cmd.issuer,
+                             result=result, reason=reason)
+        log.info("command %s from %s: %s%s", cmd.kind, cmd.issuer, result, f" ({reason})" if reason else "")
+        return CommandAck(request_id=cmd.request_id, vehicle_id=self.vid, result=result, reason=reason,
+                          lifecycle=WIRE_NAME[state], t_s=self.clock())
+
+    # worker jobs (blocking bridge calls) ----------------------------------------------------------
+    def _post(self, ev: Event, note: str = "") -> None:
+        self._events.put((ev, note))
+
+    def _job_link(self) -> None:
+        try:
+            self.bridge.connect()
+        except Exception as exc:
+            log.error("link: %s (exiting with status 1 so that the service manager retries)", exc)
+            self._health.add("link_failed")
+            self.exit_code = 1
+            self.done.set()
+            return
+        self._link_up = True
+        self._post(Event.LINK_UP)
+        try:
+            done = self.bridge.preflight()
+        except Exception as exc:
+            log.error("preflight: %s", exc)
+            self._health.add("preflight_failed")
+            self._post(Event.PREFLIGHT_FAILED, str(exc))
+            return
+        self._post(Event.PREFLIGHT_OK, ", ".join(f"{k}={v:g}" for k, v in dict(done or {}).items()))
+
+    def _job_takeoff(self) -> None:
+        est = self.estimate()
+        try:
+            if est is None or self._slot_z is None:
+                raise InputError("no position estimate or no slot height")
+            alt = max(0.3, self._slot_z - est.pos_map_m[2])
+            self.bridge.takeoff(alt, timeout_s=self.cfg.follower.takeoff_timeout_s)
+        except Exception as exc:
+            log.error("takeoff failed: %s", exc)
+            self.counters["takeoff_failed"] += 1
+            self._post(Event.CMD_LAND, f"takeoff failed: {exc}")
+            return
+        self._post(Event.AT_SLOT)
+
+    def _job_land(self) -> None:
+        try:
+            self.bridge.land()
+        except Exception as exc:
+            log.error("land refused: %s; holding instead", exc)
+            self.counters["land_failed"] += 1
+            self._job_hold_mode()
+            self._post(Event.CMD_HOLD, f"land failed: {exc}")  # not accepted in landing: logged
+            if self._stop_reason is not None:
+                self.done.set()
+            return
+        try:
+            self.bridge.wait_landed(self.cfg.follower.land_timeout_s)
+        except Exception as exc:
+            log.error("touchdown not confirmed: %s", exc)
+            self.counters["touchdown_timeout"] += 1
+            return
+        self._post(Event.TOUCHDOWN)
+
+    def _job_hold_mode(self) -> None:
+        try:
+            self.bridge.hold()
+        except Exception as exc:
+            log.error("autopilot hold mode refused: %s", exc)
+            self.counters["hold_mode_failed"] += 1
+
+    # lifecycle -----------------------------------------------------------------------------------
+    def _on_transition(self, tr: Transition) -> None:
+        log.info("lifecycle %s -(%s)-> %s", tr.source.value, tr.event.value, tr.target.value)
+        self.flightlog.write("transition", **{"from": tr.source.value, "event": tr.event.value,
+                                              "to": tr.target.value})
+        if self.notifier is not None:
+            self.notifier.status(f"{tr.target.value}")
+            if tr.target is State.READY:
+                self.notifier.ready(f"vehicle {self.vid} ready")
+        if tr.target is State.LANDING:
+            self.worker.submit("land", self._job_land)
+        if tr.target is State.TAKEOFF:
+            self.worker.submit("takeoff", self._job_takeoff)
+        if tr.target is State.FORMATION:
+            self.follower.reset_hold(self._slot or self._here())
+        if tr.target is State.HOLD:
+            self._held = Setpoint.hold(*self._hold_point())
+        if tr.target is State.FAILED:
+            log.error("failed on the ground (%s): exiting with status 1", tr.event.value)
+            self.exit_code = 1
+            self.done.set()
+        if tr.target is State.LANDED and self._stop_reason is not None:
+            self.done.set()
+
+    def _here(self) -> Setpoint:
+        est = self.estimate()
+        if est is None:
+            raise InputError("no position estimate")
+        return Setpoint.hold(est.pos_map_m, est.yaw_rad)
+
+    def _hold_point(self) -> tuple[tuple[float, float, float], float]:
+        last = self.follower.last_cmd
+        if last is not None:
+            return last.pos_map_m, last.yaw_rad
+        sp = self._here()
+        return sp.pos_map_m, sp.yaw_rad
+
+    def _fire(self, ev: Event, note: str = "") -> bool:
+        ok = self.lifecycle.try_fire(ev)
+        if not ok:
+            self.counters[f"event_ignored_{ev.value}"] += 1
+            if note:
+                log.info("event %s in state %s ignored (%s)", ev.value, self.lifecycle.state.value, note)
+        elif note:
+            log.info("%s: %s", ev.value, note)
+        return ok
+
+    def request_stop(self, reason: str = "sigterm") -> None:
+        """SIGTERM/SIGINT (signal-handler safe: only sets a flag the next tick acts on)."""
+        if self._stop_reason is None:
+            self._stop_reason = reason
+
+    def _handle_stop(self) -> None:
+        if self._sigterm_action is not None:
+            return
+        state = self.lifecycle.state
+        if state in _GROUND and self.worker.busy != "takeoff":
+            self._sigterm_action = "exit"
+            self.done.set()
+            return
+        est = self.estimate()
+        blocked = None
+        if est is not None:
+            floor = 0.0 if self.mission is None else float(self.mission.bounds_min_m[2])
+            blocked = column_blocked(self.map.obstacles(), est.pos_map_m,
+                                     self.follower.safety.min_separation_m, floor)
+        if state is State.LANDING:
+            self._sigterm_action = "land"
+        elif self.cfg.follower.on_sigterm == "hold" or blocked is not None:
+            self._sigterm_action = "hold"
+            log.warning("SIGTERM: holding instead of landing (%s)",
+                        f"obstacle {blocked} below" if blocked else "follower.on_sigterm: hold")
+            self._fire(Event.CMD_HOLD, "sigterm")
+            self.worker.submit("hold", self._job_hold_mode)
+            self.worker.submit("exit", self.done.set)
+        else:
+            self._sigterm_action = "land"
+            self._fire(Event.SIGTERM, "landing before exit")
+        self.flightlog.write("stopping", reason=self._stop_reason, action=self._sigterm_action,
+                             lifecycle=self.lifecycle.state.value)
+
+    # estimate ------------------------------------------------------------------------------------
+    def estimate(self) -> Estimate | None:
+        """The autopilot's LOCAL_POSITION_NED in the map frame (the KF replaces this when wired)."""
+        from firmware_bridge.telemetry import Attitude, LocalPosition
+
+        tel = self.bridge.telemetry
+        lp = tel.latest(LocalPosition)
+        if lp is None:
+            return None
+        fr = self.bridge.config.frame
+        att = tel.latest(Attitude)
+        yaw = fr.yaw_ned_to_map(att.yaw_ned_rad) if att is not None else 0.0
+        return Estimate(self.clock(), fr.ned_to_map(lp.pos_ned_m), fr.ned_vec_to_map(lp.vel_ned_m_s), yaw)
+
+    # main loop -----------------------------------------------------------------------------------
+    def tick(self) -> None:
+        """One loop period. Never raises: an exception is counted and the stream goes on."""
+        try:
+            self._tick()
+        except Exception:
+            self.counters["tick_error"] += 1
+            if self.counters["tick_error"] <= 5:
+                log.exception("tick failed (counted; the last setpoint keeps streaming)")
+        if self.notifier is not None:
+            self.notifier.watchdog()
+
+    def _tick(self) -> None:
+        now = self.clock()
+        while True:
+            try:
+                ev, note = self._events.get_nowait()
+            except queue.Empty:
+                break
+            self._fire(ev, note)
+        while True:
+            try:
+                cmd = self._commands.get_nowait()
+            except queue.Empty:
+                break
+            self._execute(cmd)
+        with self._lock:
+            traj, self._new_traj = self._new_traj, None
+        if traj is not None:
+            if self.follower.set_trajectory(traj):
+                self.flightlog.write("trajectory", epoch=traj.epoch, seq=traj.seq, planner_id=traj.planner_id,
+                                     t0_s=traj.t0_s, t_end_s=traj.t_end_s, segments=len(traj.segments),
+                                     migrations=len(traj.migrations))
+            else:
+                log.warning("trajectory %d/%d from %s refused by the formation model", traj.epoch, traj.seq,
+                            traj.planner_id)
+        while True:
+            try:
+                st = self._states.get_nowait()
+            except queue.Empty:
+                break
+            self.follower.update_neighbour(st)
+        if self._stop_reason is not None:
+            self._handle_stop()
+        self._check_link()
+        est = self.estimate()
+        out = self._control(est, now)
+        self.last_output = out
+        if now - self._last_state_t >= 1.0 / self.cfg.follower.state_rate_hz:
+            self._last_state_t = now
+            self._publish_state(est, out)
+        if now - self._last_log_t >= 1.0 / self.cfg.log.flight_rate_hz:
+            self._last_log_t = now
+            self._log_tick(est, out)
+        if now - self._last_counters_t >= COUNTERS_EVERY_S:
+            self._last_counters_t = now
+            self.log_counters()
+
+    def _execute(self, cmd: Command) -> None:
+        ev = self._ACCEPTS[cmd.kind]
+        if self._fire(ev, f"command {cmd.request_id} from {cmd.issuer}") and ev is Event.CMD_HOLD:
+            self._hold_cause = "command"
+
+    def _check_link(self) -> None:
+        if not self._link_up:
+            return
+        age = self.bridge.health().heartbeat_age_s
+        if age > LINK_LOST_AFTER_S:
+            if "link_lost" not in self._health:
+                self._health.add("link_lost")
+                log.error("autopilot silent for %.1f s", age)
+                self._fire(Event.LINK_LOST, f"no HEARTBEAT for {age:.1f} s")
+        else:
+            self._health.discard("link_lost")
+
+    def _control(self, est: Estimate | None, now: float) -> FollowerOutput | None:
+        state = self.lifecycle.state
+        leader_lost = bool(self.gate.leader_lost) if self.gate is not None else False
+        if state is State.FORMATION:
+            out = self.follower.step(est, leader_lost=False, hold_at=self._slot)
+            # waiting for start: hold the slot whatever the trajectory says
+            hold = self._slot or out.cmd
+            if hold is not None:
+                sp, rep = self.follower.safety.apply(hold, now, est.pos_map_m if est else None)
+                self._send(sp)
+                out = FollowerOutput(sp, self._slot, "command", safety=rep,
+                                     formation_error_m=_dist(est, self._slot))
+            return out
+        if state is State.MISSION or state is State.HOLD:
+            out = self.follower.step(est, leader_lost=leader_lost, hold_at=self._slot)
+            if state is State.MISSION:
+                if out.hold in ("stale", "leader_lost", "no_trajectory", "not_in_shape"):
+                    if self._fire(Event.TRAJECTORY_STALE, out.hold):
+                        self._hold_cause = "trajectory"
+                elif out.hold == "ended":
+                    self._check_done(out, now)
+                else:
+                    self._at_target_since = None
+            elif self._hold_cause != "command" and out.hold in (None, "ended"):
+                self._fire(Event.TRAJECTORY_FRESH)
+                self._hold_cause = None
+            if self.lifecycle.state is State.HOLD and self._hold_cause == "command":
+                base = self._held or out.cmd
+                if base is not None:
+                    sp, rep = self.follower.safety.apply(base, now, est.pos_map_m if est else None)
+                    self.follower.reset_hold(sp)
+                    out = FollowerOutput(sp, out.desired, "command", out.leader_pos_map_m,
+                                         out.leader_heading_rad, out.leader_v_h_m_s, rep, out.formation_error_m)
+            if out.cmd is not None:
+                self._send(out.cmd)
+            return out
+        return None
+
+    def _check_done(self, out: FollowerOutput, now: float) -> None:
+        m = self.mission
+        if m is None or out.leader_pos_map_m is None:
+            return
+        inside = float(np.linalg.norm(np.subtract(out.leader_pos_map_m, m.target_pos_map_m))) <= m.target_radius_m
+        if not inside:
+            self._at_target_since = None
+            return
+        if self._at_target_since is None:
+            self._at_target_since = now
+            log.info("mission %s: the leader is in the target", m.name)
+        if self.cfg.follower.at_target == "land" and now - self._at_target_since >= self.cfg.follower.at_target_settle_s:
+            self._fire(Event.MISSION_DONE, "leader in the target, trajectory ended")
+
+    def _send(self, sp: Setpoint) -> None:
+        from firmware_bridge import MapSetpoint
+
+        self.bridge.set_setpoint(MapSetpoint(sp.pos_map_m, sp.yaw_rad, sp.vel_map_m_s, sp.acc_map_m_s2))
+
+    # outputs -------------------------------------------------------------------------------------
+    def _publish_state(self, est: Estimate | None, out: FollowerOutput | None) -> None:
+        from firmware_bridge.telemetry import Battery
+
+        health = set(self._health)
+        if est is None:
+            health.add("no_estimate")
+            pos, vel, yaw, cov = tuple(self.cfg.frame.origin_map_m), (0.0, 0.0, 0.0), 0.0, 1.0e4
+        else:
+            pos, vel, yaw, cov = est.pos_map_m, est.vel_map_m_s, est.yaw_rad, EST_COV_M2
+        try:
+            stalled = bool(self.bridge.streamer.stalled)
+        except AttributeError:
+            stalled = False
+        if stalled:
+            health.add("setpoint_stream_stalled")
+        bat = self.bridge.telemetry.latest(Battery)
+        bv = bat.voltage_v if bat is not None and math.isfinite(bat.voltage_v) else None
+        bf = bat.remaining_frac if bat is not None and math.isfinite(bat.remaining_frac) else None
+        ferr = out.formation_error_m if out is not None else None
+        try:
+            msg = VehicleState(
+                id=self.vid, t_s=self.clock(), pos_map_m=_t3(pos), vel_map_m_s=_t3(vel), yaw_rad=float(yaw),
+                pos_cov_m2=((cov, 0.0, 0.0), (0.0, cov, 0.0), (0.0, 0.0, cov)),
+                lifecycle=WIRE_NAME[self.lifecycle.state], mode=(self.bridge.mode or "")[:32],
+                armed=bool(self.bridge.armed), battery_v=bv, battery_frac=min(max(bf, 0.0), 1.0) if bf is not None else None,
+                health=tuple(sorted(health)), leader_id=self.gate.leader_id if self.gate else "",
+                leader_epoch=self.gate.epoch if self.gate else 0,
+                formation_error_m=ferr if self.lifecycle.state in AIRBORNE else None)
+            self.session.publish_state(msg)
+        except InputError as exc:
+            self.counters["state_not_published"] += 1
+            log.warning("vehicle state not published: %s", exc)
+
+    def _log_tick(self, est: Estimate | None, out: FollowerOutput | None) -> None:
+        tm = self.follower.traj_msg
+        self.flightlog.write(
+            "tick", lifecycle=self.lifecycle.state.value,
+            est=None if est is None else {"pos_map_m": est.pos_map_m, "vel_map_m_s": est.vel_map_m_s,
+                                          "yaw_rad": est.yaw_rad},
+            desired=out.desired.as_dict() if out is not None and out.desired is not None else None,
+            cmd=out.cmd.as_dict() if out is not None and out.cmd is not None else None,
+            leader=None if out is None or out.leader_pos_map_m is None else {
+                "pos_map_m": out.leader_pos_map_m, "heading_rad": out.leader_heading_rad,
+                "v_h_m_s": out.leader_v_h_m_s},
+            traj=None if tm is None else {"epoch": tm.epoch, "seq": tm.seq, "age_s": self.follower.trajectory_age_s},
+            hold=out.hold if out is not None else None,
+            safety={"active": out.safety.active, "nearest_id": out.safety.nearest_id,
+                    "nearest_m": out.safety.nearest_m} if out is not None else None,
+            formation_error_m=out.formation_error_m if out is not None else None)
+
+    def all_counters(self) -> dict[str, int]:
+        c = Counter(self.counters)
+        c.update({k: v for k, v in self.follower.counters.items() if v})
+        c["safety_interventions"] = self.follower.safety.interventions
+        return dict(c)
+
+    def log_counters(self) -> None:
+        drops = getattr(self.session, "counters", None)
+        snap: dict[str, dict[str, int]] = {}
+        if drops is not None and hasattr(drops, "dropped"):
+            for (kind, reason), n in drops.dropped().items():
+                snap.setdefault(kind, {})[reason] = n
+        self.flightlog.write("counters", drops=snap, daemon=self.all_counters())
+
+
+def _dist(est: Estimate | None, sp: Setpoint | None) -> float | None:
+    if est is None or sp is None:
+        return None
+    return float(np.linalg.norm(np.subtract(est.pos_map_m, sp.pos_map_m)))
+
+
+def _t3(v) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _accepted_pairs() -> frozenset:
+    from swarmpilot.daemon import lifecycle as lc
+
+    return frozenset(lc._T)

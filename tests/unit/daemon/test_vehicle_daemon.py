@@ -1,0 +1,251 @@
+"""The vehicle daemon with a fake bridge, session and clock: lifecycle, commands, following, holds, stop."""
+
+import json
+
+import pytest
+
+from swarmpilot.comms.messages import Command, LeaderTrajectory, Obstacle
+from swarmpilot.daemon.flightlog import FlightLog, read_flight_log
+from swarmpilot.daemon.lifecycle import State
+from swarmpilot.daemon.perception import UdpPerception
+from swarmpilot.daemon.vehicle import VehicleDaemon, Worker, column_blocked
+from swarmpilot.formation import LeaderSegment
+from swarmpilot.formation import LeaderTrajectory as FTraj
+
+from .fakes import SHAPE, T0, Clock, FakeBridge, FakeGate, FakeSession, mission_msg, vehicle_config
+
+
+def make(tmp_path=None, **follower):
+    clk = Clock()
+    bridge, session, gate = FakeBridge(clk), FakeSession(), FakeGate()
+    flog = FlightLog(tmp_path, "1", clk).open() if tmp_path is not None else None
+    d = VehicleDaemon(vehicle_config(**follower), bridge=bridge, session=session, clock=clk,
+                      worker=Worker(synchronous=True), flightlog=flog)
+    d.start(gate=gate)
+    return d, clk, bridge, session, gate
+
+
+def run(d, clk, seconds, dt=0.04):
+    for _ in range(int(round(seconds / dt))):
+        clk.t += dt
+        d.tick()
+
+
+def fly(d, clk, seconds, msg, every_s=0.32, dt=0.04):
+    """Run while a planner republishes `msg` (the same plan, a newer seq) every `every_s`."""
+    k = 0
+    for i in range(int(round(seconds / dt))):
+        if i % int(round(every_s / dt)) == 0:
+            k += 1
+            d._on_trajectory(msg.__class__(**{**{f: getattr(msg, f) for f in msg.__struct_fields__},
+                                              "seq": msg.seq + k}))
+        clk.t += dt
+        d.tick()
+
+
+def command(d, kind, n=[0]):  # noqa: B006 - a request counter
+    n[0] += 1
+    return d.session.cb["command"](Command(kind=kind, target="1", request_id=f"r{n[0]}", issuer="gcs",
+                                           t_s=d.clock()))
+
+
+def traj(segments, t0=T0, seq=0, epoch=1):
+    ft = FTraj(t0, (2.0, 1.0, 1.2), 0.0, tuple(LeaderSegment(*s) for s in segments))
+    return LeaderTrajectory.from_formation(ft, SHAPE, epoch=epoch, seq=seq, planner_id="p", planner_priority=1,
+                                           dt_s=0.1)
+
+
+def to_mission(d, clk):
+    d.session.cb["mission"](mission_msg())
+    run(d, clk, 0.1)
+    assert command(d, "takeoff").accepted
+    run(d, clk, 0.2)
+    assert d.lifecycle.state is State.FORMATION
+    assert command(d, "start").accepted
+    run(d, clk, 0.1)
+
+
+def test_link_and_preflight_lead_to_ready_and_takeoff_needs_a_mission():
+    d, clk, bridge, session, _ = make()
+    run(d, clk, 0.1)
+    assert d.lifecycle.state is State.READY
+    assert bridge.calls[:2] == ["connect", "preflight"]
+    ack = command(d, "takeoff")
+    assert ack.result == "rejected" and ack.reason == "no mission yet (the slot height comes from it)"
+    ack = command(d, "start")
+    assert ack.result == "rejected" and ack.reason == "start is not accepted in state ready"
+    assert session.states[-1].lifecycle == "ready"
+
+
+def test_takeoff_climbs_to_the_slot_height_then_holds_the_slot_until_start():
+    d, clk, bridge, session, _ = make()
+    d.session.cb["mission"](mission_msg())
+    run(d, clk, 0.1)
+    assert command(d, "takeoff").accepted
+    run(d, clk, 0.2)
+    assert "takeoff 1.20" in bridge.calls  # slot z = leader 1.2 + h 0.0, from the ground
+    assert d.lifecycle.state is State.FORMATION
+    assert bridge.setpoints[-1].pos_map_m == pytest.approx((1.5, 1.4, 1.2))
+    assert bridge.setpoints[-1].vel_map_m_s == (0.0, 0.0, 0.0)
+    assert session.states[-1].lifecycle == "formation" and session.states[-1].armed
+
+
+def test_in_mission_it_follows_the_trajectory_at_the_loop_rate_with_feed_forward():
+    d, clk, bridge, session, _ = make()
+    to_mission(d, clk)
+    assert d.lifecycle.state is State.HOLD  # started, nothing to follow yet
+    n0 = len(bridge.setpoints)
+    fly(d, clk, 2.0, traj([(30.0, 0.5, 0.0, 0.0)], t0=clk.t))
+    assert d.lifecycle.state is State.MISSION
+    assert len(bridge.setpoints) - n0 == 50  # every 40 ms tick hands one setpoint to the streamer
+    sp = bridge.setpoints[-1]
+    assert sp.vel_map_m_s == pytest.approx((0.5, 0.0, 0.0))
+    assert sp.pos_map_m[0] == pytest.approx(1.5 + 0.5 * 2.0, abs=0.03)
+    st = session.states[-1]
+    assert st.lifecycle == "mission" and st.leader_epoch == 1 and st.formation_error_m < 0.05
+
+
+def test_a_stale_trajectory_holds_and_a_fresh_one_resumes():
+    d, clk, bridge, _, _ = make()
+    to_mission(d, clk)
+    d._on_trajectory(traj([(30.0, 0.5, 0.0, 0.0)], t0=clk.t))
+    run(d, clk, 0.8)
+    assert d.lifecycle.state is State.MISSION
+    run(d, clk, 0.6)  # 1.4 s since the last update > stale_after_s = 1.0
+    assert d.lifecycle.state is State.HOLD
+    held = bridge.setpoints[-1]
+    run(d, clk, 1.0)
+    assert bridge.setpoints[-1].pos_map_m == held.pos_map_m and held.vel_map_m_s == (0.0, 0.0, 0.0)
+    d._on_trajectory(traj([(30.0, 0.5, 0.0, 0.0)], t0=clk.t, seq=1))
+    run(d, clk, 0.1)
+    assert d.lifecycle.state is State.MISSION and bridge.setpoints[-1].vel_map_m_s[0] == pytest.approx(0.5)
+
+
+def test_leader_loss_holds_and_a_commanded_hold_is_not_resumed_by_trajectories():
+    d, clk, bridge, _, gate = make()
+    to_mission(d, clk)
+    d._on_trajectory(traj([(30.0, 0.5, 0.0, 0.0)], t0=clk.t))
+    run(d, clk, 0.3)
+    gate.leader_lost = True
+    run(d, clk, 0.1)
+    assert d.lifecycle.state is State.HOLD
+    gate.leader_lost = False
+    d._on_trajectory(traj([(30.0, 0.5, 0.0, 0.0)], t0=clk.t, seq=1, epoch=2))
+    run(d, clk, 0.1)
+    assert d.lifecycle.state is State.MISSION
+    assert command(d, "hold").accepted
+    run(d, clk, 0.1)
+    held = bridge.setpoints[-1]
+    d._on_trajectory(traj([(30.0, 0.5, 0.0, 0.0)], t0=clk.t, seq=2, epoch=2))
+    run(d, clk, 0.5)
+    assert d.lifecycle.state is State.HOLD and bridge.setpoints[-1].pos_map_m == held.pos_map_m
+    assert command(d, "start").accepted
+    run(d, clk, 0.1)
+    assert d.lifecycle.state is State.MISSION
+
+
+def test_at_the_target_it_settles_then_lands_and_the_flight_log_records_it(tmp_path):
+    d, clk, bridge, _, _ = make(tmp_path)
+    to_mission(d, clk)
+    d.mission = mission_msg(target=(3.0, 1.0, 1.2))
+    plan = traj([(2.0, 0.5, 0.0, 0.0)], t0=clk.t)  # ends at x = 3.0, in the target
+    fly(d, clk, 2.5, plan)
+    assert d.lifecycle.state is State.MISSION
+    fly(d, clk, 1.2, plan)
+    assert d.lifecycle.state is State.LANDED
+    assert bridge.calls[-2:] == ["land", "wait_landed"]
+    d.flightlog.close()
+    recs = read_flight_log(tmp_path / "flight-1.jsonl")
+    kinds = {r["type"] for r in recs}
+    assert {"start", "transition", "command", "trajectory", "mission", "tick"} <= kinds
+    trans = [(r["from"], r["to"]) for r in recs if r["type"] == "transition"]
+    assert ("mission", "landing") in trans and trans[-1] == ("landing", "landed")
+    tick = [r for r in recs if r["type"] == "tick" and r["lifecycle"] == "mission"][-1]
+    assert set(tick) >= {"v", "t_s", "est", "desired", "cmd", "leader", "traj", "hold", "safety",
+                         "formation_error_m"}
+    assert all(r["v"] == 1 for r in recs)
+
+
+def test_sigterm_in_the_air_lands_then_lets_the_process_exit():
+    d, clk, bridge, _, _ = make()
+    to_mission(d, clk)
+    d.request_stop("sigterm")
+    run(d, clk, 0.1)
+    assert d.lifecycle.state is State.LANDED and d.done.is_set() and d.exit_code == 0
+    assert "land" in bridge.calls
+
+
+def test_sigterm_above_a_mapped_obstacle_holds_instead_of_landing():
+    d, clk, bridge, _, _ = make()
+    to_mission(d, clk)
+    d.map.put(Obstacle(id="table", source="map", origin="gcs", t_s=T0, box_min_m=(1.0, 1.0, 0.0),
+                       box_max_m=(2.0, 2.0, 0.8)))
+    d.request_stop("sigterm")
+    run(d, clk, 0.1)
+    assert "land" not in bridge.calls and bridge.mode == "AUTO.LOITER" and d.done.is_set()
+
+
+def test_sigterm_on_the_ground_exits_at_once_and_a_refused_landing_falls_back_to_hold():
+    d, clk, _, _, _ = make()
+    run(d, clk, 0.1)
+    d.request_stop("sigterm")
+    run(d, clk, 0.04)
+    assert d.done.is_set() and d.lifecycle.state is State.READY
+    d, clk, bridge, _, _ = make()
+    to_mission(d, clk)
+    bridge.fail.add("land")
+    d.request_stop("sigterm")
+    run(d, clk, 0.1)
+    assert bridge.mode == "AUTO.LOITER" and d.done.is_set() and d.counters["land_failed"] == 1
+
+
+def test_a_failed_link_or_preflight_exits_with_status_1_and_never_arms():
+    for step in ("connect", "preflight"):
+        clk = Clock()
+        bridge = FakeBridge(clk)
+        bridge.fail.add(step)
+        d = VehicleDaemon(vehicle_config(), bridge=bridge, session=FakeSession(), clock=clk,
+                          worker=Worker(synchronous=True))
+        d.start(gate=FakeGate())
+        run(d, clk, 0.1)
+        assert d.done.is_set() and d.exit_code == 1 and not bridge.armed
+        assert not any(c.startswith("takeoff") for c in bridge.calls)
+
+
+def test_an_exception_inside_a_tick_is_counted_and_the_loop_goes_on():
+    d, clk, bridge, session, _ = make()
+    to_mission(d, clk)
+    d._on_trajectory(traj([(30.0, 0.5, 0.0, 0.0)], t0=clk.t))
+    bridge.fail.add("set_setpoint")
+    run(d, clk, 0.4)
+    assert d.counters["tick_error"] == 10
+    bridge.fail.clear()
+    n = len(bridge.setpoints)
+    run(d, clk, 0.2)
+    assert len(bridge.setpoints) == n + 5
+
+
+def test_bad_perception_datagrams_are_dropped_and_counted_good_ones_become_sensed_obstacles():
+    got = []
+    p = UdpPerception(17599, "1", got.append, lambda: T0)
+    for bad in (b"\xff\x00", b"[1, 2]", json.dumps({"schema": 2, "type": "obstacle"}).encode(),
+                json.dumps({"schema": 1, "type": "obstacle", "id": "x", "vertices_m": [[1, 2]]}).encode(),
+                json.dumps({"schema": 1, "type": "obstacle", "id": "a/b",
+                            "vertices_m": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]}).encode()):
+        assert p.handle(bad) is None
+    ok = json.dumps({"schema": 1, "type": "obstacle", "instance": 0, "t_s": 3.0, "id": "late",
+                     "vertices_m": [[8, 4, 0], [8.2, 4, 0], [8, 6, 0], [8, 4, 3], [8.2, 6, 3]]}).encode()
+    ob = p.handle(ok)
+    assert p.bad == 5 and p.received == 1 and got == [ob]
+    assert ob.source == "sensed" and ob.origin == "1" and ob.id == "late" and len(ob.vertices_m) == 5
+
+
+def test_the_landing_column_check_sees_obstacles_below_but_not_beside_or_above():
+    table = Obstacle(id="table", source="map", origin="g", t_s=T0, box_min_m=(1.0, 1.0, 0.0),
+                     box_max_m=(2.0, 2.0, 0.8))
+    lamp = Obstacle(id="lamp", source="map", origin="g", t_s=T0, box_min_m=(5.0, 5.0, 2.0),
+                    box_max_m=(6.0, 6.0, 3.0))
+    assert column_blocked([table, lamp], (1.5, 1.5, 1.2), 0.15) == "table"
+    assert column_blocked([table, lamp], (2.1, 1.5, 1.2), 0.15) == "table"  # within the radius
+    assert column_blocked([table, lamp], (2.3, 1.5, 1.2), 0.15) is None
+    assert column_blocked([table, lamp], (5.5, 5.5, 1.2), 0.15) is None  # the lamp is above
