@@ -1,0 +1,525 @@
+"""`sim run`: the whole system on loopback as separate processes, supervised, flown, summarised.
+
+Processes: one `swarmpilot-sitl --mission` (all vehicles, PX4 ports, ground truth side channel), one
+planner-only `swarmpilotd` per ground-station candidate, one `swarmpilotd` per vehicle (some of them
+planner candidates). This process is the ground station: it joins the same Zenoh bus, starts the mission
+with the same code as `swarmpilot mission start`, watches the flight, stops everything, and writes the
+run directory with swarmpilot.evaluation (summary.json, trajectories.csv from the ground truth, plots).
+
+Run directory: config/ (generated daemon configs), logs/<process>.log (stdout+stderr), flight/
+(daemons' flight logs), ground_truth.jsonl, bus.jsonl (leader trajectories and leader changes seen by the
+ground station), summary.json, trajectories.csv, slots.csv, events.json, plots.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from swarmpilot.errors import InputError
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def mavlink_ports(instance: int) -> tuple[int, int]:
+    """(port the vehicle sends to = the daemon's udpin, port the vehicle listens on), DESIGN 8."""
+    if instance < 10:
+        return 14540 + instance, 14580 + instance
+    return 15540 + instance, 15580 + instance
+
+
+PERCEPTION_PORT_BASE = 17540  # sitl sends sensed obstacles of instance i to 127.0.0.1:17540+i
+
+
+@dataclass(frozen=True)
+class SimRunOptions:
+    """first_instance: sitl instance of the first vehicle (ports per DESIGN 8); zenoh_port: first of the
+    consecutive 127.0.0.1 TCP ports (this process, then each daemon); candidates: planner candidates as
+    node ids (text = planner-only node, digits = a vehicle), best first; max_flight_s: wall-clock limit
+    of the flight after start; kill_leader_after_s: SIGKILL the elected planner's process this long
+    after the mission started (failover test)."""
+
+    first_instance: int = 0
+    zenoh_port: int = 17300
+    swarm: str = "sim"
+    candidates: tuple[str, ...] = ("gcs", "1", "2")
+    max_flight_s: float = 300.0
+    startup_timeout_s: float = 90.0
+    kill_leader_after_s: float | None = None
+    daemon_cmd: tuple[str, ...] | None = None  # replaces `python -m swarmpilot.daemon.main` (tests)
+    sitl_cmd: tuple[str, ...] | None = None
+    sitl_args: tuple[str, ...] = ()
+    plots: bool = True
+    log_level: str = "info"
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.first_instance <= 200:
+            raise InputError(f"--first-instance: must be in [0, 200], got {self.first_instance}")
+        if not 1024 <= self.zenoh_port <= 65000:
+            raise InputError(f"--zenoh-port: must be in [1024, 65000], got {self.zenoh_port}")
+        if not 1.0 <= self.max_flight_s <= 36000.0:
+            raise InputError(f"--max-time: must be in [1, 36000] s, got {self.max_flight_s:g}")
+        if not self.candidates:
+            raise InputError("--candidates: at least one planner candidate is needed")
+
+
+# ---------------------------------------------------------------------------------------------
+class Supervised:
+    """A child process with its log file; stopped by SIGTERM then SIGKILL."""
+
+    def __init__(self, name: str, argv: Sequence[str], log_path: Path, env: dict[str, str]) -> None:
+        self.name = name
+        self.argv = list(argv)
+        self.log_path = log_path
+        self._log = log_path.open("w")
+        self.popen = subprocess.Popen(self.argv, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                      env=env, cwd=str(ROOT), start_new_session=True)
+        self.expected_exit = False
+        self.killed_by_test = False
+        self.terminated = False  # SIGTERM sent once: a second one could hit the child's interpreter
+        # shutdown, where Python has restored the default action, and kill it mid-cleanup
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def poll(self) -> int | None:
+        return self.popen.poll()
+
+    def signal(self, sig: int) -> None:
+        if self.popen.poll() is None:
+            try:
+                self.popen.send_signal(sig)
+            except ProcessLookupError:
+                pass
+
+    def terminate(self) -> None:
+        self.expected_exit = True
+        if not self.terminated:
+            self.terminated = True
+            self.signal(signal.SIGTERM)
+
+    def stop(self, timeout_s: float) -> int | None:
+        self.terminate()
+        try:
+            self.popen.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.signal(signal.SIGKILL)
+            try:
+                self.popen.wait(5.0)
+            except subprocess.TimeoutExpired:
+                pass
+        self._log.close()
+        return self.popen.returncode
+
+    def tail(self, n: int = 5) -> str:
+        try:
+            lines = self.log_path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return " | ".join(lines[-n:])
+
+
+class GroundTruthTail:
+    """Reads the simulator's ground-truth file as it grows; stamps each line with the read time."""
+
+    def __init__(self, path: Path, clock: Callable[[], float] = time.time) -> None:
+        self.path = path
+        self.clock = clock
+        self.lines: list[Any] = []
+        self.bad = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="gt-tail", daemon=True)
+        self._lock = threading.Lock()
+
+    def start(self) -> GroundTruthTail:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=3.0)
+        self._read_available(final=True)
+
+    def latest(self) -> Any | None:
+        with self._lock:
+            return self.lines[-1] if self.lines else None
+
+    _f: Any = None
+    _buf: str = ""
+
+    def _read_available(self, final: bool = False) -> None:
+        from swarmpilot.gcs.runtables import parse_ground_truth
+
+        if self._f is None:
+            try:
+                self._f = self.path.open("r")
+            except OSError:
+                return
+        chunk = self._f.read()
+        if not chunk:
+            return
+        now = self.clock()
+        self._buf += chunk
+        *complete, self._buf = self._buf.split("\n")
+        if final and self._buf:
+            complete.append(self._buf)
+            self._buf = ""
+        out = []
+        for text in complete:
+            try:
+                ln = parse_ground_truth(json.loads(text), now)
+            except ValueError:
+                ln = None
+            if ln is None:
+                self.bad += 1
+            else:
+                out.append(ln)
+        with self._lock:
+            self.lines.extend(out)
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.01):
+            try:
+                self._read_available()
+            except Exception:  # noqa: BLE001 - a torn read is retried at the next poll
+                self.bad += 1
+
+
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class RunResult:
+    out: Path
+    summary: dict[str, Any]
+    exit_codes: dict[str, int | None] = field(default_factory=dict)
+
+
+class SimRun:
+    def __init__(self, mission_path: str, out: Path, options: SimRunOptions | None = None,
+                 say: Callable[[str], None] | None = None, progress: Callable[[str], None] | None = None) -> None:
+        from swarmpilot.config import load_mission
+
+        self.mission_path = mission_path
+        self.mission = load_mission(mission_path)
+        self.out = out
+        self.opt = options or SimRunOptions()
+        self.say = say or (lambda m: print(f"sim run: {m}", file=sys.stderr))
+        self.progress = progress
+        self.ids = [f.id for f in self.mission.formation.followers]
+        self.instance_of = {vid: self.opt.first_instance + k for k, vid in enumerate(self.ids)}
+        vehicle_cands = [c for c in self.opt.candidates if c.isdigit()]
+        for c in vehicle_cands:
+            if int(c) not in self.ids:
+                raise InputError(f"--candidates: vehicle {c} is not in the formation {self.ids}")
+        self.gcs_candidates = [c for c in self.opt.candidates if not c.isdigit()]
+        self.priority = {c: 10 * k for k, c in enumerate(self.opt.candidates)}
+        self.procs: dict[str, Supervised] = {}
+        self.received: list[tuple[float, Any]] = []
+        self.leader_changes: list[dict[str, Any]] = []
+        self._rec_lock = threading.Lock()
+        self.end_status: str | None = None
+        self.notes: dict[str, Any] = {}
+
+    # configuration ---------------------------------------------------------------------------
+    def _ports(self) -> dict[str, int]:
+        names = ["gcs-station", *self.gcs_candidates, *[str(v) for v in self.ids]]
+        return {n: self.opt.zenoh_port + k for k, n in enumerate(names)}
+
+    def _zenoh_section(self, name: str, ports: dict[str, int]) -> dict[str, Any]:
+        # Everyone listens on its own port and connects to every port before it (a full mesh that does
+        # not depend on gossip), with multicast off and a 1 s lease (hung peers noticed in ~1 s).
+        mine = ports[name]
+        return {"listen": [f"tcp/127.0.0.1:{mine}"],
+                "connect": [f"tcp/127.0.0.1:{p}" for n, p in ports.items() if p < mine],
+                "multicast": False, "lease_ms": 1000}
+
+    def write_configs(self) -> dict[str, Path]:
+        cfg_dir = self.out / "config"
+        cfg_dir.mkdir(parents=True, exist_ok=True)
+        flight = (self.out / "flight").resolve()
+        ports = self._ports()
+        spawn = self.mission.spawn_positions_map_m()
+        paths: dict[str, Path] = {}
+        for c in self.gcs_candidates:
+            data = {"version": 1, "id": c, "swarm": self.opt.swarm, "zenoh": self._zenoh_section(c, ports),
+                    "planner": {"candidate": True, "priority": self.priority[c]},
+                    "log": {"dir": str(flight), "level": self.opt.log_level}}
+            paths[c] = cfg_dir / f"planner-{c}.yaml"
+            paths[c].write_text(yaml.safe_dump(data, sort_keys=False))
+        for k, vid in enumerate(self.ids):
+            inst = self.instance_of[vid]
+            udpin, _ = mavlink_ports(inst)
+            name = str(vid)
+            data = {"version": 1, "id": vid, "swarm": self.opt.swarm,
+                    "mavlink": {"url": f"udpin:127.0.0.1:{udpin}", "autopilot": "px4"},
+                    "frame": {"origin_map_m": [float(x) for x in spawn[k]]},
+                    "zenoh": self._zenoh_section(name, ports),
+                    "planner": {"candidate": name in self.opt.candidates,
+                                "priority": self.priority.get(name, 100)},
+                    "perception": {"source": "sitl_udp", "port": PERCEPTION_PORT_BASE + inst},
+                    "log": {"dir": str(flight), "level": self.opt.log_level}}
+            paths[name] = cfg_dir / f"vehicle-{vid}.yaml"
+            paths[name].write_text(yaml.safe_dump(data, sort_keys=False))
+        return paths
+
+    # processes -------------------------------------------------------------------------------
+    def _env(self) -> dict[str, str]:
+        env = dict(os.environ, PYTHONUNBUFFERED="1", MAVLINK20="1")
+        env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        return env
+
+    def _spawn(self, name: str, argv: Sequence[str]) -> Supervised:
+        logs = self.out / "logs"
+        logs.mkdir(parents=True, exist_ok=True)
+        p = Supervised(name, argv, logs / f"{name}.log", self._env())
+        self.procs[name] = p
+        return p
+
+    def start_processes(self, cfgs: dict[str, Path]) -> None:
+        sitl = list(self.opt.sitl_cmd or (sys.executable, "-m", "sitl.cli"))
+        gt = (self.out / "ground_truth.jsonl").resolve()
+        self._spawn("sitl", [*sitl, "--mission", str(Path(self.mission_path).resolve()),
+                             "--first-instance", str(self.opt.first_instance), "--ground-truth", str(gt),
+                             "--no-gcs-link", *self.opt.sitl_args])
+        daemon = list(self.opt.daemon_cmd or (sys.executable, "-m", "swarmpilot.daemon.main"))
+        for c in self.gcs_candidates:
+            self._spawn(f"planner-{c}", [*daemon, "--config", str(cfgs[c].resolve())])
+        for vid in self.ids:
+            self._spawn(f"vehicle-{vid}", [*daemon, "--config", str(cfgs[str(vid)].resolve())])
+        self.say(f"started {len(self.procs)} processes: " +
+                 ", ".join(f"{n} (pid {p.pid})" for n, p in self.procs.items()))
+
+    def check_processes(self) -> None:
+        for p in self.procs.values():
+            rc = p.poll()
+            if rc is not None and not p.expected_exit and not p.killed_by_test:
+                raise InputError(f"process {p.name} exited with status {rc}: {p.tail(3)}")
+
+    def stop_processes(self) -> dict[str, int | None]:
+        """Daemons and planners first, all at once (SIGTERM: airborne vehicles land or hold, then the
+        daemon exits), then the simulator, so no vehicle loses its autopilot while landing."""
+        codes: dict[str, int | None] = {}
+        nodes = [n for n in self.procs if n != "sitl"]
+        for n in nodes:
+            self.procs[n].terminate()
+        for n in nodes:
+            codes[n] = self.procs[n].stop(timeout_s=30.0)
+        if "sitl" in self.procs:
+            codes["sitl"] = self.procs["sitl"].stop(timeout_s=10.0)
+        return codes
+
+    # recording -------------------------------------------------------------------------------
+    def _on_bus(self, kind: str, msg: Any) -> None:
+        if kind != "trajectory":
+            return
+        now = time.time()
+        with self._rec_lock:
+            prev = self.received[-1][1] if self.received else None
+            self.received.append((now, msg))
+            if prev is None or (prev.planner_id, prev.epoch) != (msg.planner_id, msg.epoch):
+                self.leader_changes.append({"wall_s": now, "planner_id": msg.planner_id, "epoch": msg.epoch})
+                self.say(f"leader {msg.planner_id} epoch {msg.epoch}")
+
+    def _leader_process(self, board: Any) -> Supervised | None:
+        lead = board.snapshot()["leader"]
+        if lead is None:
+            return None
+        pid = lead["planner_id"]
+        return self.procs.get(f"planner-{pid}") or self.procs.get(f"vehicle-{pid}")
+
+    # the run ---------------------------------------------------------------------------------
+    def run(self) -> RunResult:
+        from swarmpilot.comms.session import CommsConfig, SwarmSession
+        from swarmpilot.comms.zconfig import loopback_overrides
+        from swarmpilot.gcs.board import StatusBoard
+        from swarmpilot.gcs.missionctl import MissionStarter, MissionStartError, StartTimeouts
+
+        self.out.mkdir(parents=True, exist_ok=True)
+        cfgs = self.write_configs()
+        ports = self._ports()
+        conf = CommsConfig(swarm=self.opt.swarm, zenoh_overrides=loopback_overrides(ports["gcs-station"]))
+        session = SwarmSession(conf, "gcs-station")
+        tail = GroundTruthTail(self.out / "ground_truth.jsonl")
+        codes: dict[str, int | None] = {}
+        t_start = time.monotonic()
+        try:
+            session.open()
+            board = StatusBoard().attach(session)
+            board.listen(self._on_bus)
+            self.start_processes(cfgs)
+            tail.start()
+            t = self.opt.startup_timeout_s
+            starter = MissionStarter(session, board, self.mission,
+                                     StartTimeouts(vehicles_s=t, planner_s=t, ready_s=t, takeoff_s=t, start_s=30.0),
+                                     say=self.say)
+            try:
+                self._guarded(lambda: starter.run(), board)
+            except MissionStartError as exc:
+                self.say(f"mission start failed: {exc}")
+                self.end_status = "aborted"
+                self.notes["start_failure"] = str(exc)
+            if self.end_status is None:
+                self._fly(board, starter, session)
+        except KeyboardInterrupt:
+            self.say("interrupted: landing every vehicle")
+            self.end_status = "aborted"
+            self.notes["interrupted"] = True
+            self._land_all(session)
+        except InputError as exc:
+            self.say(f"aborted: {exc}")
+            self.end_status = "aborted"
+            self.notes["failure"] = str(exc)
+            self._land_all(session)
+        finally:
+            codes = self.stop_processes()
+            tail.stop()
+            session.close()
+        self.notes["wall_s"] = round(time.monotonic() - t_start, 2)
+        self.notes["exit_codes"] = codes
+        self.notes["leader_changes"] = self.leader_changes
+        self.notes["ground_truth_bad_lines"] = tail.bad
+        self.notes["drops"] = session.counters.by_reason()
+        self._write_bus_log()
+        summary = self.write_results(tail.lines)
+        return RunResult(self.out, summary, codes)
+
+    def _guarded(self, fn: Callable[[], None], board: Any) -> None:
+        """Run fn in a thread while checking that every process stays alive."""
+        err: list[BaseException] = []
+
+        def target() -> None:
+            try:
+                fn()
+            except BaseException as exc:  # noqa: BLE001 - re-raised in the caller's thread
+                err.append(exc)
+
+        th = threading.Thread(target=target, daemon=True)
+        th.start()
+        while th.is_alive():
+            th.join(0.25)
+            self.check_processes()
+            self._show(board, "starting")
+        if err:
+            raise err[0]
+
+    def _land_all(self, session: Any) -> None:
+        try:
+            session.send_command("land", "all", timeout_s=2.0)
+        except Exception:  # noqa: BLE001 - best effort while shutting down
+            pass
+
+    def _fly(self, board: Any, starter: Any, session: Any) -> None:
+        t0 = time.monotonic()
+        killed = False
+        landed_at: float | None = None
+        while True:
+            time.sleep(0.2)
+            self.check_processes()
+            starter._republish()
+            el = time.monotonic() - t0
+            lc = board.lifecycles()
+            if (self.opt.kill_leader_after_s is not None and not killed and el >= self.opt.kill_leader_after_s):
+                p = self._leader_process(board)
+                if p is not None:
+                    p.killed_by_test = True
+                    p.signal(signal.SIGKILL)
+                    killed = True
+                    self.notes["killed_leader"] = {"process": p.name, "after_s": round(el, 2), "wall_s": time.time()}
+                    self.say(f"killed the elected planner {p.name} (SIGKILL) at {el:.1f} s")
+            self._show(board, f"flight {el:5.1f} s")
+            if all(lc.get(v) in ("landed", "fault") for v in self.ids):
+                landed_at = landed_at or time.monotonic()
+                if time.monotonic() - landed_at > 1.0:
+                    self.say("every vehicle has landed")
+                    return
+            if el > self.opt.max_flight_s:
+                self.say(f"flight time limit {self.opt.max_flight_s:g} s: landing")
+                self.end_status = "timeout"
+                self._land_all(session)
+                try:
+                    starter.wait_lifecycle({"landed", "fault"}, 60.0, "landed")
+                except InputError as exc:
+                    self.say(str(exc))
+                return
+
+    def _show(self, board: Any, phase: str) -> None:
+        if self.progress is None:
+            return
+        snap = board.snapshot()
+        lead = snap["leader"]
+        who = f"{lead['planner_id']}@{lead['epoch']}" if lead else "-"
+        lc = " ".join(f"{r['id']}:{(r['lifecycle'] or '?')[:4]}" for r in snap["vehicles"])
+        errs = [r["formation_error_m"] for r in snap["vehicles"] if r["formation_error_m"] is not None]
+        fe = f" err<= {max(errs):.2f} m" if errs else ""
+        dist = ""
+        tr = board.last_trajectory
+        if tr is not None:
+            import numpy as np
+
+            p = tr.to_formation().state_at(time.time()).pos_map_m
+            dist = f" to target {float(np.linalg.norm(p - self.mission.target_pos_m)):.1f} m"
+        self.progress(f"{self.mission.name}: {phase}  leader {who}{dist}{fe}  {lc}")
+
+    def _write_bus_log(self) -> None:
+        with (self.out / "bus.jsonl").open("w") as f:
+            for wall, tr in self.received:
+                f.write(json.dumps({"type": "trajectory", "recv_s": wall, "epoch": tr.epoch, "seq": tr.seq,
+                                    "planner_id": tr.planner_id, "t0_s": tr.t0_s, "t_end_s": tr.t_end_s,
+                                    "segments": len(tr.segments),
+                                    "migrations": [[m.segment, m.t_s, m.alpha_rad] for m in tr.migrations]})
+                        + "\n")
+
+    def write_results(self, gt_lines: list[Any]) -> dict[str, Any]:
+        import numpy as np
+
+        from swarmpilot.evaluation.rundir import write_run_dir
+        from swarmpilot.evaluation.summary import EvalScene
+        from swarmpilot.gcs.flightlog import flight_logs_in, iter_plan_records, tick_series
+        from swarmpilot.gcs.runtables import build_tables
+
+        desired: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        plans: list[dict[str, Any]] = []
+        flight = self.out / "flight"
+        if flight.is_dir() and any(flight.glob("*.jsonl")):
+            logs = [lg.last_run() for lg in flight_logs_in(flight)]
+            for lg in logs:
+                if lg.vehicle_id is not None:
+                    ts = tick_series(lg)
+                    desired[lg.vehicle_id] = (ts.t_s, ts.desired_pos_map_m)
+            plans = list(iter_plan_records(logs))
+        crashed = sorted({self._vehicle_of(i) for ln in gt_lines for i, c in ln.crashed.items() if c})
+        if crashed:
+            self.notes["crashed_vehicles"] = crashed
+        traj, slots, events = build_tables(self.mission, self.instance_of, gt_lines, self.received, desired,
+                                           plans, self.end_status, self.notes)
+        extra = {"runner": "sim run", "leader_changes": len(self.leader_changes),
+                 "epochs": sorted({c["epoch"] for c in self.leader_changes}),
+                 "killed_leader": self.notes.get("killed_leader"), "crashed_vehicles": crashed}
+        summary = write_run_dir(self.out, EvalScene.from_mission(self.mission), traj, slots, events,
+                                hidden_ids=[o.id for o in self.mission.world.hidden_obstacles],
+                                plots=self.opt.plots, extra=extra)
+        if crashed and not summary["collided"]:
+            summary["collided"] = True
+            summary["exit_status"] = "collision"
+            summary["reached_target"] = False
+            from swarmpilot.evaluation.summary import write_summary
+
+            write_summary(self.out / "summary.json", summary)
+        return summary
+
+    def _vehicle_of(self, instance: int) -> int:
+        for vid, inst in self.instance_of.items():
+            if inst == instance:
+                return vid
+        return -1
