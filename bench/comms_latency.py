@@ -156,11 +156,12 @@ def main() -> int:
     if a.failover_runs > 0:
         print("\nfailover of the leader of 3 candidates -> next leader's first trajectory accepted "
               "(target <= 2000 ms)")
-        for sig, label in ((signal.SIGKILL, "SIGKILL (dies)"), (signal.SIGSTOP, "SIGSTOP (hangs, lease 1 s)")):
+        modes = ((signal.SIGKILL, "SIGKILL (dies)"), (signal.SIGSTOP, "SIGSTOP (hangs, lease 1 s)"))
+        for sig, label in modes:
             fo = [x * 1e3 for x in failover(a.failover_runs, sig)]
             if fo:
-                print(f"{label:<28} runs {len(fo)}/{a.failover_runs}  median {statistics.median(fo):7.1f} ms  "
-                      f"max {max(fo):7.1f} ms")
+                print(f"{label:<28} runs {len(fo)}/{a.failover_runs}  "
+                      f"median {statistics.median(fo):7.1f} ms  max {max(fo):7.1f} ms")
             else:
                 print(f"{label:<28} no successful run")
     return 0

@@ -106,21 +106,44 @@ class StatusBoard:
                 st = self.states.get(vid)
                 row: dict[str, Any] = {"id": vid, "alive": vid in self.alive}
                 if st is None:
-                    row.update(lifecycle=None, mode=None, armed=None, battery_v=None, battery_frac=None,
-                               pos_map_m=None, formation_error_m=None, leader_id=None, leader_epoch=None,
-                               health=[], age_s=None)
+                    row.update(
+                        lifecycle=None,
+                        mode=None,
+                        armed=None,
+                        battery_v=None,
+                        battery_frac=None,
+                        pos_map_m=None,
+                        formation_error_m=None,
+                        leader_id=None,
+                        leader_epoch=None,
+                        health=[],
+                        age_s=None,
+                    )
                 else:
-                    row.update(lifecycle=st.lifecycle, mode=st.mode, armed=st.armed, battery_v=st.battery_v,
-                               battery_frac=st.battery_frac, pos_map_m=[round(x, 3) for x in st.pos_map_m],
-                               formation_error_m=st.formation_error_m, leader_id=st.leader_id or None,
-                               leader_epoch=st.leader_epoch or None, health=list(st.health),
-                               age_s=round(now - self.received_s[vid], 3))
+                    row.update(
+                        lifecycle=st.lifecycle,
+                        mode=st.mode,
+                        armed=st.armed,
+                        battery_v=st.battery_v,
+                        battery_frac=st.battery_frac,
+                        pos_map_m=[round(x, 3) for x in st.pos_map_m],
+                        formation_error_m=st.formation_error_m,
+                        leader_id=st.leader_id or None,
+                        leader_epoch=st.leader_epoch or None,
+                        health=list(st.health),
+                        age_s=round(now - self.received_s[vid], 3),
+                    )
                 vehicles.append(row)
             lead = self.leader
             leader = None
             if lead is not None:
-                leader = {"planner_id": lead.planner_id, "epoch": lead.epoch, "seq": lead.seq,
-                          "age_s": round(now - lead.received_s, 3), "lost": self.gate.leader_lost}
+                leader = {
+                    "planner_id": lead.planner_id,
+                    "epoch": lead.epoch,
+                    "seq": lead.seq,
+                    "age_s": round(now - lead.received_s, 3),
+                    "lost": self.gate.leader_lost,
+                }
             planners = [{"id": c.id, "priority": c.priority} for c in sorted(self.planners.values())]
         return {"t_s": now, "vehicles": vehicles, "leader": leader, "planners": planners}
 
@@ -138,12 +161,17 @@ def render_table(snap: dict[str, Any]) -> str:
         head = "leader: none (no trajectory accepted yet)"
     else:
         lost = "  LOST (followers hold)" if lead["lost"] else ""
-        head = (f"leader: {lead['planner_id']}  epoch {lead['epoch']}  seq {lead['seq']}  "
-                f"last trajectory {lead['age_s']:.1f} s ago{lost}")
+        head = (
+            f"leader: {lead['planner_id']}  epoch {lead['epoch']}  seq {lead['seq']}  "
+            f"last trajectory {lead['age_s']:.1f} s ago{lost}"
+        )
     cands = ", ".join(f"{p['id']}({p['priority']})" for p in snap["planners"]) or "none"
-    lines = [head, f"planner candidates alive: {cands}",
-             f"{'id':>4} {'state':<11}{'mode':<12}{'armed':<6}{'battery':>9}  {'position (x, y, z) m':<22}"
-             f"{'form.err':>9}  {'follows':<12}{'age':>6}"]
+    lines = [
+        head,
+        f"planner candidates alive: {cands}",
+        f"{'id':>4} {'state':<11}{'mode':<12}{'armed':<6}{'battery':>9}  {'position (x, y, z) m':<22}"
+        f"{'form.err':>9}  {'follows':<12}{'age':>6}",
+    ]
     for r in snap["vehicles"]:
         if r["lifecycle"] is None:
             lines.append(f"{r['id']:>4} {'(alive, no state yet)':<40}")
@@ -153,9 +181,11 @@ def render_table(snap: dict[str, Any]) -> str:
         pos = "({:6.2f},{:6.2f},{:5.2f})".format(*r["pos_map_m"])
         follows = f"{r['leader_id']}@{r['leader_epoch']}" if r["leader_id"] else "-"
         stale = "" if r["alive"] and r["age_s"] < STALE_STATE_S else " stale" if r["alive"] else " gone"
-        lines.append(f"{r['id']:>4} {r['lifecycle']:<11}{r['mode'][:11]:<12}{('yes' if r['armed'] else 'no'):<6}"
-                     f"{bat:>9}  {pos:<22}{_fmt(r['formation_error_m'], '.3f'):>9}  {follows:<12}"
-                     f"{r['age_s']:>5.1f}s{stale}")
+        lines.append(
+            f"{r['id']:>4} {r['lifecycle']:<11}{r['mode'][:11]:<12}{('yes' if r['armed'] else 'no'):<6}"
+            f"{bat:>9}  {pos:<22}{_fmt(r['formation_error_m'], '.3f'):>9}  {follows:<12}"
+            f"{r['age_s']:>5.1f}s{stale}"
+        )
         if r["health"]:
             lines.append(f"{'':>5}health: {', '.join(r['health'])}")
     if not snap["vehicles"]:

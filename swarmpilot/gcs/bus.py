@@ -16,18 +16,40 @@ GCS_NODE_ID = "gcs"
 
 def add_bus_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("swarm bus (Zenoh)")
-    g.add_argument("--swarm", default=None, metavar="NAME",
-                   help=f"swarm name, the key prefix swarmpilot/NAME/ (default ${ENV_SWARM} or 'default')")
-    g.add_argument("--zenoh", default=None, metavar="FILE",
-                   help="Zenoh config: a json5 file or a shipped name (peer, router-client, tls); default peer")
-    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                   help=f"also connect to this endpoint, e.g. tcp/127.0.0.1:17447 (repeatable; default "
-                        f"${ENV_CONNECT}); turns multicast scouting off unless --multicast")
-    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                   help="listen on this endpoint instead of the config's (repeatable)")
+    g.add_argument(
+        "--swarm",
+        default=None,
+        metavar="NAME",
+        help=f"swarm name, the key prefix swarmpilot/NAME/ (default ${ENV_SWARM} or 'default')",
+    )
+    g.add_argument(
+        "--zenoh",
+        default=None,
+        metavar="FILE",
+        help="Zenoh config: a json5 file or a shipped name (peer, router-client, tls); default peer",
+    )
+    g.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help=f"also connect to this endpoint, e.g. tcp/127.0.0.1:17447 (repeatable; default "
+        f"${ENV_CONNECT}); turns multicast scouting off unless --multicast",
+    )
+    g.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="listen on this endpoint instead of the config's (repeatable)",
+    )
     g.add_argument("--multicast", action="store_true", help="keep multicast scouting on with --connect")
-    g.add_argument("--node-id", default=GCS_NODE_ID, metavar="ID",
-                   help=f"this ground station's node id on the bus (default {GCS_NODE_ID})")
+    g.add_argument(
+        "--node-id",
+        default=GCS_NODE_ID,
+        metavar="ID",
+        help=f"this ground station's node id on the bus (default {GCS_NODE_ID})",
+    )
 
 
 def _endpoints(values: list[str]) -> list[str]:
@@ -58,8 +80,9 @@ def comms_config_from_args(args: argparse.Namespace, query_timeout_s: float = 2.
     if listen:
         overrides["listen/endpoints"] = listen
     swarm = args.swarm or os.environ.get(ENV_SWARM) or "default"
-    return CommsConfig(swarm=swarm, zenoh_config=args.zenoh, zenoh_overrides=overrides,
-                       query_timeout_s=query_timeout_s)
+    return CommsConfig(
+        swarm=swarm, zenoh_config=args.zenoh, zenoh_overrides=overrides, query_timeout_s=query_timeout_s
+    )
 
 
 def open_session(args: argparse.Namespace, settle_s: float = 0.3, query_timeout_s: float = 2.0) -> Any:

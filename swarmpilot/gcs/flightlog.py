@@ -35,7 +35,7 @@ class FlightLog:
             if r.get("type") == "start" and r.get("node_id") is not None:
                 return str(r["node_id"])
         stem = self.path.stem
-        return stem[len("flight-"):] if stem.startswith("flight-") else stem
+        return stem[len("flight-") :] if stem.startswith("flight-") else stem
 
     @property
     def vehicle_id(self) -> int | None:
@@ -50,7 +50,7 @@ class FlightLog:
         starts = [i for i, r in enumerate(self.records) if r.get("type") == "start"]
         if not starts:
             return self
-        return FlightLog(self.path, self.records[starts[-1]:], self.bad_lines, self.newer)
+        return FlightLog(self.path, self.records[starts[-1] :], self.bad_lines, self.newer)
 
 
 def parse_lines(lines: Iterable[str], path: Path) -> FlightLog:
@@ -134,12 +134,24 @@ def tick_series(log: FlightLog) -> TickSeries:
                 out[i] = v
         return out
 
-    fe = np.array([float(r["formation_error_m"]) if _finite(r.get("formation_error_m")) else np.nan
-                   for r in ticks]) if n else np.zeros(0)
+    fe = (
+        np.array(
+            [float(r["formation_error_m"]) if _finite(r.get("formation_error_m")) else np.nan for r in ticks]
+        )
+        if n
+        else np.zeros(0)
+    )
     order = np.argsort(t, kind="stable")
-    return TickSeries(t[order], pos("est")[order], pos("desired")[order], pos("cmd")[order], pos("leader")[order],
-                      fe[order], tuple(str(ticks[i].get("lifecycle")) for i in order),
-                      tuple(ticks[i].get("hold") for i in order))
+    return TickSeries(
+        t[order],
+        pos("est")[order],
+        pos("desired")[order],
+        pos("cmd")[order],
+        pos("leader")[order],
+        fe[order],
+        tuple(str(ticks[i].get("lifecycle")) for i in order),
+        tuple(ticks[i].get("hold") for i in order),
+    )
 
 
 def iter_plan_records(logs: Iterable[FlightLog]) -> Iterator[dict[str, Any]]:

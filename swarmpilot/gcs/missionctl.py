@@ -31,8 +31,9 @@ class StartTimeouts:
     start_s: float = 20.0  # start accepted, every vehicle in mission
 
 
-def _wait(pred: Callable[[], bool], timeout_s: float, period_s: float = 0.1,
-          tick: Callable[[], None] | None = None) -> bool:
+def _wait(
+    pred: Callable[[], bool], timeout_s: float, period_s: float = 0.1, tick: Callable[[], None] | None = None
+) -> bool:
     deadline = time.monotonic() + timeout_s
     while True:
         if pred():
@@ -47,8 +48,15 @@ def _wait(pred: Callable[[], bool], timeout_s: float, period_s: float = 0.1,
 class MissionStarter:
     """Drives one mission start. `board` is an attached gcs.board.StatusBoard of the same session."""
 
-    def __init__(self, session: Any, board: Any, mission: Any, timeouts: StartTimeouts | None = None,
-                 say: Callable[[str], None] = print, ack_timeout_s: float = 2.0) -> None:
+    def __init__(
+        self,
+        session: Any,
+        board: Any,
+        mission: Any,
+        timeouts: StartTimeouts | None = None,
+        say: Callable[[str], None] = print,
+        ack_timeout_s: float = 2.0,
+    ) -> None:
         from swarmpilot.comms.convert import mission_to_msg
 
         self.session = session
@@ -83,13 +91,15 @@ class MissionStarter:
 
         if not _wait(ok, self.timeouts.vehicles_s, tick=self._republish):
             missing = sorted(want - set(self.board.lifecycles()))
-            raise MissionStartError(f"vehicle(s) {missing} of the formation not on the bus after "
-                                    f"{self.timeouts.vehicles_s:g} s")
+            raise MissionStartError(
+                f"vehicle(s) {missing} of the formation not on the bus after {self.timeouts.vehicles_s:g} s"
+            )
         self.say(f"vehicles on the bus: {sorted(want)}")
 
     def wait_planner(self) -> None:
-        if not _wait(lambda: bool(self.board.snapshot()["planners"]), self.timeouts.planner_s,
-                     tick=self._republish):
+        if not _wait(
+            lambda: bool(self.board.snapshot()["planners"]), self.timeouts.planner_s, tick=self._republish
+        ):
             raise MissionStartError(f"no planner candidate alive after {self.timeouts.planner_s:g} s")
         names = ", ".join(p["id"] for p in self.board.snapshot()["planners"])
         self.say(f"planner candidates: {names}")

@@ -58,7 +58,7 @@ def parse_ground_truth(obj: Any, wall_read_s: float) -> GroundTruthLine | None:
         return None
 
 
-def sim_to_wall(lines: Sequence[GroundTruthLine], window_s: float = 2.0) -> np.ndarray:
+def sim_to_wall(lines: Sequence[GroundTruthLine], window_s: float = 0.5) -> np.ndarray:
     """Wall time of each line. With read stamps, wall - t_sim is the lower envelope of (read - t_sim)
     over a sliding window: reading only ever adds delay, and the simulator may slip behind real time."""
     t = np.array([ln.t_sim_s for ln in lines])
@@ -89,8 +89,9 @@ def _interp_rows(t_grid: np.ndarray, t: np.ndarray, v: np.ndarray) -> np.ndarray
     return out
 
 
-def leader_on_grid(t_grid: np.ndarray, received: Sequence[tuple[float, Any]],
-                   start_pos_m: np.ndarray, start_yaw_rad: float) -> tuple[np.ndarray, np.ndarray]:
+def leader_on_grid(
+    t_grid: np.ndarray, received: Sequence[tuple[float, Any]], start_pos_m: np.ndarray, start_yaw_rad: float
+) -> tuple[np.ndarray, np.ndarray]:
     """The executed leader: at each time, the newest accepted trajectory (by reception) evaluated there;
     before the first one, the mission's start pose. received: (wall reception time, LeaderTrajectory msg)."""
     pos = np.tile(np.asarray(start_pos_m, float), (t_grid.shape[0], 1))
@@ -114,7 +115,9 @@ def leader_on_grid(t_grid: np.ndarray, received: Sequence[tuple[float, Any]],
     return pos, yaw
 
 
-def executed_migrations(received: Sequence[tuple[float, Any]], t_end_wall_s: float) -> list[tuple[float, Any, int]]:
+def executed_migrations(
+    received: Sequence[tuple[float, Any]], t_end_wall_s: float
+) -> list[tuple[float, Any, int]]:
     """(wall time, formation trajectory, segment) of each turn that was flown: it falls before the next
     trajectory replaced its plan (and before the end). The same turn repeated by a replan counts once."""
     out: list[tuple[float, Any, int]] = []
@@ -130,10 +133,16 @@ def executed_migrations(received: Sequence[tuple[float, Any]], t_end_wall_s: flo
     return out
 
 
-def build_tables(mission: Any, instance_of: dict[int, int], gt: Sequence[GroundTruthLine],
-                 received: Sequence[tuple[float, Any]], desired: dict[int, tuple[np.ndarray, np.ndarray]],
-                 plans: Sequence[dict[str, Any]], end_status: str | None,
-                 notes: dict[str, Any] | None = None) -> tuple[Trajectories, Trajectories | None, RunEvents]:
+def build_tables(
+    mission: Any,
+    instance_of: dict[int, int],
+    gt: Sequence[GroundTruthLine],
+    received: Sequence[tuple[float, Any]],
+    desired: dict[int, tuple[np.ndarray, np.ndarray]],
+    plans: Sequence[dict[str, Any]],
+    end_status: str | None,
+    notes: dict[str, Any] | None = None,
+) -> tuple[Trajectories, Trajectories | None, RunEvents]:
     """instance_of: vehicle id -> sitl instance; desired: vehicle id -> (wall t (T,), slot pos (T, 3))."""
     if len(gt) < 2:
         raise InputError("sim run: fewer than 2 ground-truth samples (did the simulator run?)")
@@ -183,6 +192,8 @@ def build_tables(mission: Any, instance_of: dict[int, int], gt: Sequence[GroundT
     for r in plans:
         ms = r.get("solve_ms")
         if isinstance(ms, (int, float)) and not isinstance(ms, bool) and math.isfinite(ms):
-            events.replans.append(ReplanEvent(float(r["t_s"]) - t_first_move, float(ms), str(r.get("status", ""))))
+            events.replans.append(
+                ReplanEvent(float(r["t_s"]) - t_first_move, float(ms), str(r.get("status", "")))
+            )
     events.notes.setdefault("t_first_move_wall_s", t_first_move)
     return traj, slots, events

@@ -83,8 +83,15 @@ class Supervised:
         self.argv = list(argv)
         self.log_path = log_path
         self._log = log_path.open("w")
-        self.popen = subprocess.Popen(self.argv, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                      env=env, cwd=str(ROOT), start_new_session=True)
+        self.popen = subprocess.Popen(
+            self.argv,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=env,
+            cwd=str(ROOT),
+            start_new_session=True,
+        )
         self.expected_exit = False
         self.killed_by_test = False
         self.terminated = False  # SIGTERM sent once: a second one could hit the child's interpreter
@@ -206,8 +213,14 @@ class RunResult:
 
 
 class SimRun:
-    def __init__(self, mission_path: str, out: Path, options: SimRunOptions | None = None,
-                 say: Callable[[str], None] | None = None, progress: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        mission_path: str,
+        out: Path,
+        options: SimRunOptions | None = None,
+        say: Callable[[str], None] | None = None,
+        progress: Callable[[str], None] | None = None,
+    ) -> None:
         from swarmpilot.config import load_mission
 
         self.mission_path = mission_path
@@ -240,9 +253,12 @@ class SimRun:
         # Everyone listens on its own port and connects to every port before it (a full mesh that does
         # not depend on gossip), with multicast off and a 1 s lease (hung peers noticed in ~1 s).
         mine = ports[name]
-        return {"listen": [f"tcp/127.0.0.1:{mine}"],
-                "connect": [f"tcp/127.0.0.1:{p}" for n, p in ports.items() if p < mine],
-                "multicast": False, "lease_ms": 1000}
+        return {
+            "listen": [f"tcp/127.0.0.1:{mine}"],
+            "connect": [f"tcp/127.0.0.1:{p}" for n, p in ports.items() if p < mine],
+            "multicast": False,
+            "lease_ms": 1000,
+        }
 
     def write_configs(self) -> dict[str, Path]:
         cfg_dir = self.out / "config"
@@ -252,23 +268,34 @@ class SimRun:
         spawn = self.mission.spawn_positions_map_m()
         paths: dict[str, Path] = {}
         for c in self.gcs_candidates:
-            data = {"version": 1, "id": c, "swarm": self.opt.swarm, "zenoh": self._zenoh_section(c, ports),
-                    "planner": {"candidate": True, "priority": self.priority[c]},
-                    "log": {"dir": str(flight), "level": self.opt.log_level}}
+            data = {
+                "version": 1,
+                "id": c,
+                "swarm": self.opt.swarm,
+                "zenoh": self._zenoh_section(c, ports),
+                "planner": {"candidate": True, "priority": self.priority[c]},
+                "log": {"dir": str(flight), "level": self.opt.log_level},
+            }
             paths[c] = cfg_dir / f"planner-{c}.yaml"
             paths[c].write_text(yaml.safe_dump(data, sort_keys=False))
         for k, vid in enumerate(self.ids):
             inst = self.instance_of[vid]
             udpin, _ = mavlink_ports(inst)
             name = str(vid)
-            data = {"version": 1, "id": vid, "swarm": self.opt.swarm,
-                    "mavlink": {"url": f"udpin:127.0.0.1:{udpin}", "autopilot": "px4"},
-                    "frame": {"origin_map_m": [float(x) for x in spawn[k]]},
-                    "zenoh": self._zenoh_section(name, ports),
-                    "planner": {"candidate": name in self.opt.candidates,
-                                "priority": self.priority.get(name, 100)},
-                    "perception": {"source": "sitl_udp", "port": PERCEPTION_PORT_BASE + inst},
-                    "log": {"dir": str(flight), "level": self.opt.log_level}}
+            data = {
+                "version": 1,
+                "id": vid,
+                "swarm": self.opt.swarm,
+                "mavlink": {"url": f"udpin:127.0.0.1:{udpin}", "autopilot": "px4"},
+                "frame": {"origin_map_m": [float(x) for x in spawn[k]]},
+                "zenoh": self._zenoh_section(name, ports),
+                "planner": {
+                    "candidate": name in self.opt.candidates,
+                    "priority": self.priority.get(name, 100),
+                },
+                "perception": {"source": "sitl_udp", "port": PERCEPTION_PORT_BASE + inst},
+                "log": {"dir": str(flight), "level": self.opt.log_level},
+            }
             paths[name] = cfg_dir / f"vehicle-{vid}.yaml"
             paths[name].write_text(yaml.safe_dump(data, sort_keys=False))
         return paths
@@ -289,16 +316,29 @@ class SimRun:
     def start_processes(self, cfgs: dict[str, Path]) -> None:
         sitl = list(self.opt.sitl_cmd or (sys.executable, "-m", "sitl.cli"))
         gt = (self.out / "ground_truth.jsonl").resolve()
-        self._spawn("sitl", [*sitl, "--mission", str(Path(self.mission_path).resolve()),
-                             "--first-instance", str(self.opt.first_instance), "--ground-truth", str(gt),
-                             "--no-gcs-link", *self.opt.sitl_args])
+        self._spawn(
+            "sitl",
+            [
+                *sitl,
+                "--mission",
+                str(Path(self.mission_path).resolve()),
+                "--first-instance",
+                str(self.opt.first_instance),
+                "--ground-truth",
+                str(gt),
+                "--no-gcs-link",
+                *self.opt.sitl_args,
+            ],
+        )
         daemon = list(self.opt.daemon_cmd or (sys.executable, "-m", "swarmpilot.daemon.main"))
         for c in self.gcs_candidates:
             self._spawn(f"planner-{c}", [*daemon, "--config", str(cfgs[c].resolve())])
         for vid in self.ids:
             self._spawn(f"vehicle-{vid}", [*daemon, "--config", str(cfgs[str(vid)].resolve())])
-        self.say(f"started {len(self.procs)} processes: " +
-                 ", ".join(f"{n} (pid {p.pid})" for n, p in self.procs.items()))
+        self.say(
+            f"started {len(self.procs)} processes: "
+            + ", ".join(f"{n} (pid {p.pid})" for n, p in self.procs.items())
+        )
 
     def check_processes(self) -> None:
         for p in self.procs.values():
@@ -360,9 +400,13 @@ class SimRun:
             self.start_processes(cfgs)
             tail.start()
             t = self.opt.startup_timeout_s
-            starter = MissionStarter(session, board, self.mission,
-                                     StartTimeouts(vehicles_s=t, planner_s=t, ready_s=t, takeoff_s=t, start_s=30.0),
-                                     say=self.say)
+            starter = MissionStarter(
+                session,
+                board,
+                self.mission,
+                StartTimeouts(vehicles_s=t, planner_s=t, ready_s=t, takeoff_s=t, start_s=30.0),
+                say=self.say,
+            )
             try:
                 self._guarded(lambda: starter.run(), board)
             except MissionStartError as exc:
@@ -429,13 +473,17 @@ class SimRun:
             starter._republish()
             el = time.monotonic() - t0
             lc = board.lifecycles()
-            if (self.opt.kill_leader_after_s is not None and not killed and el >= self.opt.kill_leader_after_s):
+            if self.opt.kill_leader_after_s is not None and not killed and el >= self.opt.kill_leader_after_s:
                 p = self._leader_process(board)
                 if p is not None:
                     p.killed_by_test = True
                     p.signal(signal.SIGKILL)
                     killed = True
-                    self.notes["killed_leader"] = {"process": p.name, "after_s": round(el, 2), "wall_s": time.time()}
+                    self.notes["killed_leader"] = {
+                        "process": p.name,
+                        "after_s": round(el, 2),
+                        "wall_s": time.time(),
+                    }
                     self.say(f"killed the elected planner {p.name} (SIGKILL) at {el:.1f} s")
             self._show(board, f"flight {el:5.1f} s")
             if all(lc.get(v) in ("landed", "fault") for v in self.ids):
@@ -474,11 +522,22 @@ class SimRun:
     def _write_bus_log(self) -> None:
         with (self.out / "bus.jsonl").open("w") as f:
             for wall, tr in self.received:
-                f.write(json.dumps({"type": "trajectory", "recv_s": wall, "epoch": tr.epoch, "seq": tr.seq,
-                                    "planner_id": tr.planner_id, "t0_s": tr.t0_s, "t_end_s": tr.t_end_s,
-                                    "segments": len(tr.segments),
-                                    "migrations": [[m.segment, m.t_s, m.alpha_rad] for m in tr.migrations]})
-                        + "\n")
+                f.write(
+                    json.dumps(
+                        {
+                            "type": "trajectory",
+                            "recv_s": wall,
+                            "epoch": tr.epoch,
+                            "seq": tr.seq,
+                            "planner_id": tr.planner_id,
+                            "t0_s": tr.t0_s,
+                            "t_end_s": tr.t_end_s,
+                            "segments": len(tr.segments),
+                            "migrations": [[m.segment, m.t_s, m.alpha_rad] for m in tr.migrations],
+                        }
+                    )
+                    + "\n"
+                )
 
     def write_results(self, gt_lines: list[Any]) -> dict[str, Any]:
         import numpy as np
@@ -501,14 +560,33 @@ class SimRun:
         crashed = sorted({self._vehicle_of(i) for ln in gt_lines for i, c in ln.crashed.items() if c})
         if crashed:
             self.notes["crashed_vehicles"] = crashed
-        traj, slots, events = build_tables(self.mission, self.instance_of, gt_lines, self.received, desired,
-                                           plans, self.end_status, self.notes)
-        extra = {"runner": "sim run", "leader_changes": len(self.leader_changes),
-                 "epochs": sorted({c["epoch"] for c in self.leader_changes}),
-                 "killed_leader": self.notes.get("killed_leader"), "crashed_vehicles": crashed}
-        summary = write_run_dir(self.out, EvalScene.from_mission(self.mission), traj, slots, events,
-                                hidden_ids=[o.id for o in self.mission.world.hidden_obstacles],
-                                plots=self.opt.plots, extra=extra)
+        traj, slots, events = build_tables(
+            self.mission,
+            self.instance_of,
+            gt_lines,
+            self.received,
+            desired,
+            plans,
+            self.end_status,
+            self.notes,
+        )
+        extra = {
+            "runner": "sim run",
+            "leader_changes": len(self.leader_changes),
+            "epochs": sorted({c["epoch"] for c in self.leader_changes}),
+            "killed_leader": self.notes.get("killed_leader"),
+            "crashed_vehicles": crashed,
+        }
+        summary = write_run_dir(
+            self.out,
+            EvalScene.from_mission(self.mission),
+            traj,
+            slots,
+            events,
+            hidden_ids=[o.id for o in self.mission.world.hidden_obstacles],
+            plots=self.opt.plots,
+            extra=extra,
+        )
         if crashed and not summary["collided"]:
             summary["collided"] = True
             summary["exit_status"] = "collision"

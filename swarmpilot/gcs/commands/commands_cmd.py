@@ -18,10 +18,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     for kind, text in _HELP.items():
         if kind in sub.choices:  # cli.py already put a placeholder for a command listed before the chosen one
             continue
-        p = sub.add_parser(kind, help=text, description=f"{text[0].upper()}{text[1:]}. Sent as a Zenoh query on "
-                           "cmd/<ID or all>; each vehicle answers an acknowledgement (accepted, or rejected "
-                           "with the reason). Exit 0 when every targeted vehicle accepted, 1 when one rejected "
-                           "or did not answer, 2 on bad input.")
+        p = sub.add_parser(
+            kind,
+            help=text,
+            description=f"{text[0].upper()}{text[1:]}. Sent as a Zenoh query on "
+            "cmd/<ID or all>; each vehicle answers an acknowledgement (accepted, or rejected "
+            "with the reason). Exit 0 when every targeted vehicle accepted, 1 when one rejected "
+            "or did not answer, 2 on bad input.",
+        )
         p.add_argument("--vehicle", default=None, metavar="ID", help="one vehicle (default: all)")
         p.add_argument("--timeout", type=float, default=2.0, metavar="SEC", help="wait for acks (default 2)")
         add_bus_arguments(p)
@@ -56,8 +60,10 @@ def send_and_report(session, kind: str, target: str, timeout_s: float, quiet: bo
             print(f"vehicle {a.vehicle_id}: {kind} {a.result}{why} (state {a.lifecycle})")
         for vid in missing:
             alive = vid in members.vehicles()
-            print(f"vehicle {vid}: {kind} not acknowledged within {timeout_s:g} s"
-                  f"{'' if alive else ' (not on the bus)'}")
+            print(
+                f"vehicle {vid}: {kind} not acknowledged within {timeout_s:g} s"
+                f"{'' if alive else ' (not on the bus)'}"
+            )
         if not acks and not missing:
             print(f"{kind}: no vehicle on the bus answered")
     return acks, missing

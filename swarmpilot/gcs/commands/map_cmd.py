@@ -11,20 +11,26 @@ from swarmpilot.gcs.bus import add_bus_arguments, open_session
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("map", help="list, add or remove obstacles of the shared map",
-                       description="The shared map: every planner and daemon keeps a replica (puts and "
-                       "deletes on map/obstacle/<id>) and answers map/** queries, so these commands work "
-                       "with any node alive.")
+    p = sub.add_parser(
+        "map",
+        help="list, add or remove obstacles of the shared map",
+        description="The shared map: every planner and daemon keeps a replica (puts and "
+        "deletes on map/obstacle/<id>) and answers map/** queries, so these commands work "
+        "with any node alive.",
+    )
     msub = p.add_subparsers(dest="map_command", metavar="SUBCOMMAND", required=True)
     ls = msub.add_parser("list", help="the map as the swarm's nodes serve it (merged snapshot)")
     ls.add_argument("--json", action="store_true", help="print JSON")
     ls.add_argument("--timeout", type=float, default=2.0, metavar="SEC", help="query timeout (default 2)")
     add_bus_arguments(ls)
     ls.set_defaults(func=run_list)
-    add = msub.add_parser("add", help="add (or replace) an obstacle",
-                          description="Add or replace obstacle ID: an axis-aligned box (--box) or the convex "
-                          "hull of vertices (--vertices), map frame, metres. Exit 0 once a node serving the "
-                          "map has it, 1 if none confirmed within --timeout.")
+    add = msub.add_parser(
+        "add",
+        help="add (or replace) an obstacle",
+        description="Add or replace obstacle ID: an axis-aligned box (--box) or the convex "
+        "hull of vertices (--vertices), map frame, metres. Exit 0 once a node serving the "
+        "map has it, 1 if none confirmed within --timeout.",
+    )
     add.add_argument("id", metavar="ID", help="obstacle id ([A-Za-z0-9_.+-], up to 64)")
     shape = add.add_mutually_exclusive_group(required=True)
     shape.add_argument("--box", nargs=2, metavar=("MIN", "MAX"), help="corners X,Y,Z X,Y,Z")
@@ -56,8 +62,14 @@ def obstacle_from_args(args: argparse.Namespace, origin: str, t_s: float):
     from swarmpilot.comms.messages import Obstacle
 
     if args.box:
-        return Obstacle(id=args.id, source="operator", origin=origin, t_s=t_s,
-                        box_min_m=_vec3(args.box[0], "--box MIN"), box_max_m=_vec3(args.box[1], "--box MAX"))
+        return Obstacle(
+            id=args.id,
+            source="operator",
+            origin=origin,
+            t_s=t_s,
+            box_min_m=_vec3(args.box[0], "--box MIN"),
+            box_max_m=_vec3(args.box[1], "--box MAX"),
+        )
     verts = tuple(_vec3(v, "--vertices") for v in args.vertices.split(";") if v.strip())
     return Obstacle(id=args.id, source="operator", origin=origin, t_s=t_s, vertices_m=verts)
 
@@ -75,9 +87,23 @@ def run_list(args: argparse.Namespace) -> int:
         store = s.fetch_map(args.timeout)
     obstacles = store.obstacles()
     if args.json:
-        print(json.dumps([{"id": o.id, "source": o.source, "origin": o.origin, "t_s": o.t_s,
-                           "box_min_m": o.box_min_m, "box_max_m": o.box_max_m, "vertices_m": o.vertices_m}
-                          for o in obstacles], indent=1))
+        print(
+            json.dumps(
+                [
+                    {
+                        "id": o.id,
+                        "source": o.source,
+                        "origin": o.origin,
+                        "t_s": o.t_s,
+                        "box_min_m": o.box_min_m,
+                        "box_max_m": o.box_max_m,
+                        "vertices_m": o.vertices_m,
+                    }
+                    for o in obstacles
+                ],
+                indent=1,
+            )
+        )
         return 0
     if not obstacles:
         print("map: no obstacles (or no node serving the map)")
@@ -101,9 +127,17 @@ def run_add(args: argparse.Namespace) -> int:
     with open_session(args) as s:
         ob = obstacle_from_args(args, s.node_id, s.clock())
         s.put_obstacle(ob)
-        ok = _confirm(s, lambda m: any(o.id == ob.id and o.t_s >= ob.t_s for o in m.obstacles()), args.timeout)
-    print(f"map add {ob.id}: {_describe(ob)}: " + ("stored by the swarm" if ok else
-          f"not confirmed by any node serving the map within {args.timeout:g} s"))
+        ok = _confirm(
+            s, lambda m: any(o.id == ob.id and o.t_s >= ob.t_s for o in m.obstacles()), args.timeout
+        )
+    print(
+        f"map add {ob.id}: {_describe(ob)}: "
+        + (
+            "stored by the swarm"
+            if ok
+            else f"not confirmed by any node serving the map within {args.timeout:g} s"
+        )
+    )
     return 0 if ok else 1
 
 
@@ -117,7 +151,13 @@ def run_remove(args: argparse.Namespace) -> int:
             print(f"map remove {args.id}: no such obstacle on the map")
             return 1
         rem = s.delete_obstacle(args.id)
-        ok = _confirm(s, lambda m: args.id not in {o.id for o in m.obstacles()}
-                      and any(r.id == args.id and r.t_s >= rem.t_s for r in m.snapshot()[1]), args.timeout)
+        ok = _confirm(
+            s,
+            lambda m: (
+                args.id not in {o.id for o in m.obstacles()}
+                and any(r.id == args.id and r.t_s >= rem.t_s for r in m.snapshot()[1])
+            ),
+            args.timeout,
+        )
     print(f"map remove {args.id}: " + ("removed" if ok else f"not confirmed within {args.timeout:g} s"))
     return 0 if ok else 1

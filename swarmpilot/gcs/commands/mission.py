@@ -13,17 +13,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("mission", help="start a mission over Zenoh")
     msub = p.add_subparsers(dest="mission_command", metavar="SUBCOMMAND", required=True)
     st = msub.add_parser(
-        "start", help="publish MISSION, take off every vehicle to its slot, start",
+        "start",
+        help="publish MISSION, take off every vehicle to its slot, start",
         description="Validate MISSION, publish it on the bus (and serve it to late joiners while this runs), "
         "wait for every formation slot's vehicle and a planner candidate, send takeoff (retried while "
         "vehicles finish preflight), wait until all hover at their slots, then send start. With --follow, "
         "keep showing progress until every vehicle has landed. Exit 0 on success, 1 if a step failed "
-        "(the reason names the step and the vehicles), 2 on bad input.")
+        "(the reason names the step and the vehicles), 2 on bad input.",
+    )
     st.add_argument("mission", metavar="MISSION", help="mission file (config/missions/*.yaml)")
-    st.add_argument("--no-takeoff", action="store_true", help="vehicles already hover in formation: only start")
+    st.add_argument(
+        "--no-takeoff", action="store_true", help="vehicles already hover in formation: only start"
+    )
     st.add_argument("--follow", action="store_true", help="stay until every vehicle has landed")
-    st.add_argument("--timeout", type=float, default=60.0, metavar="SEC",
-                    help="deadline of each waiting step (default 60; takeoff gets 1.5x)")
+    st.add_argument(
+        "--timeout",
+        type=float,
+        default=60.0,
+        metavar="SEC",
+        help="deadline of each waiting step (default 60; takeoff gets 1.5x)",
+    )
     add_bus_arguments(st)
     st.set_defaults(func=run_start)
 

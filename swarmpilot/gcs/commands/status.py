@@ -12,18 +12,26 @@ from swarmpilot.gcs.bus import add_bus_arguments, open_session
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "status", help="live table of vehicles and the leading planner",
+        "status",
+        help="live table of vehicles and the leading planner",
         description="Show every vehicle seen on the bus (liveliness and VehicleState): id, lifecycle state, "
         "autopilot mode, armed, battery, position (map frame), formation error, which planner and epoch it "
         "follows; and who leads (the planner whose trajectories the current epoch accepts). Refreshes until "
-        "Ctrl-C; --once prints one table after --wait seconds, --json prints it as JSON.")
+        "Ctrl-C; --once prints one table after --wait seconds, --json prints it as JSON.",
+    )
     p.add_argument("--once", action="store_true", help="print once after --wait seconds and exit")
     p.add_argument("--json", action="store_true", help="print one JSON object (implies --once)")
-    p.add_argument("--wait", type=float, default=1.5, metavar="SEC",
-                   help="listen this long before printing with --once/--json (default 1.5)")
+    p.add_argument(
+        "--wait",
+        type=float,
+        default=1.5,
+        metavar="SEC",
+        help="listen this long before printing with --once/--json (default 1.5)",
+    )
     p.add_argument("--period", type=float, default=0.5, metavar="SEC", help="refresh period (default 0.5)")
-    p.add_argument("--expect", type=int, default=None, metavar="N",
-                   help="with --once: exit 1 unless N vehicles are seen")
+    p.add_argument(
+        "--expect", type=int, default=None, metavar="N", help="with --once: exit 1 unless N vehicles are seen"
+    )
     add_bus_arguments(p)
     p.set_defaults(func=run)
 

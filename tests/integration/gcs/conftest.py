@@ -24,8 +24,9 @@ class Bus:
         self.ports = free_tcp_ports(12)
         self.name = "gcs" + uuid.uuid4().hex[:8]
         self.swarm = harness.Swarm(self.ports, self.name)
-        self.hub = SwarmSession(CommsConfig(swarm=self.name, zenoh_overrides=loopback_overrides(self.ports[0])),
-                                "hub").open()
+        self.hub = SwarmSession(
+            CommsConfig(swarm=self.name, zenoh_overrides=loopback_overrides(self.ports[0])), "hub"
+        ).open()
 
     def cli_args(self) -> list[str]:
         out = ["--swarm", self.name]

@@ -83,8 +83,10 @@ def test_hold_land_abort_are_acknowledged_per_vehicle_and_rejections_reported(bu
     bus.hub.publish_mission(_mission_msg())
     assert wait_until(lambda: any(e["ev"] == "mission" for e in v1.events))
     for vid in (1, 2):
-        assert wait_until(lambda vid=vid: [a.result for a in bus.hub.send_command("takeoff", vid, 1.0)]
-                          == ["accepted"], timeout=10)
+        assert wait_until(
+            lambda vid=vid: [a.result for a in bus.hub.send_command("takeoff", vid, 1.0)] == ["accepted"],
+            timeout=10,
+        )
     assert main(["hold", "--vehicle", "1", *bus.cli_args()]) == 0
     assert "vehicle 1: hold accepted" in capsys.readouterr().out
     assert main(["land", *bus.cli_args()]) == 1  # vehicle 2 refuses land

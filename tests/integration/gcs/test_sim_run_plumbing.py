@@ -17,16 +17,43 @@ STUB = Path(__file__).with_name("stub_daemon.py")
 def test_sim_run_starts_every_process_stops_them_cleanly_and_writes_the_run_directory(tmp_path, capsys):
     port = free_tcp_ports(1)[0]
     out = tmp_path / "run"
-    rc = main(["sim", "run", "config/missions/corridor.yaml", "--out", str(out), "--first-instance", "30",
-               "--zenoh-port", str(min(port, 17490)), "--swarm", "plumb", "--max-time", "4",
-               "--candidates", "gcs,1", "--daemon-cmd", f"{sys.executable} {STUB}", "--no-plots", "--quiet"])
+    rc = main(
+        [
+            "sim",
+            "run",
+            "config/missions/corridor.yaml",
+            "--out",
+            str(out),
+            "--first-instance",
+            "30",
+            "--zenoh-port",
+            str(min(port, 17490)),
+            "--swarm",
+            "plumb",
+            "--max-time",
+            "4",
+            "--candidates",
+            "gcs,1",
+            "--daemon-cmd",
+            f"{sys.executable} {STUB}",
+            "--no-plots",
+            "--quiet",
+        ]
+    )
     text = capsys.readouterr()
     assert rc == 1, text.err  # stand-ins never fly to the target: the limit lands them
     summary = json.loads((out / "summary.json").read_text())
     assert summary["exit_status"] == "timeout" and summary["reached_target"] is False
     assert summary["runner"] == "sim run" and summary["leader_changes"] >= 1
     notes = json.loads((out / "events.json").read_text())["notes"]
-    assert set(notes["exit_codes"]) == {"sitl", "planner-gcs", "vehicle-1", "vehicle-2", "vehicle-3", "vehicle-4"}
+    assert set(notes["exit_codes"]) == {
+        "sitl",
+        "planner-gcs",
+        "vehicle-1",
+        "vehicle-2",
+        "vehicle-3",
+        "vehicle-4",
+    }
     assert all(code == 0 for code in notes["exit_codes"].values()), notes["exit_codes"]
     for name in notes["exit_codes"]:
         assert (out / "logs" / f"{name}.log").exists()
@@ -45,7 +72,7 @@ def test_sim_run_starts_every_process_stops_them_cleanly_and_writes_the_run_dire
         by_t.setdefault(r["t_s"], set()).add(r["vehicle_id"])
     assert all(ids == {"0", "1", "2", "3", "4"} for ids in by_t.values())
     ts = sorted(float(t) for t in by_t)
-    assert len(ts) > 20 and max(b - a for a, b in zip(ts, ts[1:])) <= 0.1 + 1e-6
+    assert len(ts) > 20 and max(b - a for a, b in zip(ts, ts[1:], strict=False)) <= 0.1 + 1e-6
     assert ts[0] == 0.0
     z = [float(r["z_m"]) for r in rows if r["vehicle_id"] != "0"]
     assert max(z) < 0.05  # the stand-ins never armed the simulated vehicles
