@@ -429,7 +429,7 @@ class Bridge:
 
         if not self.telemetry.wait_for(on_ground, timeout_s):
             raise NotReady(f"not landed within {timeout_s:.0f} s")
-        if not self.telemetry.wait_for(lambda: not self.armed, 5.0):
+        if not self.telemetry.wait_for(lambda: not self.armed, 10.0):  # both autopilots disarm themselves
             self.disarm()
         self._log("landed and disarmed")
 

@@ -93,8 +93,9 @@ CHILD = r"""
 import sys, time
 sys.path.insert(0, sys.argv[2])
 from firmware_bridge import Bridge, BridgeConfig, MapLocalFrame, MapSetpoint
-cfg = BridgeConfig(url=sys.argv[1], heartbeat_timeout_s=30.0, command_timeout_s=10.0, command_retry_s=1.0,
-                   mode_timeout_s=10.0, frame=MapLocalFrame((3.0, 3.0, 0.0)), offboard_loss_action=sys.argv[3])
+cfg = BridgeConfig(url=sys.argv[1], heartbeat_timeout_s=30.0, command_timeout_s=10.0,
+                   command_retry_s=1.0, mode_timeout_s=10.0, frame=MapLocalFrame((3.0, 3.0, 0.0)),
+                   offboard_loss_action=sys.argv[3])
 b = Bridge(cfg).connect()
 b.preflight()
 b.takeoff(1.5)
