@@ -27,6 +27,8 @@ class MavlinkSection(StrictModel):
     source_system: Int | None = Field(None, ge=1, le=255, description="our system id; null: adopt the "
                                                                       "autopilot's")
     heartbeat_timeout_s: Float = Field(30.0, gt=0.0, le=600.0, description="wait for the first HEARTBEAT, s")
+    link_lost_s: Float = Field(5.0, ge=1.0, le=120.0, description="autopilot HEARTBEAT silence that counts "
+                                                                   "as a lost link (airborne: land), s")
     stream_rate_hz: Float = Field(30.0, ge=20.0, le=200.0, description="offboard setpoint rate, Hz")
     watchdog_s: Float = Field(0.5, ge=0.05, le=10.0, description="setpoint age after which the bridge's "
                                                                   "streamer holds, s")

@@ -25,7 +25,6 @@ from swarmpilot.errors import InputError
 
 log = logging.getLogger(__name__)
 
-LINK_LOST_AFTER_S = 3.0  # autopilot HEARTBEAT silence that counts as a lost link
 COUNTERS_EVERY_S = 5.0
 EST_COV_M2 = 0.01  # LOCAL_POSITION_NED has no covariance: a nominal 0.1 m 1-sigma
 _GROUND = frozenset({State.CONFIGURED, State.LINKING, State.PREFLIGHT, State.READY, State.LANDED,
@@ -410,6 +409,7 @@ class VehicleDaemon:
 
     def _tick(self) -> None:
         now = self.clock()
+        self.counters["ticks"] += 1
         while True:
             try:
                 ev, note = self._events.get_nowait()
@@ -463,7 +463,7 @@ class VehicleDaemon:
         if not self._link_up:
             return
         age = self.bridge.health().heartbeat_age_s
-        if age > LINK_LOST_AFTER_S:
+        if age > self.cfg.mavlink.link_lost_s:
             if "link_lost" not in self._health:
                 self._health.add("link_lost")
                 log.error("autopilot silent for %.1f s", age)
