@@ -1,0 +1,162 @@
+"""The planner service with a scripted mission loop and a fake election node."""
+
+from types import SimpleNamespace
+
+import msgspec
+import numpy as np
+import pytest
+
+from swarmpilot.comms.election import Candidate, ElectionView
+from swarmpilot.comms.messages import LeaderTrajectory, Obstacle, VehicleState
+from swarmpilot.daemon.planner_service import PlannerService, planner_params_from_msg, resume_pose
+from swarmpilot.formation import LeaderPath, LeaderSegment, advance_path, follower_desired_states
+from swarmpilot.formation import LeaderTrajectory as FTraj
+
+from .fakes import SHAPE, T0, Clock, FakeSession, mission_msg
+
+ME = Candidate(5, "gcs")
+
+
+class FakeNode:
+    def __init__(self) -> None:
+        self.is_leader = True
+        self.view = ElectionView(ME, 3, True)
+        self.last_trajectory = None
+        self.seq = 0
+        self.published: list[LeaderTrajectory] = []
+
+    def publish(self, msg):
+        if not self.is_leader:
+            return None
+        out = msgspec.structs.replace(msg, epoch=self.view.epoch, seq=self.seq, planner_id=ME.id,
+                                      planner_priority=ME.priority)
+        self.seq += 1
+        self.published.append(out)
+        return out
+
+
+class ScriptedLoop:
+    """Moves the leader straight ahead at 0.5 m/s from where it was built; replans every step."""
+
+    built: list = []
+
+    def __init__(self, mission, shape, obstacles, pos, heading) -> None:
+        self.shape, self.obstacles = shape, dict(obstacles)
+        self.pos, self.heading = np.asarray(pos, float), float(heading)
+        self.t0 = None
+        self.added: list[str] = []
+        ScriptedLoop.built.append(self)
+
+    def add_obstacle(self, oid, poly) -> None:
+        self.added.append(oid)
+
+    def step(self, now, pos, vel):
+        if self.t0 is None:
+            self.t0 = now
+        traj = FTraj(self.t0, tuple(self.pos), self.heading, (LeaderSegment(20.0, 0.5, 0.0, 0.0),))
+        st = traj.state_at(now)
+        return SimpleNamespace(status="flying", leader=st, trajectory=traj, shape=self.shape,
+                               plan=SimpleNamespace(solve_time_s=0.004), migration=None, message="")
+
+
+def service(clk):
+    ScriptedLoop.built = []
+    node = FakeNode()
+    svc = PlannerService(FakeSession(), ME, clock=clk, loop_factory=ScriptedLoop, node=node)
+    svc.mission = mission_msg(t_s=T0 - 10.0)
+    return svc, node
+
+
+def flying(svc, lifecycle="mission", ids=(1, 2)):
+    for i in ids:
+        svc._on_state(VehicleState(id=i, t_s=T0, pos_map_m=(1.5, 1.0 + 0.4 * (1 if i == 1 else -1), 1.2),
+                                   vel_map_m_s=(0.0, 0.0, 0.0), yaw_rad=0.0,
+                                   pos_cov_m2=((0.01, 0, 0), (0, 0.01, 0), (0, 0, 0.01)), lifecycle=lifecycle,
+                                   mode="OFFBOARD", armed=True))
+
+
+def test_the_leader_waits_until_every_follower_was_started_then_publishes_from_the_mission_start():
+    clk = Clock()
+    svc, node = service(clk)
+    assert svc.step_once(clk()) is None  # no follower state yet
+    flying(svc, "formation")
+    assert svc.step_once(clk()) is None and not ScriptedLoop.built
+    flying(svc, "mission", ids=(1,))
+    flying(svc, "hold", ids=(2,))
+    out = svc.step_once(clk())
+    assert out is not None and out.epoch == 3 and out.seq == 0 and out.planner_id == "gcs"
+    loop = ScriptedLoop.built[0]
+    assert tuple(loop.pos) == (2.0, 1.0, 1.2) and loop.heading == 0.0 and loop.shape.ids == (1, 2)
+    clk.t += 0.1
+    assert svc.step_once(clk()).seq == 1
+    assert len(ScriptedLoop.built) == 1  # the same loop keeps running
+
+
+def test_a_follower_candidate_publishes_nothing_and_losing_the_lead_drops_the_loop():
+    clk = Clock()
+    svc, node = service(clk)
+    flying(svc)
+    node.is_leader = False
+    assert svc.step_once(clk()) is None and not node.published
+    node.is_leader = True
+    svc.step_once(clk())
+    node.is_leader = False
+    svc._on_change(ElectionView(Candidate(1, "2"), 4, False))
+    assert svc.step_once(clk()) is None and svc._loop is None
+
+
+def test_obstacles_arriving_on_the_map_are_handed_to_the_loop_once():
+    clk = Clock()
+    svc, _ = service(clk)
+    flying(svc)
+    svc.step_once(clk())
+    ob = Obstacle(id="late", source="sensed", origin="2", t_s=T0,
+                  vertices_m=((8, 4, 0), (8.2, 4, 0), (8, 6, 0), (8, 4, 3), (8.2, 6, 3)))
+    svc.map.put(ob)
+    for _ in range(3):
+        clk.t += 0.1
+        svc.step_once(clk())
+    assert ScriptedLoop.built[0].added == ["late"]
+
+
+def test_a_new_leader_resumes_where_the_lost_one_left_the_leader_and_the_followers():
+    clk = Clock()
+    svc, node = service(clk)
+    flying(svc)
+    ft = FTraj(T0, (2.0, 1.0, 1.2), 0.0, (LeaderSegment(3.0, 0.5, 0.0, 0.4), LeaderSegment(20.0, 0.5, 0.0, 0.0)))
+    old = LeaderTrajectory.from_formation(ft, SHAPE, epoch=2, seq=7, planner_id="1", planner_priority=1, dt_s=0.1)
+    node.last_trajectory = old
+    svc._lost_at["1"] = T0 + 4.0  # the old leader's token vanished then; we take over later
+    clk.t = T0 + 4.6
+    svc.step_once(clk())
+    loop = ScriptedLoop.built[0]
+    st = ft.state_at(T0 + 4.0)
+    assert loop.pos == pytest.approx(st.pos_map_m) and loop.heading == pytest.approx(st.heading_rad)
+    # where the followers were told to be at T0 + 4 is exactly where the new shape puts them
+    path = LeaderPath()
+    shape, _ = advance_path(SHAPE, path, ft, T0 + 4.0)
+    held = follower_desired_states(shape, path).pos_map_m
+    straight = LeaderPath(T0 + 4.0, st.pos_map_m, st.heading_rad)
+    again = follower_desired_states(loop.shape, straight).pos_map_m
+    assert again == pytest.approx(held, abs=1e-9)
+
+
+def test_resume_pose_keeps_every_follower_in_place_on_a_curve():
+    ft = FTraj(T0, (0.0, 0.0, 1.0), 0.0, (LeaderSegment(6.0, 0.5, 0.0, 0.3),))
+    msg = LeaderTrajectory.from_formation(ft, SHAPE, epoch=1, seq=0, planner_id="p", planner_priority=0,
+                                          dt_s=0.1)
+    pos, heading, shape = resume_pose(msg, T0 + 5.0)
+    path = LeaderPath()
+    s2, _ = advance_path(SHAPE, path, ft, T0 + 5.0)
+    before = follower_desired_states(s2, path).pos_map_m
+    after = follower_desired_states(shape, LeaderPath(T0 + 5.0, pos, heading)).pos_map_m
+    assert after == pytest.approx(before, abs=1e-9)
+
+
+def test_planner_overrides_from_the_mission_message_keep_integers_integers():
+    m = msgspec.structs.replace(mission_msg(), planner={"n_steps": 12.0, "c1": 30.0})
+    p = planner_params_from_msg(m)
+    assert p.n_steps == 12 and isinstance(p.n_steps, int) and p.c1 == 30.0
+    bad = msgspec.structs.replace(mission_msg(), planner={"n_steps": 0.0})
+    with pytest.raises(ValueError, match="mission m: planner: "):
+        planner_params_from_msg(bad)
