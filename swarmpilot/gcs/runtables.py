@@ -142,13 +142,18 @@ def build_tables(
     plans: Sequence[dict[str, Any]],
     end_status: str | None,
     notes: dict[str, Any] | None = None,
+    t_end_wall_s: float | None = None,
 ) -> tuple[Trajectories, Trajectories | None, RunEvents]:
-    """instance_of: vehicle id -> sitl instance; desired: vehicle id -> (wall t (T,), slot pos (T, 3))."""
+    """instance_of: vehicle id -> sitl instance; desired: vehicle id -> (wall t (T,), slot pos (T, 3));
+    t_end_wall_s: end of the evaluated flight (sim run: when the first vehicle began to land, so a
+    landing's last centimetres above the floor are not taken for a collision with the bounds)."""
     if len(gt) < 2:
         raise InputError("sim run: fewer than 2 ground-truth samples (did the simulator run?)")
     wall = sim_to_wall(gt)
     fids = [f.id for f in mission.formation.followers]
     t0w, t1w = float(wall[0]), float(wall[-1])
+    if t_end_wall_s is not None and t0w + 1.0 / GRID_HZ < t_end_wall_s < t1w:
+        t1w = float(t_end_wall_s)
     grid = np.arange(t0w, t1w + 1e-9, 1.0 / GRID_HZ)
     lpos, lyaw = leader_on_grid(grid, received, mission.start_pos_m, mission.start_yaw_rad)
     moved = np.linalg.norm(lpos - lpos[0], axis=1) > MOVE_EPS_M

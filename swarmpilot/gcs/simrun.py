@@ -243,6 +243,8 @@ class SimRun:
         self._rec_lock = threading.Lock()
         self.end_status: str | None = None
         self.notes: dict[str, Any] = {}
+        self.flying = False  # every vehicle was started
+        self.landing_wall_s: float | None = None  # first vehicle to land after the start
 
     # configuration ---------------------------------------------------------------------------
     def _ports(self) -> dict[str, int]:
@@ -361,6 +363,11 @@ class SimRun:
 
     # recording -------------------------------------------------------------------------------
     def _on_bus(self, kind: str, msg: Any) -> None:
+        if kind == "state":
+            if self.flying and self.landing_wall_s is None and msg.lifecycle in ("landing", "landed"):
+                self.landing_wall_s = time.time()
+                self.say(f"vehicle {msg.id} is landing: end of the evaluated flight")
+            return
         if kind != "trajectory":
             return
         now = time.time()
@@ -414,6 +421,7 @@ class SimRun:
                 self.end_status = "aborted"
                 self.notes["start_failure"] = str(exc)
             if self.end_status is None:
+                self.flying = True
                 self._fly(board, starter, session)
         except KeyboardInterrupt:
             self.say("interrupted: landing every vehicle")
@@ -569,13 +577,23 @@ class SimRun:
             plans,
             self.end_status,
             self.notes,
+            t_end_wall_s=self.landing_wall_s,
         )
+        rtf = None
+        if len(gt_lines) >= 2:
+            span_wall = gt_lines[-1].wall_s - gt_lines[0].wall_s
+            rtf = round((gt_lines[-1].t_sim_s - gt_lines[0].t_sim_s) / span_wall, 3) if span_wall > 0 else None
+        if rtf is not None and rtf < 0.9:
+            self.say(f"warning: the simulator ran at {rtf:.2f} x real time (CPU starved?): the autopilots' "
+                     "heartbeats and the physics lagged the daemons")
         extra = {
             "runner": "sim run",
             "leader_changes": len(self.leader_changes),
             "epochs": sorted({c["epoch"] for c in self.leader_changes}),
             "killed_leader": self.notes.get("killed_leader"),
             "crashed_vehicles": crashed,
+            "trajectories_received": len(self.received),
+            "sim_real_time_factor": rtf,
         }
         summary = write_run_dir(
             self.out,
