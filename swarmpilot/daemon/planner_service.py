@@ -12,7 +12,6 @@ import logging
 import math
 import threading
 import time
-import typing
 from collections.abc import Callable
 from typing import Any
 
@@ -28,14 +27,15 @@ REPUBLISH_S = 0.3  # publish at least this often while leading (the followers' f
 
 
 def planner_params_from_msg(mission: Mission) -> Any:
-    """PlannerParams from the mission's numeric overrides (integers arrive as floats)."""
+    """PlannerParams from the mission's numeric overrides (integers arrive as floats; a key this
+    version does not know is skipped, as comms.convert.mission_from_msg does)."""
     from swarmpilot.planning.params import PlannerParams
 
-    hints = typing.get_type_hints(PlannerParams, include_extras=True)
+    fields = PlannerParams.model_fields
     data: dict[str, Any] = {}
     for k, v in mission.planner.items():
-        hint = str(hints.get(k, ""))
-        data[k] = int(v) if "int" in hint and "float" not in hint and float(v).is_integer() else float(v)
+        if k in fields:
+            data[k] = int(v) if fields[k].annotation is int and float(v).is_integer() else float(v)
     try:
         return PlannerParams(**data)
     except ValueError as exc:
@@ -51,13 +51,32 @@ def polytope_of(ob: Obstacle) -> Any:
 
 
 def default_loop_factory(mission: Mission, shape: Any, obstacles: dict[str, Any], start_pos_map_m: Any,
-                         start_heading_rad: float) -> Any:
+                         start_heading_rad: float, planner: Any = None) -> Any:
     from swarmpilot.planning import MissionPlannerLoop
 
     return MissionPlannerLoop(planner_params_from_msg(mission), shape, np.array(mission.bounds_min_m),
                               np.array(mission.bounds_max_m), obstacles, np.array(mission.target_pos_map_m),
                               mission.target_radius_m, np.asarray(start_pos_map_m, dtype=float),
-                              float(start_heading_rad))
+                              float(start_heading_rad), planner=planner)
+
+
+def warm_planner(mission: Mission) -> Any:
+    """A Planner whose NLPs are built (the first solve builds them: a minute on a loaded machine), by
+    stepping a throwaway loop once from the mission start. Every candidate warms one when the mission
+    arrives, so that taking over the lead costs one replan, not a solver build."""
+    from swarmpilot.comms.convert import shape_from_msg
+    from swarmpilot.formation import straight_slots_map_m
+    from swarmpilot.planning.planner import Planner
+
+    params = planner_params_from_msg(mission)
+    shape = shape_from_msg(mission.shape)
+    planner = Planner(params, shape, np.array(mission.bounds_min_m), np.array(mission.bounds_max_m))
+    obstacles = {o.id: polytope_of(o) for o in mission.obstacles}
+    loop = default_loop_factory(mission, shape, obstacles, mission.start_pos_map_m, mission.start_yaw_rad,
+                                planner=planner)
+    slots = straight_slots_map_m(shape, np.array(mission.start_pos_map_m), mission.start_yaw_rad)
+    loop.step(mission.t_s, slots, np.zeros_like(slots))
+    return planner
 
 
 def resume_pose(traj: LeaderTrajectory, t_s: float) -> tuple[np.ndarray, float, Any]:
@@ -87,7 +106,7 @@ class PlannerService:
                  flightlog: Any = None, replan_rate_hz: float = 10.0,
                  loop_factory: Callable[..., Any] = default_loop_factory,
                  election_params: Any = None, map_store: Any = None, join_map: bool = True,
-                 node: Any = None) -> None:
+                 node: Any = None, warm: bool = True) -> None:
         from swarmpilot.comms.mapstore import MapStore
         from swarmpilot.daemon.flightlog import FlightLog
 
@@ -114,6 +133,12 @@ class PlannerService:
         self.counters: dict[str, int] = {"step_error": 0, "bad_obstacle": 0, "publish_refused": 0}
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._beat: threading.Thread | None = None
+        self._last_msg: LeaderTrajectory | None = None
+        self._pub_lock = threading.Lock()
+        self.warm = warm
+        self._warm: dict[int, Any] = {}  # id(mission) -> warmed Planner
+        self.republished = 0
 
     def start(self) -> PlannerService:
         from swarmpilot.comms.election_node import ElectionNode
@@ -139,13 +164,16 @@ class PlannerService:
         self.node.start()
         self._thread = threading.Thread(target=self._run, name="planner", daemon=True)
         self._thread.start()
+        self._beat = threading.Thread(target=self._heartbeat, name="planner-republish", daemon=True)
+        self._beat.start()
         return self
 
     def stop(self) -> None:
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
+        for th in (self._thread, self._beat):
+            if th is not None:
+                th.join(timeout=5.0)
+        self._thread = self._beat = None
         if self.node is not None:
             self.node.stop()
 
@@ -158,6 +186,17 @@ class PlannerService:
         for ob in m.obstacles:
             self.map.put(ob)
         log.info("planner: mission %s from %s", m.name, m.issuer)
+        if self.warm and self.loop_factory is default_loop_factory:
+            threading.Thread(target=self._warm_up, args=(m,), name="planner-warm", daemon=True).start()
+
+    def _warm_up(self, m: Mission) -> None:
+        t = time.monotonic()
+        try:
+            self._warm[id(m)] = warm_planner(m)
+        except Exception as exc:
+            log.warning("planner warm-up for %s failed: %s", m.name, exc)
+            return
+        log.info("planner: solver for mission %s ready in %.1f s", m.name, time.monotonic() - t)
 
     def _on_state(self, st: VehicleState) -> None:
         with self._lock:
@@ -172,6 +211,7 @@ class PlannerService:
                              is_self=view.is_self)
         if not view.is_self:
             self._loop = None  # a later term starts from the then last trajectory
+            self._last_msg = None
 
     # loop ----------------------------------------------------------------------------------------
     def _run(self) -> None:
@@ -189,6 +229,29 @@ class PlannerService:
                 next_t = time.monotonic()
                 delay = 0.0
             self._stop.wait(delay)
+
+    def _heartbeat(self) -> None:
+        """While leading, republish the last trajectory (a newer seq) whenever the loop is busy longer
+        than REPUBLISH_S (a slow replan), so that followers do not take a live planner for stale."""
+        while not self._stop.wait(REPUBLISH_S / 2):
+            try:
+                self.republish_if_quiet(self.clock())
+            except Exception:
+                self.counters["step_error"] += 1
+                log.exception("republish failed (counted)")
+
+    def republish_if_quiet(self, now: float) -> LeaderTrajectory | None:
+        node = self.node
+        with self._pub_lock:
+            last = self._last_msg
+            if (node is None or last is None or self._loop is None or not node.is_leader
+                    or now - self._last_pub_s < REPUBLISH_S):
+                return None
+            out = node.publish(last)
+            if out is not None:
+                self._last_pub_s = now
+                self.republished += 1
+            return out
 
     def followers_flying(self, mission: Mission) -> bool:
         ids = [f.id for f in mission.shape.followers]
@@ -214,12 +277,16 @@ class PlannerService:
         else:
             pos, heading = np.array(mission.start_pos_map_m), mission.start_yaw_rad
             shape = shape_from_msg(mission.shape)
+        warmed = self._warm.pop(id(mission), None)
+        if warmed is not None:
+            return self.loop_factory(mission, shape, obstacles, pos, heading, planner=warmed)
         return self.loop_factory(mission, shape, obstacles, pos, heading)
 
     def step_once(self, now: float) -> LeaderTrajectory | None:
         node = self.node
         if node is None or not node.is_leader:
             self._loop = None
+            self._last_msg = None
             return None
         mission = self.mission
         if mission is None:
@@ -251,11 +318,13 @@ class PlannerService:
         msg = LeaderTrajectory.from_formation(step.trajectory, step.shape, epoch=max(1, node.view.epoch), seq=0,
                                               planner_id=self.candidate.id,
                                               planner_priority=self.candidate.priority, dt_s=0.1)
-        out = node.publish(msg)
-        if out is None:
-            self.counters["publish_refused"] += 1
-            return None
-        self._last_pub_s = now
+        with self._pub_lock:
+            out = node.publish(msg)
+            if out is None:
+                self.counters["publish_refused"] += 1
+                return None
+            self._last_pub_s = now
+            self._last_msg = msg
         self._last_traj_obj = step.trajectory
         self.published += 1
         if step.plan is not None or step.migration is not None:

@@ -105,6 +105,21 @@ def test_a_follower_candidate_publishes_nothing_and_losing_the_lead_drops_the_lo
     assert svc.step_once(clk()) is None and svc._loop is None
 
 
+def test_a_slow_replan_does_not_starve_the_followers_the_last_plan_is_republished():
+    clk = Clock()
+    svc, node = service(clk)
+    flying(svc)
+    first = svc.step_once(clk())
+    clk.t += 0.1
+    assert svc.republish_if_quiet(clk()) is None  # published 0.1 s ago: nothing to do
+    clk.t += 0.3  # the loop is busy solving: 0.4 s without a publication
+    again = svc.republish_if_quiet(clk())
+    assert again is not None and again.seq == first.seq + 1 and again.segments == first.segments
+    node.is_leader = False
+    clk.t += 1.0
+    assert svc.republish_if_quiet(clk()) is None  # only the leader speaks
+
+
 def test_obstacles_arriving_on_the_map_are_handed_to_the_loop_once():
     clk = Clock()
     svc, _ = service(clk)
