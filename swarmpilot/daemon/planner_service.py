@@ -139,6 +139,7 @@ class PlannerService:
         self.warm = warm
         self._warm: dict[int, Any] = {}  # id(mission) -> warmed Planner
         self.republished = 0
+        self._standing: tuple[np.ndarray, float, Any] = (np.zeros(3), 0.0, None)
 
     def start(self) -> PlannerService:
         from swarmpilot.comms.election_node import ElectionNode
@@ -277,6 +278,7 @@ class PlannerService:
         else:
             pos, heading = np.array(mission.start_pos_map_m), mission.start_yaw_rad
             shape = shape_from_msg(mission.shape)
+        self._standing = (np.asarray(pos, dtype=float), float(heading), shape)
         warmed = self._warm.pop(id(mission), None)
         if warmed is not None:
             return self.loop_factory(mission, shape, obstacles, pos, heading, planner=warmed)
@@ -297,6 +299,17 @@ class PlannerService:
             self._loop = self._build(mission, now)
             self._loop_mission = mission
             self._last_traj_obj = None
+            # The first solve of a term can take seconds: first tell the followers, under the new
+            # epoch, to stand where they are (the leader at the resume pose), so failover is one message.
+            pos0, head0, shape0 = self._standing
+            from swarmpilot.formation import LeaderSegment
+            from swarmpilot.formation import LeaderTrajectory as FormationTrajectory
+
+            stand = FormationTrajectory(now, tuple(pos0), head0, (LeaderSegment(2.0, 0.0, 0.0, 0.0),))
+            self._publish(LeaderTrajectory.from_formation(stand, shape0, epoch=max(1, node.view.epoch), seq=0,
+                                                          planner_id=self.candidate.id,
+                                                          planner_priority=self.candidate.priority, dt_s=0.1),
+                          now)
         loop = self._loop
         for ob in self.map.obstacles():
             if ob.id not in self._known:
@@ -315,16 +328,20 @@ class PlannerService:
                  or now - self._last_pub_s >= REPUBLISH_S)
         if not fresh:
             return None
-        msg = LeaderTrajectory.from_formation(step.trajectory, step.shape, epoch=max(1, node.view.epoch), seq=0,
+        traj = step.trajectory
+        if not traj.segments:  # the leader stands (no plan yet, or holding): say so explicitly
+            from swarmpilot.formation import LeaderSegment
+            from swarmpilot.formation import LeaderTrajectory as FormationTrajectory
+
+            traj = FormationTrajectory(traj.t0_s, traj.start_pos_map_m, traj.start_heading_rad,
+                                       (LeaderSegment(max(now - traj.t0_s, 0.0) + 1.0, 0.0, 0.0, 0.0),),
+                                       traj.migration_radius_m)
+        msg = LeaderTrajectory.from_formation(traj, step.shape, epoch=max(1, node.view.epoch), seq=0,
                                               planner_id=self.candidate.id,
                                               planner_priority=self.candidate.priority, dt_s=0.1)
-        with self._pub_lock:
-            out = node.publish(msg)
-            if out is None:
-                self.counters["publish_refused"] += 1
-                return None
-            self._last_pub_s = now
-            self._last_msg = msg
+        out = self._publish(msg, now)
+        if out is None:
+            return None
         self._last_traj_obj = step.trajectory
         self.published += 1
         if step.plan is not None or step.migration is not None:
@@ -336,6 +353,16 @@ class PlannerService:
                 solve_ms=1000.0 * float(plan.solve_time_s) if plan is not None else None,
                 migration=None if step.migration is None else {"alpha_rad": float(step.migration.alpha_rad)},
                 message=step.message)
+        return out
+
+    def _publish(self, msg: LeaderTrajectory, now: float) -> LeaderTrajectory | None:
+        with self._pub_lock:
+            out = self.node.publish(msg)
+            if out is None:
+                self.counters["publish_refused"] += 1
+                return None
+            self._last_pub_s = now
+            self._last_msg = msg
         return out
 
     def _follower_arrays(self, ids: list[int]) -> tuple[np.ndarray, np.ndarray]:

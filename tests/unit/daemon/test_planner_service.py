@@ -84,11 +84,15 @@ def test_the_leader_waits_until_every_follower_was_started_then_publishes_from_t
     flying(svc, "mission", ids=(1,))
     flying(svc, "hold", ids=(2,))
     out = svc.step_once(clk())
-    assert out is not None and out.epoch == 3 and out.seq == 0 and out.planner_id == "gcs"
+    stand, plan = node.published
+    # first, at once, the new term's "stand where you are"; then the loop's plan
+    assert stand.seq == 0 and stand.epoch == 3 and stand.planner_id == "gcs"
+    assert [sg.v_h_m_s for sg in stand.segments] == [0.0] and stand.start_pos_map_m == (2.0, 1.0, 1.2)
+    assert out is plan and plan.seq == 1 and plan.segments[0].v_h_m_s == 0.5
     loop = ScriptedLoop.built[0]
     assert tuple(loop.pos) == (2.0, 1.0, 1.2) and loop.heading == 0.0 and loop.shape.ids == (1, 2)
     clk.t += 0.1
-    assert svc.step_once(clk()).seq == 1
+    assert svc.step_once(clk()).seq == 2
     assert len(ScriptedLoop.built) == 1  # the same loop keeps running
 
 
