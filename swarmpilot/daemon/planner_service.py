@@ -138,6 +138,7 @@ class PlannerService:
         self._pub_lock = threading.Lock()
         self.warm = warm
         self._warm: dict[int, Any] = {}  # id(mission) -> warmed Planner
+        self._warming: dict[int, threading.Event] = {}  # id(mission) -> set when the warm-up ended
         self.republished = 0
         self._standing: tuple[np.ndarray, float, Any] = (np.zeros(3), 0.0, None)
 
@@ -188,6 +189,7 @@ class PlannerService:
             self.map.put(ob)
         log.info("planner: mission %s from %s", m.name, m.issuer)
         if self.warm and self.loop_factory is default_loop_factory:
+            self._warming[id(m)] = threading.Event()
             threading.Thread(target=self._warm_up, args=(m,), name="planner-warm", daemon=True).start()
 
     def _warm_up(self, m: Mission) -> None:
@@ -197,6 +199,8 @@ class PlannerService:
         except Exception as exc:
             log.warning("planner warm-up for %s failed: %s", m.name, exc)
             return
+        finally:
+            self._warming[id(m)].set()
         log.info("planner: solver for mission %s ready in %.1f s", m.name, time.monotonic() - t)
 
     def _on_state(self, st: VehicleState) -> None:
@@ -296,6 +300,9 @@ class PlannerService:
         if self._loop is None or self._loop_mission is not mission:
             if not self.followers_flying(mission):
                 return None  # the leader moves only once every follower took off and was started
+            warming = self._warming.get(id(mission))
+            if warming is not None and not warming.is_set():
+                return None  # a solver is being built for this mission: building a second is slower
             self._loop = self._build(mission, now)
             self._loop_mission = mission
             self._last_traj_obj = None

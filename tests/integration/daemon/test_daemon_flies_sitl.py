@@ -67,6 +67,7 @@ frame: {{origin_map_m: [{SLOT0[0]}, {SLOT0[1]}, 0.0]}}
 zenoh: {{listen: ["tcp/127.0.0.1:{DAEMON_PORT}"], connect: ["tcp/127.0.0.1:{HUB_PORT}"], multicast: false,
         lease_ms: 1000}}
 follower: {{rate_hz: 25, stale_after_s: 2.0, at_target: hold}}
+planner: {{candidate: true, priority: 100}}  # a lower-ranked candidate: it warms a solver, never leads here
 log: {{dir: "{tmp / 'logs'}", level: info}}
 """
     p = tmp / "vehicle1.yaml"
@@ -180,7 +181,9 @@ def test_swarmpilotd_takes_off_to_its_slot_follows_a_trajectory_and_lands_on_sig
     gt = _ground_truth(gt_path)
     assert gt[:, 3].max() == pytest.approx(SLOT0[2], abs=0.2)  # climbed to the slot height, no higher
     assert gt[-1, 3] == pytest.approx(0.0, abs=0.05) and gt[-1, 4] == 0.0  # landed, disarmed, not crashed
-    assert gt[-1, 1] > SLOT0[0] + 1.0 and abs(gt[-1, 2] - SLOT0[1]) < 0.15  # flew +x along the leader
+    # flew +x along the leader; the lateral bound allows for the simulated flow estimate's drift from
+    # the truth (the daemon flies its estimate, as on a real vehicle)
+    assert gt[-1, 1] > SLOT0[0] + 1.0 and abs(gt[-1, 2] - SLOT0[1]) < 0.3
     recs = read_flight_log(tmp_path / "logs" / "flight-1.jsonl")
     trans = [r["to"] for r in recs if r["type"] == "transition"]
     assert trans[:4] == ["linking", "preflight", "ready", "takeoff"]
