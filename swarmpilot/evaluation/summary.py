@@ -136,11 +136,14 @@ def mean_path_curvature_1_m(t_s: np.ndarray, pos_m: np.ndarray) -> float:
 
 
 def _percentiles(values: Sequence[float]) -> dict[str, float | None]:
+    """The solve-time distribution: p50/p95/max (DESIGN 8) plus count, the first (cold) solve and
+    the p50 of the others (the warm replans), ms."""
     if not values:
-        return {"p50": None, "p95": None, "max": None}
+        return {"p50": None, "p95": None, "max": None, "count": 0, "first": None, "warm_p50": None}
     arr = np.asarray(values, dtype=float)
     return {"p50": _num(np.percentile(arr, 50), 3), "p95": _num(np.percentile(arr, 95), 3),
-            "max": _num(np.max(arr), 3)}
+            "max": _num(np.max(arr), 3), "count": int(arr.size), "first": _num(arr[0], 3),
+            "warm_p50": _num(np.percentile(arr[1:], 50), 3) if arr.size > 1 else None}
 
 
 def compute_summary(scene: EvalScene, traj: Trajectories, slots: Trajectories | None,

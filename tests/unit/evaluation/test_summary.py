@@ -124,6 +124,8 @@ def test_only_migrations_above_one_degree_count_as_maneuvers_and_solve_times_are
     assert s["planner_solve_ms"]["max"] == 100.0
     assert s["planner_solve_ms"]["p50"] == pytest.approx(50.5)
     assert s["planner_solve_ms"]["p95"] == pytest.approx(95.05)
+    assert s["planner_solve_ms"]["count"] == 100 and s["planner_solve_ms"]["first"] == 1.0
+    assert s["planner_solve_ms"]["warm_p50"] == pytest.approx(51.0)  # of 2 .. 100
 
 
 def test_mean_curvature_of_a_circle_is_one_over_its_radius():

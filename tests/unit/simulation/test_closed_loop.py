@@ -153,3 +153,70 @@ def test_trajectories_written_have_the_contract_header(tmp_path):
     for key in ("exit_status", "flight_time_s", "maneuvers", "min_inter_vehicle_distance_m"):
         assert again[key] == summary[key]
     assert again["formation_error_m"]["max"] == pytest.approx(summary["formation_error_m"]["max"], abs=2e-4)
+
+
+class TurnPlanner:
+    """A scripted Planner for the real MissionPlannerLoop: east, stop, +90 deg migration, north.
+    Warm replans return the warm plan's tail (the shifted previous solution), as an ideal MPC would."""
+
+    def __init__(self):
+        self.calls = 0
+
+    @staticmethod
+    def _plan(now, traj):
+        from swarmpilot.planning import Plan, PlanStatus
+
+        first = traj.segments[0].alpha_rad if traj.segments else 0.0
+        return Plan(status=PlanStatus.OK, t0_s=now, solve_time_s=0.003, trajectory=traj, cost=5.0,
+                    n_maneuvers=sum(s.alpha_rad != 0.0 for s in traj.segments), turn_now_rad=first,
+                    t_end_s=traj.end_time_s)
+
+    def replan(self, now_s, leader, obstacles, target_pos_m, target_radius_m, *, warm=None, **kw):
+        self.calls += 1
+        if warm is None:
+            segs = (LeaderSegment(1.0, 0.25, 0.0, 0.0), LeaderSegment(4.0, 0.5, 0.0, 0.0),
+                    LeaderSegment(1.0, 0.25, 0.0, 0.0), LeaderSegment(1.0, 0.0, 0.0, 0.0),
+                    LeaderSegment(0.5, 0.0, 0.0, 0.0, np.pi / 2), LeaderSegment(1.0, 0.25, 0.0, 0.0),
+                    LeaderSegment(4.0, 0.5, 0.0, 0.0))
+            return self._plan(now_s, LeaderTrajectory(now_s, tuple(leader.pos_map_m), leader.heading_rad, segs,
+                                                      migration_radius_m=0.55))
+        tr = warm.trajectory
+        kt = tr.knot_times_s
+        segs = []
+        for j, sg in enumerate(tr.segments):
+            if kt[j + 1] <= now_s + 1e-12:
+                continue
+            alpha = sg.alpha_rad if kt[j] >= now_s - 1e-12 else 0.0
+            segs.append(LeaderSegment(float(kt[j + 1] - max(kt[j], now_s)), sg.v_h_m_s, sg.v_v_m_s,
+                                      sg.omega_rad_s, alpha))
+        return self._plan(now_s, LeaderTrajectory(now_s, tuple(leader.pos_map_m), leader.heading_rad,
+                                                  tuple(segs), migration_radius_m=0.55))
+
+
+def test_the_real_loop_migrates_in_closed_loop_once_the_simulated_followers_have_stopped(tmp_path):
+    from swarmpilot.planning import MissionPlannerLoop
+
+    mission = _mission(tmp_path, target=(4.0, 5.8, 1.2))
+    planner = TurnPlanner()
+
+    def factory(m, p):
+        return MissionPlannerLoop(p, m.formation, m.world.bounds.min_m, m.world.bounds.max_m, {},
+                                  m.target_pos_m, m.target_radius_m, m.start_pos_m, m.start_yaw_rad,
+                                  planner=planner)
+
+    res = simulate_mission(mission, SimOptions(seed=2), loop_factory=factory)
+    s = res.summary
+    assert s["exit_status"] == "reached_target" and not s["collided"]
+    assert s["maneuvers"] == 1 and s["migrations"][0]["alpha_deg"] == pytest.approx(90.0)
+    t_mig = s["migrations"][0]["t_s"]
+    # the leader stopped at 7 s after its first move; the migration waited for the followers to stop
+    assert 7.0 <= t_mig < 9.0
+    k = int(np.searchsorted(res.traj.t_s, t_mig))
+    speeds = [np.linalg.norm(np.diff(res.traj.positions(i)[k - 1:k + 1], axis=0)) / 0.05 for i in (1, 2)]
+    assert max(speeds) < 0.1
+    # followers do not move at the migration: the formation error stays small across it
+    assert s["formation_error_m"]["max"] < 0.2
+    # then the formation flew north without rotating: follower 1 (left) is now behind, on the same side
+    p1 = res.traj.positions(1)
+    assert p1[-1, 1] > 4.5 and abs(p1[-1, 0] - p1[k, 0]) < 0.1
+    assert planner.calls >= 10
