@@ -33,6 +33,7 @@ PAPER_TABLE1 = {
 
 RUNS_FILE = "runs.jsonl"
 CONFIG_FILE = "table1-config.json"
+SETTINGS_FILE = "table1-settings.json"
 _KEEP = ("exit_status", "reached_target", "collided", "flight_time_s", "maneuvers", "min_obstacle_distance_m",
          "mean_curvature_1_m", "formation_error_m", "planner_solve_ms", "replans", "wall_time_s", "message")
 
@@ -44,6 +45,7 @@ class Task:
     mission_path: str
     seed: int
     max_time_s: float | None
+    planner_overrides: tuple[tuple[str, float], ...] = ()
 
 
 def run_task(task: Task) -> dict:
@@ -58,7 +60,8 @@ def run_task(task: Task) -> dict:
         dist = float(np.linalg.norm(np.asarray(mission.target_pos_m) - np.asarray(mission.start_pos_m)))
         max_t = task.max_time_s if task.max_time_s is not None else 30.0 + 5.0 * dist
         res = simulate_mission(mission, SimOptions(c1=task.c1, seed=task.seed + task.scenario,
-                                                   max_time_s=max_t))
+                                                   max_time_s=max_t,
+                                                   planner_overrides=dict(task.planner_overrides)))
         rec.update({k: res.summary.get(k) for k in _KEEP})
     except Exception as exc:  # a crash is a result too: recorded, counted, not retried forever
         rec.update({"exit_status": "error", "reached_target": False, "collided": False,
@@ -129,7 +132,8 @@ def prepare_scenarios(out: Path, n: int, seed: int, formation_path: Path,
 def run_study(out: Path, n_scenarios: int, seed: int, *, jobs: int | None = None,
               c1_values: Sequence[float] = C1_VALUES, formation_path: Path | None = None,
               max_time_s: float | None = None, progress: bool = True,
-              on_record: Callable[[dict], None] | None = None) -> list[dict]:
+              on_record: Callable[[dict], None] | None = None,
+              planner_overrides: dict | None = None) -> list[dict]:
     """Run every missing (scenario, c1) pair, appending each result to out/runs.jsonl as it finishes."""
     import multiprocessing as mp
 
@@ -138,8 +142,20 @@ def run_study(out: Path, n_scenarios: int, seed: int, *, jobs: int | None = None
     out.mkdir(parents=True, exist_ok=True)
     formation_path = formation_path or _default_formation()
     paths = prepare_scenarios(out, n_scenarios, seed, formation_path)
+    # a resumed study must run with the settings its recorded runs had
+    settings = {"max_time_s": max_time_s,
+                "planner_overrides": dict(sorted((planner_overrides or {}).items()))}
+    spath = out / SETTINGS_FILE
+    if spath.exists():
+        old = json.loads(spath.read_text())
+        if old != json.loads(json.dumps(settings)):
+            raise InputError(f"{out}: holds runs made with {json.dumps(old)}; resume with the same "
+                             "--max-time / --replan-period or use another --out")
+    else:
+        spath.write_text(json.dumps(settings) + "\n")
     done = load_done(out)
-    tasks = [Task(i, float(c), str(paths[i]), int(seed), max_time_s)
+    po = tuple(sorted((planner_overrides or {}).items()))
+    tasks = [Task(i, float(c), str(paths[i]), int(seed), max_time_s, po)
              for i in range(n_scenarios) for c in c1_values if (i, float(c)) not in done]
     total = n_scenarios * len(c1_values)
     n_done = total - len(tasks)

@@ -36,7 +36,8 @@ def simulate(tmp_path_factory):
 
 
 def _check_clean_arrival(summary, radius_m=0.15):
-    assert summary["exit_status"] == "reached_target", summary.get("message") or summary.get("first_collision")
+    why = summary.get("message") or summary.get("first_collision")
+    assert summary["exit_status"] == "reached_target", why
     assert summary["reached_target"] and not summary["collided"]
     assert summary["min_obstacle_distance_m"] >= radius_m
     assert summary["min_inter_vehicle_distance_m"] >= 2 * radius_m

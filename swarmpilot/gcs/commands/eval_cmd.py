@@ -28,6 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--c1", type=float, nargs="+", metavar="C", help="c1 values (default the paper's seven)")
     t.add_argument("--max-time", type=float, metavar="SEC",
                    help="simulated-time limit per run (default 30 s + 5 s per metre to the target)")
+    t.add_argument("--replan-period", type=float, metavar="SEC",
+                   help="time between replans in every run, s (default: the planner's 0.5 s)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=run_table1)
 
@@ -41,13 +43,17 @@ def run_table1(args: argparse.Namespace) -> int:
         raise InputError(f"--jobs must be >= 1, got {args.jobs}")
     if args.c1 is not None and any(not (c >= 0.0) for c in args.c1):
         raise InputError("--c1 values must be >= 0")
+    if args.replan_period is not None and not (args.replan_period > 0.0):
+        raise InputError(f"--replan-period must be > 0, got {args.replan_period}")
     c1_values = tuple(args.c1) if args.c1 else C1_VALUES
     jobs = args.jobs or os.cpu_count() or 1
     out = Path(args.out)
     t0 = time.perf_counter()
+    overrides = {"replan_period_s": args.replan_period} if args.replan_period is not None else {}
     records = run_study(out, args.scenarios, args.seed, jobs=jobs, c1_values=c1_values,
-                        max_time_s=args.max_time, progress=not args.quiet)
+                        max_time_s=args.max_time, progress=not args.quiet, planner_overrides=overrides)
     meta = {"scenarios": args.scenarios, "seed": args.seed, "jobs": jobs, "c1": list(c1_values),
+            "planner_overrides": overrides,
             "wall_time_min": round((time.perf_counter() - t0) / 60.0, 2),
             "runs_total": len(records)}
     data = write_outputs(out, records, meta, c1_values)

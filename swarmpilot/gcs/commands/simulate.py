@@ -24,6 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-migration", action="store_true",
                    help="classic leader-follower baseline: no turning maneuvers (max_turns = 0, R_min)")
     p.add_argument("--max-time", type=float, metavar="SEC", help="simulated-time limit, s")
+    p.add_argument("--replan-period", type=float, metavar="SEC",
+                   help="time between replans, s (overrides the mission's planner.replan_period_s)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=run)
@@ -35,8 +37,11 @@ def run(args: argparse.Namespace) -> int:
     from swarmpilot.simulation.closed_loop import SimOptions, simulate_mission
 
     mission = load_mission(args.mission)
+    overrides = {}
+    if args.replan_period is not None:
+        overrides["replan_period_s"] = args.replan_period
     options = SimOptions(c1=args.c1, seed=args.seed, no_migration=args.no_migration,
-                         max_time_s=args.max_time)
+                         max_time_s=args.max_time, planner_overrides=overrides)
     out = prepare_out_dir(Path(args.out) if args.out else default_out_dir(mission.name))
 
     def progress(t: float, status: str) -> None:

@@ -58,6 +58,18 @@ def test_study_appends_each_run_and_resumes_without_redoing_finished_ones(tmp_pa
     assert len(table1.load_done(out)) == 6  # the torn line did not swallow the next record
     with pytest.raises(InputError, match="seed"):
         table1.run_study(out, 3, seed=2, jobs=1, c1_values=(0.0,), progress=False)
+    # nor with other run settings than the recorded runs had
+    with pytest.raises(InputError, match="replan-period"):
+        table1.run_study(out, 3, seed=1, jobs=1, c1_values=(0.0,), progress=False,
+                         planner_overrides={"replan_period_s": 1.0})
+
+
+def test_planner_overrides_reach_every_run(tmp_path, monkeypatch):
+    seen = []
+    monkeypatch.setattr(table1, "run_task", lambda t: seen.append(t.planner_overrides) or _fake_run(t))
+    table1.run_study(tmp_path / "s", 1, seed=1, jobs=1, c1_values=(0.0, 75.0), progress=False,
+                     planner_overrides={"replan_period_s": 1.0})
+    assert seen == [(("replan_period_s", 1.0),)] * 2
 
 
 def test_aggregate_counts_maneuvers_and_means_over_reached_runs():

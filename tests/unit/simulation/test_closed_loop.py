@@ -178,8 +178,8 @@ class TurnPlanner:
                     LeaderSegment(1.0, 0.25, 0.0, 0.0), LeaderSegment(1.0, 0.0, 0.0, 0.0),
                     LeaderSegment(0.5, 0.0, 0.0, 0.0, np.pi / 2), LeaderSegment(1.0, 0.25, 0.0, 0.0),
                     LeaderSegment(4.0, 0.5, 0.0, 0.0))
-            return self._plan(now_s, LeaderTrajectory(now_s, tuple(leader.pos_map_m), leader.heading_rad, segs,
-                                                      migration_radius_m=0.55))
+            return self._plan(now_s, LeaderTrajectory(now_s, tuple(leader.pos_map_m), leader.heading_rad,
+                                                      segs, migration_radius_m=0.55))
         tr = warm.trajectory
         kt = tr.knot_times_s
         segs = []
