@@ -36,7 +36,13 @@ class DetectorParams:
     threshold_offset: float = 6.0  # a pixel is dark below local mean minus this
     min_contrast: float = 12.0  # white minus black level of an accepted pattern
     area_ratio_range: tuple[float, float] = (0.09, 0.42)  # binary hole / (ring + hole); ideal 0.222
-    ratio_tolerance: float = 0.12  # relative tolerance of inner/outer axes (plus 0.8 px / inner axis)
+    ratio_tolerance: float = 0.12  # relative tolerance of inner/outer axes (plus ratio_tolerance_px / inner axis)
+    ratio_tolerance_px: float = 0.8
+    ratio_tolerance_thick: float = 0.05  # the same when the hole is smaller than 33/70 (a thicker ring)
+    ratio_tolerance_thick_px: float = 0.4
+    residual_tolerance: float = 0.17  # RMS misfit to the ideal ring / contrast (plus residual_tolerance_px / b)
+    residual_tolerance_px: float = 0.6
+    annulus_dark_min: float = 0.6  # ring cut by the border: dark fraction of the annulus around the inner disc
     concentricity_tolerance: float = 0.12  # centre offset / outer semi-major (plus 0.6 px)
     roundness_tolerance: float = 0.18  # |mass / (pi a b) - 1|
     max_aspect: float = 4.5  # major / minor axis
@@ -170,6 +176,45 @@ def _fit_levels(roi_f: NDArray[np.float64], sel: NDArray[np.bool_], cu: float, c
     return w, b
 
 
+def _ellipse_coords(cu: float, cv: float, cov: NDArray[np.float64], xs: NDArray, ys: NDArray
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """Normalized radius r (1 on the edge of the uniform ellipse with this covariance) of pixels, and their
+    signed distance outside the edge in pixels (first order)."""
+    try:
+        s_inv = np.linalg.inv(4.0 * cov)
+    except np.linalg.LinAlgError:
+        return None
+    dx, dy = xs - cu, ys - cv
+    q = s_inv[0, 0] * dx * dx + 2 * s_inv[0, 1] * dx * dy + s_inv[1, 1] * dy * dy
+    r = np.sqrt(np.maximum(q, 1e-12))
+    gx = (s_inv[0, 0] * dx + s_inv[0, 1] * dy) / r
+    gy = (s_inv[0, 1] * dx + s_inv[1, 1] * dy) / r
+    return r, (r - 1.0) / np.maximum(np.hypot(gx, gy), 1e-9)
+
+
+def _model_residual(roi_f: NDArray, sel: NDArray[np.bool_], outer: tuple[float, float, NDArray],
+                    inner: tuple[float, float, NDArray], sigma_px: float, white: float, black: float
+                    ) -> float:
+    """RMS difference between the window and the ideal blurred ring (measured outer and inner ellipses,
+    measured levels), relative to the contrast. Letters and squares that pass the moment tests (a bold
+    'o' has the right axis ratio) leave residuals at their flat sides and corners that a ring does not."""
+    from scipy.special import erf
+
+    ys, xs = np.nonzero(sel)
+    eo = _ellipse_coords(outer[0], outer[1], outer[2], xs, ys)
+    ei = _ellipse_coords(inner[0], inner[1], inner[2], xs, ys)
+    if eo is None or ei is None:
+        return math.inf
+    near = eo[1] < 1.2  # leave the background beyond the face out
+    if near.sum() < 8:
+        return math.inf
+    k = 1.0 / (max(sigma_px, 0.3) * math.sqrt(2.0))
+    d = 0.5 * (erf(-eo[1][near] * k) - erf(-ei[1][near] * k))
+    model = white - (white - black) * d
+    res = roi_f[ys[near], xs[near]] - model
+    return float(np.sqrt(np.mean(res * res))) / max(white - black, 1e-6)
+
+
 class PatternDetector:
     """Stateful detector: call detect(frame) per frame; it tracks between calls. Not thread-safe."""
 
@@ -278,22 +323,19 @@ class PatternDetector:
         # the component with the most area near the last centre
         st = stats[1:]
         lx, ly = cu - x0, cv - y0
-        best, best_score = -1, 0.0
         lim = 2.6 * tr.semi_axes_px[0] + 6
-        for i in range(n - 1):
-            x, y, cw, ch, a = st[i]
-            if a < 6 or cw > lim or ch > lim or not (x - 1 <= lx <= x + cw + 1 and y - 1 <= ly <= y + ch + 1):
-                continue
-            if a > best_score:
-                best, best_score = i, float(a)
-        if best < 0:
+        x, y, cw, ch, a = st[:, 0], st[:, 1], st[:, 2], st[:, 3], st[:, 4]
+        ok = ((a >= 6) & (cw <= lim) & (ch <= lim) & (x - 1 <= lx) & (lx <= x + cw + 1)
+              & (y - 1 <= ly) & (ly <= y + ch + 1))
+        if not ok.any():
             return None
+        best = int(np.argmax(np.where(ok, a, -1)))
         bx, by, bw, bh = (int(v) for v in st[best, :4])
         mx, my = bw // 3 + 3, bh // 3 + 3
         cx0, cy0 = max(bx - mx, 0), max(by - my, 0)
         cx1, cy1 = min(bx + bw + mx, x1 - x0), min(by + bh + my, y1 - y0)
         ring = (labels[cy0:cy1, cx0:cx1] == best + 1).astype(np.uint8)
-        det = self._verify(gray, ring, x0 + cx0, y0 + cy0, (bx - cx0, by - cy0, bw, bh))
+        det = self._verify(gray, ring, x0 + cx0, y0 + cy0, (bx - cx0, by - cy0, bw, bh), tracked=True)
         if det is None:
             return None
         return replace(det, tracked=True)
@@ -310,10 +352,34 @@ class PatternDetector:
         np.clip(inner_w, 0.0, 1.3, out=inner_w)
         return _moments(outer_w, x0, y0), _moments(inner_w, x0, y0)
 
+    def _cut_ring_ok(self, roi_f: NDArray, hole: NDArray[np.uint8], inner: tuple[float, float, NDArray],
+                     b_i: float, white: float, black: float, need: float) -> bool:
+        """A cut pattern still shows an elliptic hole (squares and letters do not) inside a mostly dark
+        annulus where the ring should be (thin drawn circles do not)."""
+        edge = hole - cv2.erode(hole, _K3, iterations=1)
+        ys, xs = np.nonzero(edge)
+        e = _ellipse_coords(inner[0], inner[1], inner[2], xs, ys)
+        if e is None or len(xs) < 8:
+            return False
+        dev = e[0] * b_i
+        if _pct(dev, 95) - _pct(dev, 5) > 1.6 + 0.05 * b_i:
+            return False
+        hh, ww = roi_f.shape
+        yy, xx = np.mgrid[0:hh, 0:ww]
+        ea = _ellipse_coords(inner[0], inner[1], inner[2], xx.ravel(), yy.ravel())
+        if ea is None:
+            return False
+        ann = (ea[0] > 1.25) & (ea[0] < 0.85 / RHO)
+        if ann.sum() < 8:
+            return False
+        dark = roi_f.ravel()[ann] < 0.5 * (white + black)
+        return float(dark.mean()) >= need
+
     # --- verification and measurement ---------------------------------------------------------
     def _verify(self, gray: NDArray[np.uint8], ring: NDArray[np.uint8], x0: int, y0: int,
-                bbox: tuple[int, int, int, int]) -> PatternDetection | None:
-        """Consistency tests on one dark component (mask `ring` at offset x0, y0) and measurement."""
+                bbox: tuple[int, int, int, int], tracked: bool = False) -> PatternDetection | None:
+        """Consistency tests on one dark component (mask `ring` at offset x0, y0) and measurement. A tracked
+        pattern passed the model-residual test when it was acquired; tracking skips that costly test."""
         p = self.params
         h, w = gray.shape
         rh, rw = ring.shape
@@ -390,10 +456,14 @@ class PatternDetector:
         consistent = False
         if ax_o is not None:
             a_o, b_o, ang_o = ax_o
-            tol = p.ratio_tolerance + 0.8 / max(b_i, 0.5)
+            tol = p.ratio_tolerance + p.ratio_tolerance_px / max(b_i, 0.5)
             conc_o = math.hypot(mo[1] - mi[1], mo[2] - mi[2])
             round_o = abs(mo[0] / (math.pi * a_o * b_o) - 1.0)
-            size_ok = b_i < 2.0 or (abs(a_i / (a_o * RHO) - 1) <= tol and abs(b_i / (b_o * RHO) - 1) <= tol)
+            # blur and overexposure make the hole look larger, never much smaller: a ring thicker than
+            # 33/70 (bold letters) is held to a tighter bound
+            tol_neg = p.ratio_tolerance_thick + p.ratio_tolerance_thick_px / max(b_i, 0.5)
+            ea, eb = a_i / (a_o * RHO) - 1, b_i / (b_o * RHO) - 1
+            size_ok = b_i < 2.0 or (-tol_neg <= ea <= tol and -tol_neg <= eb <= tol)
             consistent = (size_ok and conc_o <= p.concentricity_tolerance * a_o + 0.6
                           and round_o <= p.roundness_tolerance and a_o / b_o <= p.max_aspect)
         from_inner = False
@@ -401,12 +471,24 @@ class PatternDetector:
             a, b, ang = ax_o
             c_out = (mo[1], mo[2])
             s_out = mo[3] - corr
+            res = 0.0 if tracked else _model_residual(
+                roi_f, out2.astype(bool), (mo[1] - x0, mo[2] - y0, s_out), (mi[1] - x0, mi[2] - y0, mi[3] - corr),
+                math.sqrt(corr[0, 0]), white, black)
+            if res > p.residual_tolerance + p.residual_tolerance_px / b:
+                self.stats.reject("residual")
+                return None
         else:
-            # outer ring cut by the border or an occluder: trust a large, round, intact hole
+            # outer ring cut by the image border: trust a large, round, intact hole in a dark annulus.
+            # Inside the image the same test passes the holes of letters (a bold 'o', 'e', '6'), so a
+            # pattern cut there by an occluder is dropped unless its outer ring still passes above.
             round_i = abs(mi[0] / (math.pi * a_i * b_i) - 1.0)
             if not (b_i >= 4.0 and round_i <= p.roundness_tolerance and a_i / b_i <= p.max_aspect
-                    and (touches or frac < lo or ax_o is None or conc_o > 0.5)):
+                    and touches):
                 self.stats.reject("inconsistent")
+                return None
+            if not self._cut_ring_ok(roi_f, hole, (mi[1] - x0, mi[2] - y0, mi[3] - corr), b_i, white, black,
+                                     p.annulus_dark_min):
+                self.stats.reject("cut_ring")
                 return None
             from_inner = True
             a, b, ang = a_i / RHO, b_i / RHO, ang_i
