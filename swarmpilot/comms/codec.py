@@ -11,7 +11,7 @@ from __future__ import annotations
 import threading
 from collections import Counter
 from collections.abc import Callable, Collection
-from typing import TypeVar
+from typing import TypeVar, cast
 
 import msgspec
 
@@ -115,7 +115,7 @@ class Decoder:
             self.counters.drop(kind, VERSION)
             return None
         try:
-            msg = self._body.decode(body)
+            msg = cast(M, self._body.decode(body))
         except msgspec.ValidationError:
             self.counters.drop(kind, INVALID)
             return None

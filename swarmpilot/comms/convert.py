@@ -18,6 +18,7 @@ from swarmpilot.comms.messages import (
     ShapeMsg,
     SlotMsg,
 )
+from swarmpilot.errors import InputError
 from swarmpilot.formation import FollowerSlot, FormationShape, LeaderSegment
 from swarmpilot.formation import LeaderTrajectory as FormationTrajectory
 
@@ -53,7 +54,7 @@ def trajectory_to_msg(traj: FormationTrajectory, shape: FormationShape, *, epoch
                        for j, s in enumerate(traj.segments) if s.alpha_rad != 0.0)
     v0 = traj.segments[0].v_h_m_s if start_v_h_m_s is None and traj.segments else (start_v_h_m_s or 0.0)
     return LeaderTrajectory(epoch=epoch, seq=seq, planner_id=planner_id, planner_priority=planner_priority,
-                            t0_s=traj.t0_s, start_pos_map_m=tuple(traj.start_pos_map_m),
+                            t0_s=traj.t0_s, start_pos_map_m=_v3(traj.start_pos_map_m),
                             start_heading_rad=traj.start_heading_rad, start_v_h_m_s=float(v0),
                             dt_s=dt_s, segments=segs, shape=shape_to_msg(shape, lateral_scale),
                             migration_radius_m=traj.migration_radius_m, migrations=migrations)
@@ -78,7 +79,10 @@ def obstacle_from_msg(msg: Obstacle) -> Any:
     if msg.vertices_m is not None:
         return WorldObstacle(msg.id, ConvexPolytope.from_vertices(np.array(msg.vertices_m, float)), False,
                              "polyhedron")
-    return WorldObstacle(msg.id, ConvexPolytope.from_box(msg.box_min_m, msg.box_max_m), False, "box")
+    lo, hi = msg.box_min_m, msg.box_max_m
+    if lo is None or hi is None:  # Obstacle's own validation makes this unreachable
+        raise InputError(f"obstacle {msg.id}: neither vertices nor a box")
+    return WorldObstacle(msg.id, ConvexPolytope.from_box(lo, hi), False, "box")
 
 
 def mission_to_msg(mission: Any, issuer: str, t_s: float) -> Mission:
@@ -113,7 +117,7 @@ def mission_from_msg(msg: Mission, extra_obstacles: Iterable[Obstacle] = ()) -> 
     world = World(Bounds(np.array(msg.bounds_min_m, float), np.array(msg.bounds_max_m, float)),
                   tuple(obstacle_from_msg(o) for o in obstacles.values()))
     fields = PlannerParams.model_fields
-    params: dict[str, float | int] = {}
+    params: dict[str, Any] = {}
     for k, v in msg.planner.items():
         if k not in fields:
             continue  # a newer ground station's parameter: the defaults of this version apply

@@ -210,7 +210,7 @@ class SwarmSession:
         return rem
 
     # subscribing ----------------------------------------------------------------------------------
-    def _guarded(self, kind: str, cb: Callable[..., None], *args: Any) -> None:
+    def _guarded(self, kind: str, cb: Callable[..., object], *args: Any) -> None:
         try:
             cb(*args)
         except Exception:
@@ -243,8 +243,8 @@ class SwarmSession:
     def subscribe_mission(self, cb: Callable[[Mission], None]) -> Subscription:
         return self._subscribe(self.keys.mission(), Mission, cb)
 
-    def subscribe_map(self, on_put: Callable[[Obstacle], None],
-                      on_remove: Callable[[ObstacleRemoval], None]) -> Subscription:
+    def subscribe_map(self, on_put: Callable[[Obstacle], object],
+                      on_remove: Callable[[ObstacleRemoval], object]) -> Subscription:
 
         put_dec, rem_dec = self.decoder(Obstacle), self.decoder(ObstacleRemoval)
 
@@ -447,8 +447,10 @@ class SwarmSession:
             if reply.ok is None:
                 continue
             k = str(reply.ok.key_expr)
-            rep = dec.decode(reply.ok.payload.to_bytes(),
-                             lambda m, k=k: self.keys.election_epoch(m.node) == k)
+            def same_node(m: Any, k: str = k) -> bool:
+                return self.keys.election_epoch(m.node) == k
+
+            rep = dec.decode(reply.ok.payload.to_bytes(), same_node)
             if rep is not None:
                 out.append(rep)
         return out

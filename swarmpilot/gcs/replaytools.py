@@ -19,7 +19,7 @@ def _num(x: float | None, nd: int = 3) -> float | None:
 
 def summarize_log(log: FlightLog) -> dict[str, Any]:
     t = [float(r["t_s"]) for r in log.records]
-    states = []
+    states: list[str] = []
     for r in log.of_type("transition"):
         if not states:
             states.append(str(r.get("from")))

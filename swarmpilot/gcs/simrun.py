@@ -582,7 +582,8 @@ class SimRun:
         rtf = None
         if len(gt_lines) >= 2:
             span_wall = gt_lines[-1].wall_s - gt_lines[0].wall_s
-            rtf = round((gt_lines[-1].t_sim_s - gt_lines[0].t_sim_s) / span_wall, 3) if span_wall > 0 else None
+            span_sim = gt_lines[-1].t_sim_s - gt_lines[0].t_sim_s
+            rtf = round(span_sim / span_wall, 3) if span_wall > 0 else None
         if rtf is not None and rtf < 0.9:
             self.say(f"warning: the simulator ran at {rtf:.2f} x real time (CPU starved?): the autopilots' "
                      "heartbeats and the physics lagged the daemons")

@@ -62,44 +62,41 @@ def run_install(args: argparse.Namespace) -> int:
         raise InputError(f"{SHIPPED_UNIT}: the shipped unit is missing (install from a source checkout)")
     exec_path = args.exec_path or str(Path(sys.executable).with_name("swarmpilotd"))
     unit_text = render_unit(SHIPPED_UNIT.read_text(), exec_path, args.config_dir)
-    steps: list[tuple[str, object]] = [("write", (Path(args.unit_dir) / UNIT, unit_text))]
+    unit_path = Path(args.unit_dir) / UNIT
+    copy: tuple[Path, Path] | None = None
     if args.config:
         from swarmpilot.daemon.config import load_daemon_config
 
         load_daemon_config(args.config)  # ConfigError: one line, nothing installed
         name = args.name or Path(args.config).stem
-        steps.append(("copy", (Path(args.config), Path(args.config_dir) / f"{name}.yaml")))
+        copy = (Path(args.config), Path(args.config_dir) / f"{name}.yaml")
+    commands: list[list[str]] = []
     if not args.no_reload:
-        steps.append(("run", ["systemctl", "daemon-reload"]))
+        commands.append(["systemctl", "daemon-reload"])
     if args.enable:
-        steps.append(("run", ["systemctl", "enable", "--now", f"swarmpilotd@{args.enable}"]))
+        commands.append(["systemctl", "enable", "--now", f"swarmpilotd@{args.enable}"])
     if not Path(exec_path).exists():
         print(f"warning: {exec_path} does not exist (give --exec)", file=sys.stderr)
-    for kind, what in steps:
-        if kind == "write":
-            path, text = what  # type: ignore[misc]
-            print(f"{'would write' if args.dry_run else 'write'} {path} (ExecStart={exec_path})")
-            if not args.dry_run:
-                _write(path, text)
-        elif kind == "copy":
-            src, dst = what  # type: ignore[misc]
-            print(f"{'would copy' if args.dry_run else 'copy'} {src} -> {dst}")
-            if not args.dry_run:
-                _copy(src, dst)
-        else:
-            cmd = what  # type: ignore[assignment]
-            print(f"{'would run' if args.dry_run else 'run'}: {' '.join(cmd)}")  # type: ignore[arg-type]
-            if not args.dry_run:
-                try:
-                    res = subprocess.run(cmd, capture_output=True, text=True, check=False)  # type: ignore[arg-type]
-                except FileNotFoundError:
-                    raise InputError("systemctl not found (not a systemd system?); use --no-reload") from None
-                if res.returncode != 0:
-                    print(
-                        f"{' '.join(cmd)} failed: {res.stderr.strip().splitlines()[-1:] or res.returncode}",  # type: ignore[arg-type]
-                        file=sys.stderr,
-                    )
-                    return 1
+    would = "would " if args.dry_run else ""
+    print(f"{would}write {unit_path} (ExecStart={exec_path})")
+    if not args.dry_run:
+        _write(unit_path, unit_text)
+    if copy is not None:
+        print(f"{would}copy {copy[0]} -> {copy[1]}")
+        if not args.dry_run:
+            _copy(*copy)
+    for cmd in commands:
+        print(f"{would}run: {' '.join(cmd)}")
+        if args.dry_run:
+            continue
+        try:
+            res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        except FileNotFoundError:
+            raise InputError("systemctl not found (not a systemd system?); use --no-reload") from None
+        if res.returncode != 0:
+            last = (res.stderr.strip().splitlines() or [f"exit status {res.returncode}"])[-1]
+            print(f"{' '.join(cmd)} failed: {last}", file=sys.stderr)
+            return 1
     return 0
 
 
