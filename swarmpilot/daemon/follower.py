@@ -29,6 +29,7 @@ class Estimate:
     pos_map_m: tuple[float, float, float]
     vel_map_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     yaw_rad: float = 0.0
+    autopilot_t_s: float | None = None  # the autopilot's own time stamp of the estimate (time since boot)
 
 
 @dataclass(frozen=True)

@@ -393,7 +393,8 @@ class VehicleDaemon:
         fr = self.bridge.config.frame
         att = tel.latest(Attitude)
         yaw = fr.yaw_ned_to_map(att.yaw_ned_rad) if att is not None else 0.0
-        return Estimate(self.clock(), fr.ned_to_map(lp.pos_ned_m), fr.ned_vec_to_map(lp.vel_ned_m_s), yaw)
+        return Estimate(self.clock(), fr.ned_to_map(lp.pos_ned_m), fr.ned_vec_to_map(lp.vel_ned_m_s), yaw,
+                        float(lp.time_boot_s))
 
     # main loop -----------------------------------------------------------------------------------
     def tick(self) -> None:
@@ -567,7 +568,7 @@ class VehicleDaemon:
         self.flightlog.write(
             "tick", lifecycle=self.lifecycle.state.value,
             est=None if est is None else {"pos_map_m": est.pos_map_m, "vel_map_m_s": est.vel_map_m_s,
-                                          "yaw_rad": est.yaw_rad},
+                                          "yaw_rad": est.yaw_rad, "autopilot_t_s": est.autopilot_t_s},
             desired=out.desired.as_dict() if out is not None and out.desired is not None else None,
             cmd=out.cmd.as_dict() if out is not None and out.cmd is not None else None,
             leader=None if out is None or out.leader_pos_map_m is None else {

@@ -1,5 +1,5 @@
 """One swarmpilotd process + one simulated PX4 (sitl instance 20) + Zenoh on loopback: takeoff to the
-slot, follow a published trajectory, land on SIGTERM. Real time (generous timeouts: shared machine)."""
+slot, follow a published trajectory, publish a sensed obstacle, land on SIGTERM. Real time (generous timeouts: shared machine)."""
 
 from __future__ import annotations
 
@@ -67,6 +67,7 @@ frame: {{origin_map_m: [{SLOT0[0]}, {SLOT0[1]}, 0.0]}}
 zenoh: {{listen: ["tcp/127.0.0.1:{DAEMON_PORT}"], connect: ["tcp/127.0.0.1:{HUB_PORT}"], multicast: false,
         lease_ms: 1000}}
 follower: {{rate_hz: 25, stale_after_s: 2.0, at_target: hold}}
+perception: {{source: sitl_udp, port: {17540 + INSTANCE}}}
 planner: {{candidate: true, priority: 100}}  # a lower-ranked candidate: it warms a solver, never leads here
 log: {{dir: "{tmp / 'logs'}", level: info}}
 """
@@ -114,7 +115,9 @@ def test_swarmpilotd_takes_off_to_its_slot_follows_a_trajectory_and_lands_on_sig
     err = open(tmp_path / "daemon.err", "w")  # noqa: SIM115
     env = {**os.environ, "MAVLINK20": "1", "PYTHONUNBUFFERED": "1"}
     world = tmp_path / "empty.yaml"
-    world.write_text("version: 1\nbounds: {min_m: [0, 0, 0], max_m: [12, 6, 3]}\nobstacles: []\n")
+    # A hidden panel 0.8 m beside the path: the simulator reports it once the vehicle is within 2 m.
+    world.write_text("version: 1\nbounds: {min_m: [0, 0, 0], max_m: [12, 6, 3]}\nobstacles:\n"
+                     "  - {id: panel, box: {min_m: [3.5, 2.8, 0], max_m: [3.7, 3.0, 3]}, hidden: true}\n")
     gt_path = tmp_path / "ground_truth.jsonl"
     sim_err = open(tmp_path / "sitl.err", "w")  # noqa: SIM115
     # The simulator in its own process: the machine is shared, and a starved test process must not
@@ -126,6 +129,10 @@ def test_swarmpilotd_takes_off_to_its_slot_follows_a_trajectory_and_lands_on_sig
     with SwarmSession(CommsConfig(swarm=swarm, zenoh_overrides=loopback_overrides(HUB_PORT)), "gcs") as hub:
         states = States()
         hub.subscribe_states(states)
+        from swarmpilot.comms.mapstore import MapStore
+
+        shared_map = MapStore()
+        hub.subscribe_map(shared_map.put, shared_map.remove)
         mission = _mission("gcs", time.time())
         hub.serve_mission(lambda: mission)
         token = hub.declare_planner_alive(Candidate(1, "gcs"))  # noqa: F841 - the term's planner is alive
@@ -163,6 +170,12 @@ def test_swarmpilotd_takes_off_to_its_slot_follows_a_trajectory_and_lands_on_sig
                 assert states.latest.lifecycle == "mission", states.seen
                 assert states.latest.leader_id == "gcs" and states.latest.leader_epoch == 1
 
+            deadline = time.monotonic() + 20.0
+            while shared_map.get("panel") is None and time.monotonic() < deadline:
+                time.sleep(0.1)
+            panel = shared_map.get("panel")
+            assert panel is not None and panel.source == "sensed" and panel.origin == "1"
+            assert np.min(np.array(panel.vertices_m), axis=0)[:2] == pytest.approx([3.5, 2.8], abs=1e-6)
             proc.send_signal(signal.SIGTERM)
             code = proc.wait(timeout=90.0)
             stop.set()
@@ -197,8 +210,16 @@ def test_swarmpilotd_takes_off_to_its_slot_follows_a_trajectory_and_lands_on_sig
         assert r["cmd"]["vel_map_m_s"] == pytest.approx([SPEED, 0.0, 0.0], abs=1e-9)
     est = np.array([r["est"]["pos_map_m"] for r in moving])
     assert np.abs(est[:, 1] - SLOT0[1]).max() < 0.15 and np.abs(est[:, 2] - SLOT0[2]).max() < 0.15
-    # Along-track lag grows when the shared machine starves the simulator (it then runs slower than
-    # the wall clock the trajectory is timed by); the bound is loose on purpose, the log holds the numbers.
+    # Along-track lag grows when the shared machine starves the simulator: it then runs slower than
+    # the wall clock that times the trajectory. Allow 0.25 m plus the distance the leader gains while
+    # the simulator falls behind (its real-time factor over the follow phase, from the autopilot's
+    # own time stamps of the estimates).
+    t_ap = np.array([r["est"]["autopilot_t_s"] for r in moving])
+    t_wall = np.array([r["t_s"] for r in moving])
+    rtf = min(1.0, (t_ap[-1] - t_ap[0]) / (t_wall[-1] - t_wall[0]))
     err = np.array([r["formation_error_m"] for r in moving])
-    assert np.median(err) < 0.6, np.median(err)
+    bound = 0.25 + (1.0 - rtf) * SPEED * (t_wall[-1] - t0)
+    print(f"simulator real-time factor {rtf:.2f}; formation error median {np.median(err):.3f} m, "
+          f"max {err.max():.3f} m (bound {bound:.2f} m); loop ticks {recs[-2].get('daemon', {})}")
+    assert np.median(err) < bound
     assert recs[-1]["type"] == "stop" and recs[-1]["exit_code"] == 0
