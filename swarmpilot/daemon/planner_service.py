@@ -340,9 +340,11 @@ class PlannerService:
             from swarmpilot.formation import LeaderSegment
             from swarmpilot.formation import LeaderTrajectory as FormationTrajectory
 
-            traj = FormationTrajectory(traj.t0_s, traj.start_pos_map_m, traj.start_heading_rad,
-                                       (LeaderSegment(max(now - traj.t0_s, 0.0) + 1.0, 0.0, 0.0, 0.0),),
-                                       traj.migration_radius_m)
+            traj = FormationTrajectory(min(now, traj.t0_s), traj.start_pos_map_m, traj.start_heading_rad,
+                                       (LeaderSegment(2.0, 0.0, 0.0, 0.0),), traj.migration_radius_m)
+            if traj.t0_s < now - 1.0:  # restamp: a standing leader's history is the straight line anyway
+                traj = FormationTrajectory(now, traj.start_pos_map_m, traj.start_heading_rad, traj.segments,
+                                           traj.migration_radius_m)
         msg = LeaderTrajectory.from_formation(traj, step.shape, epoch=max(1, node.view.epoch), seq=0,
                                               planner_id=self.candidate.id,
                                               planner_priority=self.candidate.priority, dt_s=0.1)

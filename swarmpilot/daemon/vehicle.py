@@ -491,10 +491,8 @@ class VehicleDaemon:
                 if out.hold in ("stale", "leader_lost", "no_trajectory", "not_in_shape"):
                     if self._fire(Event.TRAJECTORY_STALE, out.hold):
                         self._hold_cause = "trajectory"
-                elif out.hold == "ended":
-                    self._check_done(out, now)
                 else:
-                    self._at_target_since = None
+                    self._check_done(out, now)
             elif self._hold_cause != "command" and out.hold in (None, "ended"):
                 self._fire(Event.TRAJECTORY_FRESH)
                 self._hold_cause = None
@@ -511,11 +509,15 @@ class VehicleDaemon:
         return None
 
     def _check_done(self, out: FollowerOutput, now: float) -> None:
+        """Done when the virtual leader stands inside the target sphere (the trajectory ended there, or
+        the planner keeps publishing a standing leader) for at_target_settle_s."""
         m = self.mission
         if m is None or out.leader_pos_map_m is None:
+            self._at_target_since = None
             return
         inside = float(np.linalg.norm(np.subtract(out.leader_pos_map_m, m.target_pos_map_m))) <= m.target_radius_m
-        if not inside:
+        standing = out.hold == "ended" or (out.leader_v_h_m_s is not None and out.leader_v_h_m_s < 0.02)
+        if not (inside and standing):
             self._at_target_since = None
             return
         if self._at_target_since is None:

@@ -166,6 +166,16 @@ def test_at_the_target_it_settles_then_lands_and_the_flight_log_records_it(tmp_p
     assert all(r["v"] == 1 for r in recs)
 
 
+def test_a_planner_that_keeps_republishing_a_standing_leader_in_the_target_also_ends_the_mission():
+    d, clk, bridge, _, _ = make()
+    to_mission(d, clk)
+    d.mission = mission_msg(target=(2.0, 1.0, 1.2))  # the leader's start is already in the target
+    fly(d, clk, 0.8, traj([(500.0, 0.0, 0.0, 0.0)], t0=clk.t))  # stands, never ends
+    assert d.lifecycle.state is State.MISSION
+    fly(d, clk, 0.4, traj([(500.0, 0.0, 0.0, 0.0)], t0=clk.t))
+    assert d.lifecycle.state is State.LANDED
+
+
 def test_sigterm_in_the_air_lands_then_lets_the_process_exit():
     d, clk, bridge, _, _ = make()
     to_mission(d, clk)
