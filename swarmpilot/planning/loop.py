@@ -119,7 +119,7 @@ class MissionPlannerLoop:
                  start_pos_map_m: Any, start_heading_rad: float, *, planner: Planner | None = None,
                  stop_speed_m_s: float = 0.05, stop_slot_error_m: float = 0.15,
                  turn_wait_timeout_s: float = 10.0, lateral_rate_m_s: float = 0.25,
-                 hold_decel_m_s2: float | None = None) -> None:
+                 hold_decel_m_s2: float | None = None, stall_s: float = 3.0) -> None:
         self.params = params
         target = np.asarray(target_pos_m, dtype=float).reshape(3)
         start = np.asarray(start_pos_map_m, dtype=float).reshape(3)
@@ -129,7 +129,8 @@ class MissionPlannerLoop:
         if not (math.isfinite(target_radius_m) and target_radius_m > 0.0):
             raise InputError(f"mission loop: target radius must be > 0, got {target_radius_m!r}")
         for name, v in (("stop_speed_m_s", stop_speed_m_s), ("stop_slot_error_m", stop_slot_error_m),
-                        ("turn_wait_timeout_s", turn_wait_timeout_s), ("lateral_rate_m_s", lateral_rate_m_s)):
+                        ("turn_wait_timeout_s", turn_wait_timeout_s), ("lateral_rate_m_s", lateral_rate_m_s),
+                        ("stall_s", stall_s)):
             if not (math.isfinite(v) and v > 0.0):
                 raise InputError(f"mission loop: {name} must be > 0, got {v!r}")
         self._planner = planner or Planner(params, shape, bounds_min_m, bounds_max_m)
@@ -148,6 +149,9 @@ class MissionPlannerLoop:
         self._wait_timeout = float(turn_wait_timeout_s)
         self._lat_rate = float(lateral_rate_m_s)
         self._hold_decel = float(hold_decel_m_s2) if hold_decel_m_s2 else 2.0 * params.a_max_m_s2
+        self._stall_s = float(stall_s)
+        self._progress: tuple[float, np.ndarray] | None = None  # (t, pos) at the last 0.1 m of progress
+        self._force_cold = False
         # the formation file's shape at the start pose; the leader re-placed on the envelope sphere
         slots = straight_slots_map_m(shape, start, start_heading_rad)
         lead, nominal = migrate(slots, self._ids, float(start[2]), float(start_heading_rad), self._eps,
@@ -171,6 +175,7 @@ class MissionPlannerLoop:
         self._final = False     # committed to the last approach: the plan ends in the target soon
         self._last_now: float | None = None
         self.migrations: list[Migration] = []
+        self.stall_restarts = 0
 
     # ------------------------------------------------------------------ public
     @property
@@ -215,6 +220,7 @@ class MissionPlannerLoop:
         if not self._reached and np.linalg.norm(st.pos_map_m - self._target) <= self._r_target:
             self._reached = True
         if not self._reached:
+            self._check_stall(now, st)
             waiting = self._turn is not None and now >= self._turn[0] - 1e-9
             if waiting:
                 migration = self._maybe_migrate(now, st, fol, vel)
@@ -254,6 +260,24 @@ class MissionPlannerLoop:
         if self._turn is not None and now >= self._turn[0] - 1e-9:
             return LoopStatus.WAITING_TO_TURN, ""
         return LoopStatus.FLYING, ""
+
+    def _check_stall(self, now: float, st: Any) -> None:
+        """A warm-started MPC can settle in a local optimum that postpones all motion past its control
+        steps, replan after replan. Flying (not turning, not holding) with < 0.1 m of progress for
+        stall_s: the next replan is cold (global path, every turn pattern)."""
+        pos = np.asarray(st.pos_map_m, dtype=float)
+        if self._progress is None or np.linalg.norm(pos - self._progress[1]) >= 0.1:
+            self._progress = (now, pos.copy())
+            return
+        waiting = self._turn is not None and now >= self._turn[0] - 1e-9
+        if self._hold is not None or waiting or self._final:
+            self._progress = (now, pos.copy())
+            return
+        if now - self._progress[0] >= self._stall_s:
+            self._force_cold = True
+            self._need_replan = True
+            self.stall_restarts += 1
+            self._progress = (now, pos.copy())
 
     def _ramp_shape(self, dt: float) -> None:
         qmax = float(np.max(np.abs(self._nominal.q_m))) if self._nominal.n else 0.0
@@ -323,12 +347,16 @@ class MissionPlannerLoop:
     def _replan(self, now: float, st: Any, fol: np.ndarray) -> Plan:
         leader = LeaderState(st.pos_map_m, st.heading_rad, st.v_h_m_s, st.v_v_m_s)
         warm = self._warm if self._warm is not None else self._plan
+        kw: dict[str, Any] = {}
+        if self._force_cold:
+            warm, kw = None, {"cold": True}
         self._warm = None
+        self._force_cold = False
         self._need_replan = False
         self._t_replan = now
         try:
             plan = self._planner.replan(now, leader, self._obs_list, self._target, self._r_plan, warm=warm,
-                                        shape=self._nominal, follower_pos_map_m=fol)
+                                        shape=self._nominal, follower_pos_map_m=fol, **kw)
         except Exception as exc:  # a planner bug must not take the vehicles down: hold and say why
             plan = failed(PlanStatus.SOLVER_FAILED, now, 0.0, f"planner error: {type(exc).__name__}: {exc}")
         if plan.ok:

@@ -242,6 +242,31 @@ def test_door_narrowing_scales_the_lateral_offsets_gradually_and_restores_them()
     assert steps[-1][1].shape.q_m[0] == pytest.approx(0.4)
 
 
+def test_a_warm_start_that_keeps_postponing_motion_is_restarted_cold():
+    class Procrastinator(ScriptedPlanner):
+        """Warm replans keep the leader standing (a local optimum); a cold one moves it."""
+
+        def replan(self, now_s, leader, obstacles, target_pos_m, target_radius_m, *, warm=None, cold=None,
+                   **kw):
+            self.calls.append({"t": now_s, "warm": warm, "cold": cold})
+            if cold:
+                self.unstuck = True
+            if getattr(self, "unstuck", False) and not cold:  # from then on: the shifted previous plan
+                return _plan(now_s, _tail(warm.trajectory, now_s, leader.pos_map_m, leader.heading_rad))
+            segs = (_straight()(now_s, leader) if cold
+                    else [LeaderSegment(3.0, 0.0, 0.0, 0.0), LeaderSegment(20.0, 0.2, 0.0, 0.0)])
+            return _plan(now_s, LeaderTrajectory(now_s, tuple(leader.pos_map_m), leader.heading_rad,
+                                                 tuple(segs)))
+
+    planner = Procrastinator(None)
+    loop = _loop(planner, stall_s=3.0)
+    steps = _fly(loop, 5.0)
+    cold = [c["t"] for c in planner.calls if c["cold"]]
+    assert cold == pytest.approx([3.0]) and loop.stall_restarts == 1
+    assert all(c["warm"] is not None for c in planner.calls[1:] if not c["cold"])
+    assert dict(steps)[5.0].leader.pos_map_m[0] > 1.3  # moving since the cold replan
+
+
 def test_a_solver_failure_holds_by_braking_along_the_path_and_retries_with_backoff():
     def fail(now, leader):
         return Plan(status=PlanStatus.SOLVER_FAILED, t0_s=now, solve_time_s=0.01, message="no pattern")
