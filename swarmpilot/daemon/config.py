@@ -23,7 +23,8 @@ class MavlinkSection(StrictModel):
                                  "/dev/ttyX:BAUD")
     autopilot: Literal["px4", "ardupilot"] = Field("px4", description="expected autopilot; checked "
                                                                       "against its HEARTBEAT")
-    target_system: Int | None = Field(None, ge=1, le=255, description="autopilot system id; null: first heard")
+    target_system: Int | None = Field(None, ge=1, le=255,
+                                      description="autopilot system id; null: first heard")
     source_system: Int | None = Field(None, ge=1, le=255, description="our system id; null: adopt the "
                                                                       "autopilot's")
     heartbeat_timeout_s: Float = Field(30.0, gt=0.0, le=600.0, description="wait for the first HEARTBEAT, s")
@@ -188,7 +189,8 @@ class DaemonConfig:
         m, f = self.mavlink, self.frame
         if m is None or f is None:
             raise ConfigError("no mavlink section: this node has no autopilot")
-        frame = MapLocalFrame(tuple(f.origin_map_m), math.radians(f.local_yaw_in_map_deg))
+        o = f.origin_map_m
+        frame = MapLocalFrame((o[0], o[1], o[2]), math.radians(f.local_yaw_in_map_deg))
         return BridgeConfig(url=m.url, source_system=m.source_system, target_system=m.target_system,
                             heartbeat_timeout_s=m.heartbeat_timeout_s, stream_rate_hz=m.stream_rate_hz,
                             watchdog_s=m.watchdog_s, offboard_loss_action=m.offboard_loss_action,

@@ -22,7 +22,10 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def summary(cfg) -> str:  # noqa: ANN001 - DaemonConfig
-    role = f"vehicle {cfg.vehicle_id} on {cfg.mavlink.url}" if cfg.is_vehicle else f"planner node {cfg.node_id}"
+    if cfg.is_vehicle:
+        role = f"vehicle {cfg.vehicle_id} on {cfg.mavlink.url}"
+    else:
+        role = f"planner node {cfg.node_id}"
     cand = f", planner candidate priority {cfg.planner.priority}" if cfg.planner.candidate else ""
     return f"{role}, swarm {cfg.swarm}{cand}"
 

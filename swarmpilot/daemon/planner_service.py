@@ -70,7 +70,7 @@ def warm_planner(mission: Mission) -> Any:
 
     params = planner_params_from_msg(mission)
     shape = shape_from_msg(mission.shape)
-    planner = Planner(params, shape, np.array(mission.bounds_min_m), np.array(mission.bounds_max_m))
+    planner = Planner(params, shape, mission.bounds_min_m, mission.bounds_max_m)
     obstacles = {o.id: polytope_of(o) for o in mission.obstacles}
     loop = default_loop_factory(mission, shape, obstacles, mission.start_pos_map_m, mission.start_yaw_rad,
                                 planner=planner)
@@ -331,7 +331,8 @@ class PlannerService:
         order = list(shape_now().ids) if callable(shape_now) else ids
         pos, vel = self._follower_arrays(order)
         step = loop.step(now, pos, vel)
-        fresh = (step.plan is not None or step.migration is not None or step.trajectory is not self._last_traj_obj
+        fresh = (step.plan is not None or step.migration is not None
+                 or step.trajectory is not self._last_traj_obj
                  or now - self._last_pub_s >= REPUBLISH_S)
         if not fresh:
             return None

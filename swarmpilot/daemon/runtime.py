@@ -66,7 +66,8 @@ def run_daemon(cfg: DaemonConfig) -> int:
             from swarmpilot.daemon.vehicle import VehicleDaemon
 
             bridge = Bridge(cfg.bridge_config(), log=lambda s: log.info("bridge: %s", s))
-            daemon = VehicleDaemon(cfg, bridge=bridge, session=session, flightlog=flightlog, notifier=notifier,
+            daemon = VehicleDaemon(cfg, bridge=bridge, session=session, flightlog=flightlog,
+                                   notifier=notifier,
                                    map_store=store)
             if stop_reason:
                 daemon.request_stop(stop_reason[0])
@@ -78,14 +79,19 @@ def run_daemon(cfg: DaemonConfig) -> int:
                     if store.get(ob.id) is None:
                         store.put(ob)
                         session.put_obstacle(ob)
-                        flightlog.write("obstacle", id=ob.id, vertices_m=[list(v) for v in ob.vertices_map_m()])
+                        flightlog.write("obstacle", id=ob.id,
+                                        vertices_m=[list(v) for v in ob.vertices_map_m()])
                         log.info("sensed obstacle %s published", ob.id)
 
                 perception = UdpPerception(cfg.perception.port, cfg.node_id, on_obstacle, time.time).open()
+                pc = perception
+                daemon.counter_sources.append(
+                    lambda: {"bad_perception": pc.bad, "sensed_obstacles": pc.received})
         if cfg.planner.candidate:
             from swarmpilot.daemon.planner_service import PlannerService
 
-            planner = PlannerService(session, Candidate(cfg.planner.priority, cfg.node_id), flightlog=flightlog,
+            planner = PlannerService(session, Candidate(cfg.planner.priority, cfg.node_id),
+                                     flightlog=flightlog,
                                      replan_rate_hz=cfg.planner.replan_rate_hz, map_store=store,
                                      join_map=daemon is None).start()
         if daemon is None:
@@ -105,6 +111,9 @@ def run_daemon(cfg: DaemonConfig) -> int:
                 time.sleep(delay)
             code = daemon.exit_code
             daemon.log_counters()
+            drops = {f"{k}/{r}": n for (k, r), n in session.counters.dropped().items()}
+            log.info("stopping: daemon counters %s; dropped samples %s", daemon.all_counters(),
+                     drops or "none")
             if daemon.lifecycle.state.value == "failed" and not stop_reason:
                 code = 1
     finally:

@@ -14,7 +14,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -87,10 +87,12 @@ def _slot_of(mission: Mission, vid: int) -> tuple[Setpoint, float] | None:
     if vid not in shape.ids:
         return None
     slots = straight_slots_map_m(shape, np.array(mission.start_pos_map_m), mission.start_yaw_rad)
-    return Setpoint.hold(slots[shape.index_of(vid)], mission.start_yaw_rad), float(slots[shape.index_of(vid)][2])
+    slot = slots[shape.index_of(vid)]
+    return Setpoint.hold(slot, mission.start_yaw_rad), float(slot[2])
 
 
-def column_blocked(obstacles: list[Obstacle], pos_map_m, radius_m: float, floor_z_m: float = 0.0) -> str | None:
+def column_blocked(obstacles: list[Obstacle], pos_map_m, radius_m: float,
+                   floor_z_m: float = 0.0) -> str | None:
     """The id of a mapped obstacle inside the vertical column a landing would descend through, or None.
     Conservative: obstacles are taken as their axis-aligned bounding boxes."""
     x, y, z = (float(v) for v in pos_map_m)
@@ -154,6 +156,7 @@ class VehicleDaemon:
         self.last_output: FollowerOutput | None = None
         self._health: set[str] = set()
         self._link_up = False
+        self.counter_sources: list[Callable[[], dict[str, int]]] = []  # e.g. the perception listener
 
     # wiring --------------------------------------------------------------------------------------
     def start(self, gate: Any = None, serve_epoch: bool = True) -> VehicleDaemon:
@@ -209,7 +212,8 @@ class VehicleDaemon:
             self._slot, self._slot_z = slot
         self.flightlog.write("mission", name=m.name, issuer=m.issuer, target_pos_map_m=m.target_pos_map_m,
                              slot_map_m=slot[0].pos_map_m)
-        log.info("mission %s from %s: slot at %s", m.name, m.issuer, tuple(round(v, 2) for v in slot[0].pos_map_m))
+        log.info("mission %s from %s: slot at %s", m.name, m.issuer,
+                 tuple(round(v, 2) for v in slot[0].pos_map_m))
 
     _ACCEPTS = {"takeoff": Event.CMD_TAKEOFF, "start": Event.CMD_START, "hold": Event.CMD_HOLD,
                 "land": Event.CMD_LAND, "abort": Event.CMD_ABORT}
@@ -227,7 +231,7 @@ class VehicleDaemon:
             reason = "no mission yet (the slot height comes from it)"
         elif cmd.kind == "takeoff" and self.worker.busy is not None:
             reason = f"busy ({self.worker.busy})"
-        result = "rejected" if reason else "accepted"
+        result: Literal["accepted", "rejected"] = "rejected" if reason else "accepted"
         if not reason:
             self._commands.put(cmd)
         self.flightlog.write("command", kind=cmd.kind, request_id=cmd.request_id, issuer=cmd.issuer,
@@ -502,7 +506,8 @@ class VehicleDaemon:
                     sp, rep = self.follower.safety.apply(base, now, est.pos_map_m if est else None)
                     self.follower.reset_hold(sp)
                     out = FollowerOutput(sp, out.desired, "command", out.leader_pos_map_m,
-                                         out.leader_heading_rad, out.leader_v_h_m_s, rep, out.formation_error_m)
+                                         out.leader_heading_rad, out.leader_v_h_m_s, rep,
+                                         out.formation_error_m)
             if out.cmd is not None:
                 self._send(out.cmd)
             return out
@@ -515,7 +520,8 @@ class VehicleDaemon:
         if m is None or out.leader_pos_map_m is None:
             self._at_target_since = None
             return
-        inside = float(np.linalg.norm(np.subtract(out.leader_pos_map_m, m.target_pos_map_m))) <= m.target_radius_m
+        to_target = float(np.linalg.norm(np.subtract(out.leader_pos_map_m, m.target_pos_map_m)))
+        inside = to_target <= m.target_radius_m
         standing = out.hold == "ended" or (out.leader_v_h_m_s is not None and out.leader_v_h_m_s < 0.02)
         if not (inside and standing):
             self._at_target_since = None
@@ -523,7 +529,8 @@ class VehicleDaemon:
         if self._at_target_since is None:
             self._at_target_since = now
             log.info("mission %s: the leader is in the target", m.name)
-        if self.cfg.follower.at_target == "land" and now - self._at_target_since >= self.cfg.follower.at_target_settle_s:
+        fc = self.cfg.follower
+        if fc.at_target == "land" and now - self._at_target_since >= fc.at_target_settle_s:
             self._fire(Event.MISSION_DONE, "leader in the target, trajectory ended")
 
     def _send(self, sp: Setpoint) -> None:
@@ -556,7 +563,8 @@ class VehicleDaemon:
                 id=self.vid, t_s=self.clock(), pos_map_m=_t3(pos), vel_map_m_s=_t3(vel), yaw_rad=float(yaw),
                 pos_cov_m2=((cov, 0.0, 0.0), (0.0, cov, 0.0), (0.0, 0.0, cov)),
                 lifecycle=WIRE_NAME[self.lifecycle.state], mode=(self.bridge.mode or "")[:32],
-                armed=bool(self.bridge.armed), battery_v=bv, battery_frac=min(max(bf, 0.0), 1.0) if bf is not None else None,
+                armed=bool(self.bridge.armed), battery_v=bv,
+                battery_frac=min(max(bf, 0.0), 1.0) if bf is not None else None,
                 health=tuple(sorted(health)), leader_id=self.gate.leader_id if self.gate else "",
                 leader_epoch=self.gate.epoch if self.gate else 0,
                 formation_error_m=ferr if self.lifecycle.state in AIRBORNE else None)
@@ -576,7 +584,8 @@ class VehicleDaemon:
             leader=None if out is None or out.leader_pos_map_m is None else {
                 "pos_map_m": out.leader_pos_map_m, "heading_rad": out.leader_heading_rad,
                 "v_h_m_s": out.leader_v_h_m_s},
-            traj=None if tm is None else {"epoch": tm.epoch, "seq": tm.seq, "age_s": self.follower.trajectory_age_s},
+            traj=None if tm is None else {"epoch": tm.epoch, "seq": tm.seq,
+                                          "age_s": self.follower.trajectory_age_s},
             hold=out.hold if out is not None else None,
             safety={"active": out.safety.active, "nearest_id": out.safety.nearest_id,
                     "nearest_m": out.safety.nearest_m} if out is not None else None,
@@ -586,6 +595,8 @@ class VehicleDaemon:
         c = Counter(self.counters)
         c.update({k: v for k, v in self.follower.counters.items() if v})
         c["safety_interventions"] = self.follower.safety.interventions
+        for src in self.counter_sources:
+            c.update(src())
         return dict(c)
 
     def log_counters(self) -> None:

@@ -1,5 +1,6 @@
 """One swarmpilotd process + one simulated PX4 (sitl instance 20) + Zenoh on loopback: takeoff to the
-slot, follow a published trajectory, publish a sensed obstacle, land on SIGTERM. Real time (generous timeouts: shared machine)."""
+slot, follow a published trajectory, publish a sensed obstacle, land on SIGTERM. Real time (generous
+timeouts: the machine is shared)."""
 
 from __future__ import annotations
 

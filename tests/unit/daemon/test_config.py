@@ -68,7 +68,8 @@ def test_swarmpilotd_check_validates_and_a_broken_file_exits_2_with_one_line(tmp
     assert main(["--config", str(ROOT / "config/daemon/sitl-vehicle-1.yaml"), "--check"]) == 0
     assert "vehicle 1 on udpin:127.0.0.1:14540" in capsys.readouterr().out
     bad = tmp_path / "bad.yaml"
-    bad.write_text("version: 1\nid: 1\nmavlink: {url: 'udpin:127.0.0.1:14540'}\nframe: {origin_map_m: [0, 0]}\n")
+    bad.write_text("version: 1\nid: 1\nmavlink: {url: 'udpin:127.0.0.1:14540'}\n"
+                   "frame: {origin_map_m: [0, 0]}\n")
     assert main(["--config", str(bad)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.endswith("bad.yaml: frame.origin_map_m: must have at least 3 elements, got 2")

@@ -142,8 +142,10 @@ def test_a_new_leader_resumes_where_the_lost_one_left_the_leader_and_the_followe
     clk = Clock()
     svc, node = service(clk)
     flying(svc)
-    ft = FTraj(T0, (2.0, 1.0, 1.2), 0.0, (LeaderSegment(3.0, 0.5, 0.0, 0.4), LeaderSegment(20.0, 0.5, 0.0, 0.0)))
-    old = LeaderTrajectory.from_formation(ft, SHAPE, epoch=2, seq=7, planner_id="1", planner_priority=1, dt_s=0.1)
+    segs = (LeaderSegment(3.0, 0.5, 0.0, 0.4), LeaderSegment(20.0, 0.5, 0.0, 0.0))
+    ft = FTraj(T0, (2.0, 1.0, 1.2), 0.0, segs)
+    old = LeaderTrajectory.from_formation(ft, SHAPE, epoch=2, seq=7, planner_id="1", planner_priority=1,
+                                          dt_s=0.1)
     node.last_trajectory = old
     svc._lost_at["1"] = T0 + 4.0  # the old leader's token vanished then; we take over later
     clk.t = T0 + 4.6

@@ -51,8 +51,8 @@ def command(d, kind, n=[0]):  # noqa: B006 - a request counter
 
 def traj(segments, t0=T0, seq=0, epoch=1):
     ft = FTraj(t0, (2.0, 1.0, 1.2), 0.0, tuple(LeaderSegment(*s) for s in segments))
-    return LeaderTrajectory.from_formation(ft, SHAPE, epoch=epoch, seq=seq, planner_id="p", planner_priority=1,
-                                           dt_s=0.1)
+    return LeaderTrajectory.from_formation(ft, SHAPE, epoch=epoch, seq=seq, planner_id="p",
+                                           planner_priority=1, dt_s=0.1)
 
 
 def to_mission(d, clk):
