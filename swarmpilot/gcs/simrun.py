@@ -163,6 +163,19 @@ class GroundTruthTail:
         with self._lock:
             return self.lines[-1] if self.lines else None
 
+    def recent_rtf(self, window_s: float = 5.0) -> float | None:
+        """Simulated seconds per wall second over the last window (read stamps), None if too few lines."""
+        with self._lock:
+            if len(self.lines) < 2 or self.lines[-1].wall_s - self.lines[0].wall_s < window_s:
+                return None
+            last = self.lines[-1]
+            k = len(self.lines) - 1
+            while k > 0 and last.wall_s - self.lines[k].wall_s < window_s:
+                k -= 1
+            first = self.lines[k]
+        span = last.wall_s - first.wall_s
+        return (last.t_sim_s - first.t_sim_s) / span if span > 0 else None
+
     _f: Any = None
     _buf: str = ""
 
@@ -244,6 +257,8 @@ class SimRun:
         self.end_status: str | None = None
         self.notes: dict[str, Any] = {}
         self.flying = False  # every vehicle was started
+        self.tail: GroundTruthTail | None = None
+        self._rtf_warned = False
         self.landing_wall_s: float | None = None  # first vehicle to land after the start
 
     # configuration ---------------------------------------------------------------------------
@@ -398,6 +413,7 @@ class SimRun:
         conf = CommsConfig(swarm=self.opt.swarm, zenoh_overrides=loopback_overrides(ports["gcs-station"]))
         session = SwarmSession(conf, "gcs-station")
         tail = GroundTruthTail(self.out / "ground_truth.jsonl")
+        self.tail = tail
         codes: dict[str, int | None] = {}
         t_start = time.monotonic()
         try:
@@ -510,6 +526,11 @@ class SimRun:
                 return
 
     def _show(self, board: Any, phase: str) -> None:
+        rtf = self.tail.recent_rtf() if self.tail is not None else None
+        if rtf is not None and rtf < 0.8 and not self._rtf_warned:
+            self._rtf_warned = True
+            self.say(f"warning: the simulator runs at {rtf:.2f} x real time (CPU starved?): heartbeats and "
+                     "physics lag the daemons; expect link-loss landings")
         if self.progress is None:
             return
         snap = board.snapshot()
