@@ -11,6 +11,7 @@ from typing import Any
 
 from swarmpilot.comms.election import Candidate, TrajectoryGate
 from swarmpilot.comms.messages import LeaderTrajectory, VehicleState
+from swarmpilot.comms.session import Membership
 
 STALE_STATE_S = 2.0  # a vehicle whose last state is older is shown as stale
 
@@ -35,8 +36,7 @@ class StatusBoard:
         self._lock = threading.Lock()
         self.states: dict[int, VehicleState] = {}
         self.received_s: dict[int, float] = {}
-        self.alive: set[int] = set()
-        self.planners: dict[str, Candidate] = {}
+        self.members = Membership()  # liveliness: vehicles and planner candidates
         self.gate = TrajectoryGate(time.monotonic)
         self.leader: LeaderInfo | None = None
         self.last_trajectory: LeaderTrajectory | None = None
@@ -77,21 +77,18 @@ class StatusBoard:
             cb("trajectory", tr)
 
     def on_vehicle(self, vid: int, alive: bool) -> None:
-        with self._lock:
-            (self.alive.add if alive else self.alive.discard)(vid)
+        self.members.on_vehicle(vid, alive)
 
     def on_planner(self, cand: Candidate, alive: bool) -> None:
-        with self._lock:
-            if alive:
-                self.planners[cand.id] = cand
-            else:
-                self.planners.pop(cand.id, None)
+        self.members.on_planner(cand, alive)
+        if not alive:
+            with self._lock:
                 self.gate.planner_lost(cand.id)
 
     # views ---------------------------------------------------------------------------------------
     def vehicle_ids(self) -> list[int]:
         with self._lock:
-            return sorted(set(self.states) | self.alive)
+            return sorted(set(self.states) | set(self.members.vehicles()))
 
     def lifecycles(self) -> dict[int, str]:
         with self._lock:
@@ -100,11 +97,13 @@ class StatusBoard:
     def snapshot(self) -> dict[str, Any]:
         """Everything `status --json` prints (and `status` renders)."""
         now = self.clock()
+        alive = set(self.members.vehicles())
+        cands = self.members.planners()
         with self._lock:
             vehicles = []
-            for vid in sorted(set(self.states) | self.alive):
+            for vid in sorted(set(self.states) | alive):
                 st = self.states.get(vid)
-                row: dict[str, Any] = {"id": vid, "alive": vid in self.alive}
+                row: dict[str, Any] = {"id": vid, "alive": vid in alive}
                 if st is None:
                     row.update(
                         lifecycle=None,
@@ -144,7 +143,7 @@ class StatusBoard:
                     "age_s": round(now - lead.received_s, 3),
                     "lost": self.gate.leader_lost,
                 }
-            planners = [{"id": c.id, "priority": c.priority} for c in sorted(self.planners.values())]
+            planners = [{"id": c.id, "priority": c.priority} for c in cands]
         return {"t_s": now, "vehicles": vehicles, "leader": leader, "planners": planners}
 
 
