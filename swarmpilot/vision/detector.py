@@ -36,13 +36,13 @@ class DetectorParams:
     threshold_offset: float = 6.0  # a pixel is dark below local mean minus this
     min_contrast: float = 12.0  # white minus black level of an accepted pattern
     area_ratio_range: tuple[float, float] = (0.09, 0.42)  # binary hole / (ring + hole); ideal 0.222
-    ratio_tolerance: float = 0.12  # relative tolerance of inner/outer axes (plus ratio_tolerance_px / inner axis)
+    ratio_tolerance: float = 0.12  # relative tolerance of inner/outer axes (+ ratio_tolerance_px / b_inner)
     ratio_tolerance_px: float = 0.8
     ratio_tolerance_thick: float = 0.05  # the same when the hole is smaller than 33/70 (a thicker ring)
     ratio_tolerance_thick_px: float = 0.4
-    residual_tolerance: float = 0.17  # RMS misfit to the ideal ring / contrast (plus residual_tolerance_px / b)
+    residual_tolerance: float = 0.17  # RMS misfit to the ideal ring / contrast (+ residual_tolerance_px / b)
     residual_tolerance_px: float = 0.6
-    annulus_dark_min: float = 0.6  # ring cut by the border: dark fraction of the annulus around the inner disc
+    annulus_dark_min: float = 0.6  # ring cut by the border: dark fraction of the annulus round the hole
     concentricity_tolerance: float = 0.12  # centre offset / outer semi-major (plus 0.6 px)
     roundness_tolerance: float = 0.18  # |mass / (pi a b) - 1|
     max_aspect: float = 4.5  # major / minor axis
@@ -472,7 +472,8 @@ class PatternDetector:
             c_out = (mo[1], mo[2])
             s_out = mo[3] - corr
             res = 0.0 if tracked else _model_residual(
-                roi_f, out2.astype(bool), (mo[1] - x0, mo[2] - y0, s_out), (mi[1] - x0, mi[2] - y0, mi[3] - corr),
+                roi_f, out2.astype(bool), (mo[1] - x0, mo[2] - y0, s_out),
+                (mi[1] - x0, mi[2] - y0, mi[3] - corr),
                 math.sqrt(corr[0, 0]), white, black)
             if res > p.residual_tolerance + p.residual_tolerance_px / b:
                 self.stats.reject("residual")

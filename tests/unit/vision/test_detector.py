@@ -42,7 +42,8 @@ def test_bearing_is_within_half_a_degree_near_the_image_corner(scene):
 
 
 def test_three_patterns_in_one_image_are_all_found(scene):
-    pls = [scene.pattern_at_cam(p, 20, i) for i, p in enumerate([[-1.0, 0, 2], [0.5, 0.2, 3], [1.2, -0.3, 1.5]])]
+    where = [[-1.0, 0, 2], [0.5, 0.2, 3], [1.2, -0.3, 1.5]]
+    pls = [scene.pattern_at_cam(p, 20, i) for i, p in enumerate(where)]
     dets = PatternDetector().detect(scene.render(pls))
     assert len(dets) == 3
     for pl in pls:
