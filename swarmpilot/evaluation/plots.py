@@ -157,7 +157,9 @@ def plot_costs(path: str | Path, events: RunEvents) -> None:
     axs[1].plot([r.t_s for r in events.replans], [r.solve_ms for r in events.replans], ".")
     axs[1].set_xlabel("t [s]")
     axs[1].set_ylabel("solve time [ms]")
-    axs[1].set_title("planner solve time")
+    if any(r.solve_ms > 0 for r in events.replans):
+        axs[1].set_yscale("log")  # the cold first solve is orders of magnitude above the warm ones
+    axs[1].set_title("planner solve time (log)")
     for ax in axs:
         for m in events.migrations:
             ax.axvline(m.t_s, color="m", ls="--", lw=0.8)
