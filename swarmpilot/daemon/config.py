@@ -77,6 +77,8 @@ class FollowerSection(StrictModel):
     neighbour_timeout_s: Float = Field(1.0, gt=0.0, le=60.0, description="ignore neighbour states older "
                                                                           "than this, s")
     max_speed_m_s: Float = Field(2.0, gt=0.0, le=20.0, description="velocity feed-forward clamp, m/s")
+    blend_rate_m_s: Float = Field(0.5, ge=0.0, le=5.0, description="a jump of the command (replan, "
+                                  "leaving a hold) is blended out at this speed, m/s; 0: off")
     at_target: Literal["land", "hold"] = Field("land", description="when the mission is done")
     at_target_settle_s: Float = Field(3.0, ge=0.0, le=600.0, description="hover at the slot before "
                                                                            "landing at the target, s")

@@ -152,7 +152,8 @@ class FollowerCore:
 
     def __init__(self, vehicle_id: int, *, stale_after_s: float = 1.0,
                  min_separation_m: float | None = None, neighbour_timeout_s: float = 1.0,
-                 max_speed_m_s: float = 2.0, clock: Callable[[], float]) -> None:
+                 max_speed_m_s: float = 2.0, blend_rate_m_s: float = 0.5,
+                 clock: Callable[[], float]) -> None:
         self.vehicle_id = vehicle_id
         self.stale_after_s = float(stale_after_s)
         self.max_speed_m_s = float(max_speed_m_s)
@@ -167,6 +168,11 @@ class FollowerCore:
         self.last_cmd: Setpoint | None = None
         self.counters: dict[str, int] = {"bad_trajectory": 0, "tick_error": 0, "holds": 0}
         self._hold: str | None = None
+        self.blend_rate_m_s = float(blend_rate_m_s)
+        self._offset = np.zeros(3)  # command - slot, decaying at blend_rate_m_s
+        self._following = False
+        self._switched = False  # a new trajectory since the last step
+        self._last_step_s: float | None = None
 
     # inputs ------------------------------------------------------------------------------------
     def set_trajectory(self, msg: LeaderTrajectory) -> bool:
@@ -182,6 +188,7 @@ class FollowerCore:
             return False
         self.traj_msg, self._traj, self._shape, self._path = msg, traj, shape, path
         self._received_s = self._clock()
+        self._switched = True
         if self._min_sep_cfg is None:
             sep = shape.min_separation_m or 2.0 * shape.vehicle_radius_m
             self.safety.min_separation_m = float(sep)
@@ -249,9 +256,14 @@ class FollowerCore:
                 desired, leader = got
         if reason is None and self._traj is not None and now > self._traj.end_time_s:
             reason = "ended"
+        dt = 0.0 if self._last_step_s is None else max(0.0, now - self._last_step_s)
+        self._last_step_s = now
         if reason is None or (reason == "ended" and desired is not None):
-            cmd = desired
+            cmd = self._blend(desired, dt) if desired is not None else None
+            self._following = True
         else:
+            self._following = False
+            self._offset[:] = 0.0
             base = self.last_cmd if self.last_cmd is not None else hold_at
             if base is None and estimate is not None:
                 base = Setpoint.hold(estimate.pos_map_m, estimate.yaw_rad)
@@ -270,6 +282,32 @@ class FollowerCore:
                               _t3(leader[0]) if leader else None,
                               float(leader[1]) if leader else None,
                               float(leader[2]) if leader else None, report, err)
+
+    def _blend(self, desired: Setpoint, dt: float) -> Setpoint:
+        """Continuity of the command: where it would jump (a replan that moved the slot, a changed
+        lateral scale, leaving a hold), the jump becomes an offset that decays at blend_rate_m_s, with
+        its rate fed forward. The slot itself (`desired`, the formation error's reference) is untouched."""
+        if self.blend_rate_m_s <= 0.0:
+            return desired
+        if (self._switched or not self._following) and self.last_cmd is not None:
+            # where the last command was heading by now, against the new slot
+            ahead = np.add(self.last_cmd.pos_map_m, np.multiply(self.last_cmd.vel_map_m_s, dt))
+            jump = np.subtract(ahead, desired.pos_map_m)
+            self._offset = jump if 0.01 < float(np.linalg.norm(jump)) < 5.0 else np.zeros(3)
+            dt = 0.0  # the offset is measured now: it starts decaying from here
+        self._switched = False
+        norm = float(np.linalg.norm(self._offset))
+        if norm <= 1e-9:
+            return desired
+        step = self.blend_rate_m_s * dt
+        if step >= norm:
+            self._offset = np.zeros(3)
+            return desired
+        self._offset *= (norm - step) / norm
+        unit = self._offset / float(np.linalg.norm(self._offset))
+        vel = np.add(desired.vel_map_m_s, -self.blend_rate_m_s * unit)
+        return Setpoint(_t3(np.add(desired.pos_map_m, self._offset)), _t3(vel), desired.acc_map_m_s2,
+                        desired.yaw_rad)
 
     def reset_hold(self, sp: Setpoint) -> None:
         """Make `sp` the position to hold from (after takeoff, or a commanded hold)."""

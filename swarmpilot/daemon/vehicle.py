@@ -132,7 +132,8 @@ class VehicleDaemon:
         self.follower = FollowerCore(self.vid, stale_after_s=fc.stale_after_s,
                                      min_separation_m=fc.min_separation_m,
                                      neighbour_timeout_s=fc.neighbour_timeout_s,
-                                     max_speed_m_s=fc.max_speed_m_s, clock=clock)
+                                     max_speed_m_s=fc.max_speed_m_s, blend_rate_m_s=fc.blend_rate_m_s,
+                                     clock=clock)
         self.counters: Counter[str] = Counter()
         self._events: queue.SimpleQueue[tuple[Event, str]] = queue.SimpleQueue()
         self._commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
@@ -485,6 +486,7 @@ class VehicleDaemon:
             hold = self._slot or out.cmd
             if hold is not None:
                 sp, rep = self.follower.safety.apply(hold, now, est.pos_map_m if est else None)
+                self.follower.reset_hold(sp)  # what was really sent: a later start blends from it
                 self._send(sp)
                 out = FollowerOutput(sp, self._slot, "command", safety=rep,
                                      formation_error_m=_dist(est, self._slot))

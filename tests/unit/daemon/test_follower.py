@@ -86,8 +86,41 @@ def test_a_stale_trajectory_holds_the_last_command_with_zero_velocity_until_a_fr
     assert f.step(None).cmd.pos_map_m == moving.cmd.pos_map_m  # still holding, not drifting
     f.set_trajectory(traj_msg([(30.0, 0.5, 0.0, 0.0)], seq=1))
     resumed = f.step(None)
-    assert resumed.hold is None and resumed.cmd.pos_map_m[0] == pytest.approx(2.0 + 1.5 - 0.5)
+    # the slot moved on (leader at x = 3.5); the command leaves the hold point and blends in at
+    # 0.5 m/s on top of the slot's own 0.5 m/s
+    assert resumed.hold is None and resumed.desired.pos_map_m[0] == pytest.approx(2.0 + 1.5 - 0.5)
+    assert resumed.cmd.pos_map_m == pytest.approx(moving.cmd.pos_map_m, abs=1e-6)
+    assert resumed.cmd.vel_map_m_s == pytest.approx((1.0, 0.0, 0.0))
+    clk.t += 0.8
+    mid = f.step(None)
+    assert mid.cmd.pos_map_m[0] == pytest.approx(3.4 - (1.05 - 0.4))
+    for k in range(20):  # the planner keeps republishing; 1.05 m are blended out after 2.1 s
+        if k % 5 == 0:
+            f.set_trajectory(traj_msg([(30.0, 0.5, 0.0, 0.0)], seq=2 + k))
+        clk.t += 0.1
+        caught_up = f.step(None)
+    assert caught_up.cmd == caught_up.desired and caught_up.cmd.vel_map_m_s == pytest.approx((0.5, 0, 0))
     assert f.counters["holds"] == 1
+
+
+def test_a_replan_that_moves_the_slot_is_blended_in_and_blending_can_be_switched_off():
+    for rate in (0.5, 0.0):
+        clk = Clock()
+        f = FollowerCore(1, stale_after_s=10.0, blend_rate_m_s=rate, clock=clk)
+        f.set_trajectory(traj_msg([(30.0, 0.5, 0.0, 0.0)]))
+        clk.t = T0 + 1.0
+        before = f.step(None)
+        f.set_trajectory(traj_msg([(30.0, 0.5, 0.0, 0.0)], start=(2.0, 1.2, 1.2), seq=1))  # 0.2 m left
+        clk.t = T0 + 1.04
+        after = f.step(None)
+        assert after.desired.pos_map_m[1] == pytest.approx(1.6)
+        if rate == 0.0:
+            assert after.cmd == after.desired
+        else:
+            assert after.cmd.pos_map_m[1] == pytest.approx(before.cmd.pos_map_m[1], abs=1e-6)  # no jump
+            assert after.cmd.vel_map_m_s[1] == pytest.approx(0.5)
+            clk.t += 0.04
+            assert f.step(None).cmd.pos_map_m[1] == pytest.approx(1.4 + 0.5 * 0.04, abs=1e-6)
 
 
 def test_leader_loss_holds_at_once_even_with_a_fresh_trajectory():

@@ -116,9 +116,16 @@ def test_a_stale_trajectory_holds_and_a_fresh_one_resumes():
     held = bridge.setpoints[-1]
     run(d, clk, 1.0)
     assert bridge.setpoints[-1].pos_map_m == held.pos_map_m and held.vel_map_m_s == (0.0, 0.0, 0.0)
-    d._on_trajectory(traj([(30.0, 0.5, 0.0, 0.0)], t0=clk.t, seq=1))
+    fresh = traj([(30.0, 0.5, 0.0, 0.0)], t0=clk.t, seq=1)
+    d._on_trajectory(fresh)
     run(d, clk, 0.1)
-    assert d.lifecycle.state is State.MISSION and bridge.setpoints[-1].vel_map_m_s[0] == pytest.approx(0.5)
+    assert d.lifecycle.state is State.MISSION
+    # the new plan starts the leader over at x = 2 (its slot 0.5 m behind the held point): the command
+    # does not jump back, it blends (0.5 m/s slot speed - 0.5 m/s blend = standing for now)
+    assert bridge.setpoints[-1].pos_map_m[0] == pytest.approx(held.pos_map_m[0], abs=1e-6)
+    assert bridge.setpoints[-1].vel_map_m_s[0] == pytest.approx(0.0, abs=1e-6)
+    fly(d, clk, 1.5, fresh)
+    assert bridge.setpoints[-1].vel_map_m_s[0] == pytest.approx(0.5)  # blended out: following again
 
 
 def test_leader_loss_holds_and_a_commanded_hold_is_not_resumed_by_trajectories():
