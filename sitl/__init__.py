@@ -19,20 +19,20 @@ Frames: each vehicle's LOCAL_NED origin is its spawn point (the EKF origin), axe
 LOCAL_NED (x, y, z) = (y_map - y0, x_map - x0, -(z_map - z0)). LOCAL_POSITION_NED, ATTITUDE etc. come
 from an emulated flow + range estimate that drifts from the truth; it is never the ground truth.
 
-Side channels, never for flight logic:
-  * Ground truth: `Simulator.ground_truth(i)` in process, or `ground_truth_path=FILE`
-    (CLI `--ground-truth FILE`): JSON lines at 20 Hz, {"schema": 1, "vehicles": [{"t_s", "instance",
-    "pos_map_m": [x, y, z], "yaw_rad", "armed", "crashed"}, ...]}. Collisions: `Simulator.collisions`.
-  * Obstacle perception (DESIGN 6): a hidden obstacle is reported to vehicle i only, when it is within
-    sensing_range_m of the vehicle and its closest point is in line of sight, once per vehicle, as a UDP
-    datagram to 127.0.0.1:17540+first_instance+i holding JSON {"schema": 1, "type": "obstacle",
-    "instance": i, "t_s": t, "id": "late", "vertices_m": [[x, y, z], ...]} (map frame). In process:
-    `Simulator.perception_callbacks.append(fn(i, msg))`. Never sent on the ground-truth channel.
+Side channels, never for flight logic (formats in docs/sitl.md):
+  * Ground truth: `Simulator.ground_truth(i)` and `Simulator.collisions` in process, or
+    `ground_truth_path=FILE` (CLI `--ground-truth FILE`): JSON lines at 20 Hz with every vehicle's true
+    pose, armed/crashed/landed, and the collisions since the previous line.
+  * Obstacle perception (DESIGN 6): a hidden obstacle is reported to vehicle i only, once, when within
+    sensing_range_m and in line of sight, as a UDP datagram to 127.0.0.1:17540+instance holding JSON
+    {"schema": 1, "type": "obstacle", "instance", "t_s", "id", "vertices_m": [[x, y, z], ...]} (map
+    frame). In process: `Simulator.perception_callbacks.append(fn(i, msg))`. Never on the ground-truth channel.
   * Cameras: `camera_factory(i) -> CameraSource` (sitl.camera_hook): the simulator calls
     `update(i, WorldSnapshot)` at the source's rate_hz with ground-truth poses of all vehicles and
     the world; the renderer lives in sitl/cameras.py.
 
-Flight-stack personality seam: sitl.flightstack.FlightStack (PX4 = sitl.px4.Px4FlightStack).
+Flight-stack personality seam: sitl.flightstack.FlightStack (PX4 = sitl.px4.Px4FlightStack); another
+personality is a module sitl/NAME.py defining FLIGHT_STACK, selected by Simulator(personality="NAME").
 CLI: `swarmpilot-sitl --world W --vehicles N` or `swarmpilot-sitl --mission M` (see --help).
 """
 

@@ -27,6 +27,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--spawn", action="append", default=[], metavar="X,Y[,YAW_DEG]",
                    help="map-frame spawn point (repeat per vehicle); default a 1 m grid inside the bounds")
     p.add_argument("--vehicle", default="sih-quadx", help="vehicle file or name in config/vehicles/")
+    p.add_argument("--autopilot", default="px4", metavar="NAME",
+                   help="flight-stack personality: px4 (default) or a module sitl/NAME.py with FLIGHT_STACK")
     p.add_argument("--speed-factor", type=float, default=1.0, help="sim seconds per wall second (no daemons!)")
     p.add_argument("--first-instance", type=int, default=0, help="instance number of the first vehicle")
     p.add_argument("--seed", type=int, default=0)
@@ -70,6 +72,7 @@ def build(args: argparse.Namespace):  # -> Simulator
         wind = Wind((w[0], w[1], w[2]), w[3] if len(w) > 3 else 0.0)
     if args.mission:
         mission = load_mission(args.mission)
+        cfg = cfg.with_(radius_m=float(mission.formation.vehicle_radius_m))  # collisions as the summary counts them
         world = SimWorld(mission.world, mission.sensing_range_m)
         spawns = [SpawnPose(tuple(map(float, p)), mission.start_yaw_rad) for p in mission.spawn_positions_map_m()]
     else:
@@ -96,7 +99,7 @@ def build(args: argparse.Namespace):  # -> Simulator
     return Simulator(world=world, vehicles=spawns, vehicle_config=cfg, speed_factor=args.speed_factor,
                      first_instance=args.first_instance, seed=args.seed, wind=wind,
                      param_overrides=overrides or None, ground_truth_path=args.ground_truth,
-                     gcs_link=not args.no_gcs_link)
+                     gcs_link=not args.no_gcs_link, personality=args.autopilot)
 
 
 def _grid_spawns(world, n: int, radius_m: float):

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sitl.dynamics import G_M_S2, PITCH_SIGNS, ROLL_SIGNS, YAW_SIGNS, quat_conj, quat_mul
+from sitl.dynamics import G_M_S2, PITCH_SIGNS, ROLL_SIGNS, YAW_SIGNS
 from sitl.params import ParamTable
 
 
@@ -65,8 +65,10 @@ def _add_if_not_nan(sp: np.ndarray, add: np.ndarray) -> np.ndarray:
 class FleetController:
     """The cascade for N vehicles. Setpoint arrays use NaN for 'not controlled', as PX4 does."""
 
-    # Torque normalization: a normalized command of 1 moves opposite motors by +-0.5.
-    MIX_SCALE = 0.5
+    # PX4's control allocation (ControlAllocationPseudoInverse with normalize_rpy) scales the roll and
+    # pitch columns of a quad X mix to +-1/sqrt(2) per unit torque command and yaw to +-1.
+    MIX_SCALE_RP = 0.5**0.5
+    MIX_SCALE_YAW = 1.0
 
     def __init__(self, n: int, hover_thrust: np.ndarray) -> None:
         self.n = n
@@ -89,6 +91,7 @@ class FleetController:
         self.rate_sp = np.zeros((n, 3))
         self.vel_sp_out = np.zeros((n, 3))
         self.u_cmd = np.zeros((n, 4))
+        self.thr_norm = np.zeros(n)
 
     def reset(self, i: int) -> None:
         self.vel_int[i] = 0.0
@@ -96,6 +99,13 @@ class FleetController:
 
     def step(self, dt: float, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, q: np.ndarray,
              rate: np.ndarray) -> np.ndarray:
+        """Both loops at one rate (tests of the cascade itself)."""
+        self.outer(dt, pos, vel, acc)
+        return self.inner(dt, q, rate)
+
+    def outer(self, dt: float, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> None:
+        """Position and velocity control -> thrust vector and attitude setpoint (PX4 mc_pos_control,
+        which runs on each estimator update; the simulator calls it at 50 Hz)."""
         g = self.gains
         act = self.active
         # --- position P (PX4 _positionControl) ---
@@ -140,13 +150,20 @@ class FleetController:
         self.thr_sp = thr
         self.vel_sp_out = np.nan_to_num(vel_sp)
         # --- thrust + yaw -> attitude setpoint (ControlMath::thrustToAttitude) ---
-        q_sp = _thrust_to_attitude(thr, self.yaw_sp)
-        self.q_sp = q_sp
+        self.q_sp = _thrust_to_attitude(thr, self.yaw_sp)
+        self.thr_norm = np.linalg.norm(thr, axis=1)
+        # Landed or disarmed vehicles do not integrate.
+        self.vel_int[~act] = 0.0
+
+    def inner(self, dt: float, q: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        """Attitude P, rate PID and mixer at the physics rate (PX4 mc_att_control + mc_rate_control)."""
+        g = self.gains
+        act = self.active
         # --- attitude P (AttitudeControl::update) ---
-        rate_sp = _attitude_control(q, q_sp, g.att_p, g.yaw_w)
+        rate_sp = _attitude_control(q, self.q_sp, g.att_p, g.yaw_w)
         # Yaw-rate feed-forward in body frame.
-        rot_z_body = _body_z_of_ned_z(q)
-        rate_sp += rot_z_body * self.yawrate_sp[:, None]
+        if self.yawrate_sp.any():
+            rate_sp += _body_z_of_ned_z(q) * self.yawrate_sp[:, None]
         rate_sp = np.clip(rate_sp, -g.rate_max, g.rate_max)
         self.rate_sp = rate_sp
         # --- rate PID (RateControl) ---
@@ -157,10 +174,9 @@ class FleetController:
         self.rate_int = np.clip(self.rate_int + np.where(act[:, None], g.rate_i * rate_err * dt, 0.0), -0.3, 0.3)
         torque = np.clip(torque, -1.0, 1.0)
         # --- mixer with roll/pitch priority ---
-        t = np.linalg.norm(thr, axis=1)
-        s = self.MIX_SCALE
-        rp = s * (torque[:, 0:1] * ROLL_SIGNS + torque[:, 1:2] * PITCH_SIGNS)
-        yw = s * torque[:, 2:3] * YAW_SIGNS
+        t = self.thr_norm
+        rp = self.MIX_SCALE_RP * (torque[:, 0:1] * ROLL_SIGNS + torque[:, 1:2] * PITCH_SIGNS)
+        yw = self.MIX_SCALE_YAW * torque[:, 2:3] * YAW_SIGNS
         u = t[:, None] + rp
         # Shift collective to fit roll/pitch, then give yaw what is left.
         hi = u.max(axis=1) - 1.0
@@ -175,8 +191,6 @@ class FleetController:
         idle = self.armed & ~act
         u[idle] = self.idle_thrust
         u[~self.armed] = 0.0
-        # Landed or disarmed vehicles do not integrate.
-        self.vel_int[~act] = 0.0
         self.rate_int[~act] = 0.0
         self.u_cmd = u
         return u
@@ -272,31 +286,39 @@ def _body_z_of_ned_z(q: np.ndarray) -> np.ndarray:
     return np.column_stack((2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
 
 
+def _qmul(a: tuple, b: tuple) -> tuple:
+    """Hamilton product of quaternions given as (w, x, y, z) component arrays (no stacking: fast)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
 def _attitude_control(q: np.ndarray, qd: np.ndarray, gain: np.ndarray, yaw_w: np.ndarray) -> np.ndarray:
-    """PX4 AttitudeControl::update: tilt first, yaw mixed in with weight yaw_w."""
-    e_z = _body_z_col(q)
-    e_z_d = _body_z_col(qd)
-    # Shortest rotation from e_z to e_z_d (in world frame), applied to q -> reduced setpoint.
-    dot = np.clip((e_z * e_z_d).sum(axis=1), -1.0, 1.0)
-    cr = np.cross(e_z, e_z_d)
-    qd_red = np.column_stack((1.0 + dot, cr))
-    bad = qd_red[:, 0] < 1e-6
-    qd_red[bad] = qd[bad]
-    qd_red /= np.linalg.norm(qd_red, axis=1, keepdims=True)
-    qd_red[~bad] = quat_mul(qd_red[~bad], q[~bad])
-    q_mix = quat_mul(quat_conj(qd_red), qd)
-    q_mix *= np.where(q_mix[:, 0:1] >= 0, 1.0, -1.0)
-    q_mix[:, 0] = np.clip(q_mix[:, 0], -1.0, 1.0)
-    q_mix[:, 3] = np.clip(q_mix[:, 3], -1.0, 1.0)
-    mix = np.column_stack((np.cos(yaw_w * np.arccos(q_mix[:, 0])), np.zeros(len(q)), np.zeros(len(q)),
-                           np.sin(yaw_w * np.arcsin(q_mix[:, 3]))))
-    qd_final = quat_mul(qd_red, mix)
-    qe = quat_mul(quat_conj(q), qd_final)
-    eq = 2.0 * np.where(qe[:, 0:1] >= 0, 1.0, -1.0) * qe[:, 1:4]
-    return eq * gain
-
-
-def _body_z_col(q: np.ndarray) -> np.ndarray:
-    """Body z axis expressed in world frame: third column of R(q)."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return np.column_stack((2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)))
+    """PX4 AttitudeControl::update: tilt first, yaw mixed in with weight yaw_w (component-wise)."""
+    w, x, y, z = q.T
+    dw, dx, dy, dz = qd.T
+    # Body z axes (third columns of R) of the estimate and the setpoint, world frame.
+    ex, ey, ez = 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)
+    fx, fy, fz = 2 * (dx * dz + dw * dy), 2 * (dy * dz - dw * dx), 1 - 2 * (dx * dx + dy * dy)
+    # Shortest rotation from e_z to e_z_d applied to q -> reduced (tilt-only) setpoint.
+    rw = 1.0 + np.clip(ex * fx + ey * fy + ez * fz, -1.0, 1.0)
+    rx, ry, rz = ey * fz - ez * fy, ez * fx - ex * fz, ex * fy - ey * fx
+    nrm = np.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
+    red = _qmul((rw / nrm, rx / nrm, ry / nrm, rz / nrm), (w, x, y, z))
+    bad = rw < 1e-6  # opposite axes: use the full setpoint
+    if bad.any():
+        red = tuple(np.where(bad, d, r) for r, d in zip(red, (dw, dx, dy, dz), strict=True))
+    mw, _, _, mz = _qmul((red[0], -red[1], -red[2], -red[3]), (dw, dx, dy, dz))
+    sgn = np.where(mw >= 0, 1.0, -1.0)
+    mw = np.clip(mw * sgn, -1.0, 1.0)
+    mz = np.clip(mz * sgn, -1.0, 1.0)
+    zero = np.zeros_like(mw)
+    fin = _qmul(red, (np.cos(yaw_w * np.arccos(mw)), zero, zero, np.sin(yaw_w * np.arcsin(mz))))
+    ew, ex_, ey_, ez_ = _qmul((w, -x, -y, -z), fin)
+    k = 2.0 * np.where(ew >= 0, 1.0, -1.0)
+    out = np.empty((len(w), 3))
+    out[:, 0] = ex_ * k
+    out[:, 1] = ey_ * k
+    out[:, 2] = ez_ * k
+    return out * gain

@@ -66,6 +66,15 @@ def quat_to_euler(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return roll, pitch, yaw
 
 
+def rotate_to_body(q: np.ndarray, v_ned: np.ndarray) -> tuple[float, float, float]:
+    """R(q)^T v for one wxyz quaternion and vector, in plain floats (cheaper than numpy for one)."""
+    w, x, y, z = q.tolist()
+    a, b, c = v_ned.tolist()
+    return ((1 - 2 * (y * y + z * z)) * a + 2 * (x * y + w * z) * b + 2 * (x * z - w * y) * c,
+            2 * (x * y - w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z + w * x) * c,
+            2 * (x * z + w * y) * a + 2 * (y * z - w * x) * b + (1 - 2 * (x * x + y * y)) * c)
+
+
 def quat_exp_rotvec(rv: np.ndarray) -> np.ndarray:
     """Quaternion of a rotation vector (N,3)."""
     ang = np.linalg.norm(rv, axis=-1)
@@ -94,45 +103,90 @@ class FleetDynamics:
         self.w = np.zeros((n, 3))
         self.u = np.zeros((n, 4))  # motor states, 0..1
         self.acc = np.zeros((n, 3))  # kinematic acceleration of the last step (NED)
-        self.specific_force_b = np.tile(np.array([0.0, 0.0, -G_M_S2]), (n, 1))
         self.grounded = np.ones(n, dtype=bool)
         self.floor_z = np.zeros(n)  # floor height (NED z) under each vehicle
 
     def step(self, dt: float, u_cmd: np.ndarray, wind_ned_m_s: np.ndarray) -> None:
-        """Advance all vehicles by dt with normalized motor commands u_cmd (N,4) in [0,1]."""
+        """Advance all vehicles by dt with normalized motor commands u_cmd (N,4) in [0,1].
+
+        Written component-wise (no stacking or cross products): numpy's per-call overhead dominates at
+        fleet sizes of 1-20, and this runs at 250 Hz.
+        """
         self.u += (dt / self.tau)[:, None] * (np.clip(u_cmd, 0.0, 1.0) - self.u)
         u = self.u
-        rot = quat_to_rot(self.q)
-        thrust = self.t_max * u.sum(axis=1)
-        f_ned = -rot[:, :, 2] * thrust[:, None] - self.kdv[:, None] * (self.vel - wind_ned_m_s)
-        acc = f_ned / self.mass[:, None]
+        qw, qx, qy, qz = self.q.T
+        thrust = self.t_max * u.sum(axis=1) / self.mass
+        # Thrust along -body z (third column of R), drag against the air-relative velocity.
+        kd = (self.kdv / self.mass)[:, None]
+        acc = -kd * (self.vel - wind_ned_m_s)
+        acc[:, 0] -= 2 * (qx * qz + qw * qy) * thrust
+        acc[:, 1] -= 2 * (qy * qz - qw * qx) * thrust
+        acc[:, 2] -= (1 - 2 * (qx * qx + qy * qy)) * thrust
         acc[:, 2] += G_M_S2
         lt = self.arm * self.t_max
-        torque = np.stack((lt * (u @ ROLL_SIGNS), lt * (u @ PITCH_SIGNS), self.q_max * (u @ YAW_SIGNS)), axis=1)
-        iw = self.inertia * self.w
-        wdot = (torque - self.kdw[:, None] * self.w - np.cross(self.w, iw)) / self.inertia
+        w = self.w
+        wx, wy, wz = w.T
+        ix, iy, iz = self.inertia.T
+        kdw = self.kdw
+        wdot = np.empty_like(w)
+        # Euler's equations: I wdot = torque - kdw w - w x (I w).
+        wdot[:, 0] = (lt * (u @ ROLL_SIGNS) - kdw * wx - (iz - iy) * wy * wz) / ix
+        wdot[:, 1] = (lt * (u @ PITCH_SIGNS) - kdw * wy - (ix - iz) * wz * wx) / iy
+        wdot[:, 2] = (self.q_max * (u @ YAW_SIGNS) - kdw * wz - (iy - ix) * wx * wy) / iz
 
         ground = (self.pos[:, 2] >= self.floor_z) & ((acc[:, 2] > 0.0) | (self.vel[:, 2] > 0.0))
-        air = ~ground
-        if ground.any():
-            just = ground & ~self.grounded
-            acc[ground] = 0.0
-            acc[just] = -self.vel[just] / dt
-            self.vel[ground] = 0.0
-            self.w[ground] = 0.0
-            self.pos[ground, 2] = self.floor_z[ground]
-            # Level out on the floor (SIH keeps the attitude; a tilted landed vehicle would not stand).
-            _, _, yaw = quat_to_euler(self.q[ground])
-            self.q[ground] = quat_from_euler(np.zeros_like(yaw), np.zeros_like(yaw), yaw)
-        if air.any():
-            self.pos[air] += self.vel[air] * dt
-            self.vel[air] += acc[air] * dt
-            dq = quat_exp_rotvec(self.w[air] * dt)
-            qn = quat_mul(self.q[air], dq)
-            self.q[air] = qn / np.linalg.norm(qn, axis=1, keepdims=True)
-            self.w[air] = np.clip(self.w[air] + wdot[air] * dt, -6 * np.pi, 6 * np.pi)
+        if ground.all():
+            just = ~self.grounded
+            acc[:] = 0.0
+            if just.any():
+                self._touch_down(just, acc, dt)
+            self.vel[:] = 0.0
+            self.w[:] = 0.0
+            self.pos[:, 2] = self.floor_z
+        else:
+            air: np.ndarray | slice = ~ground
+            if not ground.any():
+                air = slice(None)  # all airborne: views instead of boolean gathers
+            else:
+                just = ground & ~self.grounded
+                if just.any():
+                    self._touch_down(just, acc, dt)
+                acc[ground & ~just] = 0.0
+                self.vel[ground] = 0.0
+                self.w[ground] = 0.0
+                self.pos[ground, 2] = self.floor_z[ground]
+            # Forward Euler as SIH: position with the old velocity, attitude with the old rates.
+            vel_air = self.vel[air]
+            self.pos[air] += vel_air * dt
+            self.vel[air] = vel_air + acc[air] * dt
+            h = 0.5 * dt
+            ax_, ay_, az_ = wx[air] * h, wy[air] * h, wz[air] * h  # small-angle half rotation
+            aw_ = 1.0 - 0.5 * (ax_ * ax_ + ay_ * ay_ + az_ * az_)
+            pw, px, py, pz = qw[air], qx[air], qy[air], qz[air]
+            nw = pw * aw_ - px * ax_ - py * ay_ - pz * az_
+            nx = pw * ax_ + px * aw_ + py * az_ - pz * ay_
+            ny = pw * ay_ - px * az_ + py * aw_ + pz * ax_
+            nz = pw * az_ + px * ay_ - py * ax_ + pz * aw_
+            inv = 1.0 / np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+            qn = np.empty((len(nw), 4))
+            qn[:, 0] = nw * inv
+            qn[:, 1] = nx * inv
+            qn[:, 2] = ny * inv
+            qn[:, 3] = nz * inv
+            self.q[air] = qn
+            self.w[air] = np.clip(w[air] + wdot[air] * dt, -6 * np.pi, 6 * np.pi)
         self.grounded = ground
         self.acc = acc
-        rot = quat_to_rot(self.q)
-        sf = acc - np.array([0.0, 0.0, G_M_S2])
-        self.specific_force_b = np.einsum("nji,nj->ni", rot, sf)
+
+    def _touch_down(self, just: np.ndarray, acc: np.ndarray, dt: float) -> None:
+        """First contact with the floor: the impact deceleration, then stand level (SIH keeps the
+        attitude; a tilted landed vehicle would not stand). Grounded vehicles are not rotated further."""
+        acc[just] = -self.vel[just] / dt
+        _, _, yaw = quat_to_euler(self.q[just])
+        self.q[just] = quat_from_euler(np.zeros_like(yaw), np.zeros_like(yaw), yaw)
+
+    @property
+    def specific_force_b(self) -> np.ndarray:
+        """(N,3) what an accelerometer measures, body frame (computed on demand: IMU messages only)."""
+        sf = self.acc - np.array([0.0, 0.0, G_M_S2])
+        return np.einsum("nji,nj->ni", quat_to_rot(self.q), sf)

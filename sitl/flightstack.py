@@ -10,13 +10,26 @@ class FlightStack(ABC):
     """One vehicle's autopilot. The simulator owns the plant (dynamics, sensors, controller arrays);
     a personality turns MAVLink into setpoints for the shared cascade and the plant state into MAVLink.
 
-    A new personality (sitl/ardupilot*.py) implements these methods and is selected by name in
-    Simulator(personality=...).
+    A new personality implements these methods; `sitl/NAME.py` defining `FLIGHT_STACK = TheClass` is
+    selected by `Simulator(personality="NAME")` / `swarmpilot-sitl --autopilot NAME` (no other edits).
+    The constructor is called as cls(index, plant, cls.make_params(overrides)), then set_system_id().
     """
 
     personality: str = "?"
     crashed: bool = False
     armed: bool = False
+    sysid: int = 1
+
+    @classmethod
+    def make_params(cls, overrides: dict[str, float] | None) -> Any:
+        """This personality's parameter table with `overrides` applied (PX4's by default)."""
+        from sitl.params import ParamTable
+
+        return ParamTable(overrides=overrides)
+
+    def set_system_id(self, sysid: int) -> None:
+        """MAVLink system id (instance + 1); a personality also mirrors it into its own parameter."""
+        self.sysid = sysid
 
     @abstractmethod
     def add_link(self, link: Any, kind: str, t: float) -> None:

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sitl.dynamics import quat_to_euler
+from sitl.dynamics import rotate_to_body
 from sitl.flightstack import FlightStack
 from sitl.link import Link, mavlink
 from sitl.params import PARAM_INT32, PARAM_REAL32, ParamTable
@@ -144,11 +144,16 @@ class Px4FlightStack(FlightStack):
         self.pending_acks: deque[tuple[float, int, int, Link, int, int]] = deque()
         self.statustexts: deque[tuple[int, str]] = deque()
         self._text_id = 0  # MAVLink 2 STATUSTEXT chunk sequence id
+        self._emit_due = -math.inf  # earliest time any link has something to send
         self.battery_mah = 0.0
         self.last_mode_sent: tuple[int, int] | None = None
         self.t_last_cm = -math.inf
         self.last_commander_t = 0.0
         self.counters = {"ignored_setpoints": 0, "unsupported_commands": 0}
+
+    def set_system_id(self, sysid: int) -> None:
+        self.sysid = sysid
+        self.params.set("MAV_SYS_ID", sysid)
 
     # ---------- wiring ----------
     def add_link(self, link: Link, kind: str, t: float) -> None:
@@ -172,8 +177,7 @@ class Px4FlightStack(FlightStack):
 
     def _est(self) -> tuple[np.ndarray, np.ndarray, float]:
         s = self.plant.sens
-        _, _, yaw = quat_to_euler(s.q_est[self.i])
-        return s.pos_est[self.i].copy(), s.vel_est[self.i].copy(), float(yaw)
+        return s.pos_est[self.i].copy(), s.vel_est[self.i].copy(), float(s.euler_est()[self.i, 2])
 
     def _statustext(self, severity: int, text: str) -> None:
         self.statustexts.append((severity, text))
@@ -205,6 +209,7 @@ class Px4FlightStack(FlightStack):
             for ls in self.links:
                 if ls.link is link:
                     ls.param_queue.extend(self.params.names())
+                    self._emit_due = -math.inf
         elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
             name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else ""
             if msg.param_index >= 0:
@@ -303,6 +308,8 @@ class Px4FlightStack(FlightStack):
         self.failsafe_descend = False
 
     def _try_mode(self, main: int, sub: int, t: float) -> int:
+        if self.crashed:
+            return M.MAV_RESULT_DENIED
         if main == MAIN_AUTO and sub in (SUB_LOITER, SUB_LAND, SUB_TAKEOFF):
             if sub == SUB_TAKEOFF:
                 return self._takeoff(math.nan, t)
@@ -367,6 +374,7 @@ class Px4FlightStack(FlightStack):
                         iv = max(iv, 1.0 / CURRENT_MODE_MAX_HZ)
                     ls.streams[mid] = _Stream(iv, t)
                 ls.next_due = t
+                self._emit_due = -math.inf
         return M.MAV_RESULT_ACCEPTED
 
     def _setpoint(self, msg: mavlink.MAVLink_message, t: float) -> None:
@@ -542,6 +550,10 @@ class Px4FlightStack(FlightStack):
         """Send due stream messages, STATUSTEXTs, parameter list chunks and mode changes."""
         mode = self.mode
         mode_changed = mode != self.last_mode_sent
+        # Called every physics step for every vehicle: leave at once when nothing is due.
+        if t < self._emit_due and not mode_changed and not self.statustexts:
+            return
+        self._emit_due = math.inf
         for ls in self.links:
             link = ls.link
             if ls.param_queue:
@@ -564,6 +576,8 @@ class Px4FlightStack(FlightStack):
                 if st.next_t < nxt:
                     nxt = st.next_t
             ls.next_due = nxt
+        for ls in self.links:
+            self._emit_due = min(self._emit_due, -math.inf if ls.param_queue else ls.next_due)
         if mode_changed:
             self.last_mode_sent = mode
         while self.statustexts:
@@ -632,9 +646,8 @@ class Px4FlightStack(FlightStack):
             return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, self.base_mode(),
                                                self.custom_mode(), self.system_status(t), 3)
         if mid == M.MAVLINK_MSG_ID_ATTITUDE:
-            r, pi, y = quat_to_euler(s.q_est[i])
-            w = s.rate_est[i]
-            return M.MAVLink_attitude_message(boot_ms, float(r), float(pi), float(y), *map(float, w))
+            r, pi, y = s.euler_est()[i].tolist()
+            return M.MAVLink_attitude_message(boot_ms, r, pi, y, *s.rate_est[i].tolist())
         if mid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
             q = s.q_est[i]
             w = s.rate_est[i]
@@ -645,9 +658,7 @@ class Px4FlightStack(FlightStack):
         if mid == M.MAVLINK_MSG_ID_ODOMETRY:
             pe, ve = s.pos_est[i], s.vel_est[i]
             q = s.q_est[i]
-            from sitl.dynamics import quat_to_rot
-
-            vb = quat_to_rot(q[None])[0].T @ ve
+            vb = rotate_to_body(q, ve)
             nanc = [math.nan] * 21
             return M.MAVLink_odometry_message(usec, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD,
                                               *map(float, pe), [float(x) for x in q], *map(float, vb),

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sitl.dynamics import FleetDynamics, quat_exp_rotvec, quat_mul
+from sitl.dynamics import G_M_S2, FleetDynamics, quat_exp_rotvec, quat_mul, quat_to_euler, rotate_to_body
 from sitl.vehicle_config import SimVehicleConfig
 
 
@@ -47,8 +47,11 @@ class FleetSensors:
         self.acc_est = np.zeros((n, 3))
         self.q_est = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (n, 1))
         self.rate_est = np.zeros((n, 3))
+        self._euler: np.ndarray | None = None
+        self._dist = np.full(n, 0.01)
         self.z_err = np.zeros(n)
         self.lag_s = np.array([x.est_lag_s for x in c])
+        self.lag_z_s = np.array([x.est_z_lag_s for x in c])
         self.raw_pos = np.zeros((n, 3))
         self.raw_vel = np.zeros((n, 3))
         # PX4Flow integration accumulators (body frame): flow x/y, gyro x/y/z, time.
@@ -65,6 +68,25 @@ class FleetSensors:
         self.vel_bias[i] = 0.0
 
     def step(self, dt: float, dyn: FleetDynamics) -> None:
+        """Both rates at once (tests)."""
+        self.step_fast(dyn)
+        self.step_slow(dt, dyn)
+
+    def step_fast(self, dyn: FleetDynamics) -> None:
+        """Attitude and rates at the physics rate (what the attitude and rate loops use)."""
+        self.q_est = quat_mul(dyn.q, self.q_bias)
+        self.rate_est = dyn.w + self.gyro_bias
+        self._euler = None
+
+    def euler_est(self) -> np.ndarray:
+        """(N,3) roll, pitch, yaw of the attitude estimate (NED/FRD), computed once per physics step."""
+        if self._euler is None:
+            r, p, y = quat_to_euler(self.q_est)
+            self._euler = np.column_stack((r, p, y))
+        return self._euler
+
+    def step_slow(self, dt: float, dyn: FleetDynamics) -> None:
+        """Position/velocity estimate and flow integration at the estimator rate (50 Hz)."""
         n = self.n
         air = ~dyn.grounded
         walk = self.rng.normal(size=(n, 2)) * (self.bias_walk * np.sqrt(dt))[:, None]
@@ -80,13 +102,14 @@ class FleetSensors:
         self.raw_pos[:, 2] = dyn.pos[:, 2] - self.origin[:, 2] + self.z_err
         self.raw_vel[:, :2] = vel_xy
         self.raw_vel[:, 2] = v[:, 2]
-        # Fusion lag of the estimator (flow and range arrive late and filtered).
+        # The position (integrated flow; rangefinder height) is fused late and trails by a first-order
+        # lag; the velocity (flow) is current.
         b = self.lag_gain(dt)
-        self.pos_est += b[:, None] * (self.raw_pos - self.pos_est)
-        self.vel_est += b[:, None] * (self.raw_vel - self.vel_est)
+        self.pos_est[:, :2] += b[:, None] * (self.raw_pos[:, :2] - self.pos_est[:, :2])
+        bz = np.where(self.lag_z_s > 0, np.minimum(dt / np.maximum(self.lag_z_s, 1e-9), 1.0), 1.0)
+        self.pos_est[:, 2] += bz * (self.raw_pos[:, 2] - self.pos_est[:, 2])
+        self.vel_est[:] = self.raw_vel
         self.acc_est += min(dt / 0.02, 1.0) * (dyn.acc - self.acc_est)
-        self.q_est = quat_mul(dyn.q, self.q_bias)
-        self.rate_est = dyn.w + self.gyro_bias
         # Flow integration: body-frame velocity over height, plus the body rates.
         w = dyn.w
         rot_t = _rot_t(dyn.q)
@@ -122,14 +145,14 @@ class FleetSensors:
 
     def imu(self, i: int, dyn: FleetDynamics) -> tuple[np.ndarray, np.ndarray]:
         """Noisy (accel m/s^2, gyro rad/s) in the body frame (FRD)."""
-        acc = dyn.specific_force_b[i] + self.accel_bias[i] + self.rng.normal(size=3) * self.accel_noise[i]
+        sf = rotate_to_body(dyn.q[i], dyn.acc[i] - np.array([0.0, 0.0, G_M_S2]))
+        acc = np.asarray(sf) + self.accel_bias[i] + self.rng.normal(size=3) * self.accel_noise[i]
         gyr = dyn.w[i] + self.gyro_bias[i] + self.rng.normal(size=3) * self.gyro_noise[i]
         return acc, gyr
 
     def range_m(self, i: int, dyn: FleetDynamics) -> float:
         """Downward rangefinder distance (along body z), noisy; > max reported as max + 1."""
-        d = float(getattr(self, "_dist", np.full(self.n, 0.01))[i]) + float(self.rng.normal()) * self.range_noise[i]
-        return d
+        return float(self._dist[i]) + float(self.rng.normal()) * self.range_noise[i]
 
 
 def _rot_t(q: np.ndarray) -> np.ndarray:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import importlib
 import json
 import math
 import os
@@ -20,15 +22,42 @@ from sitl.control import FleetController
 from sitl.dynamics import FleetDynamics, quat_to_euler
 from sitl.flightstack import FlightStack
 from sitl.link import HOST, Link, LoopbackLink, UdpLink, ports_for_instance
-from sitl.params import ParamTable
 from sitl.px4 import Px4FlightStack
 from sitl.sensors import FleetSensors
 from sitl.vehicle_config import SimVehicleConfig, Wind
 from sitl.world import Collision, SimWorld
 from swarmpilot.errors import InputError
-from swarmpilot.geometry import enu_to_ned, ned_to_enu, quat_enu_flu_from_ned_frd, yaw_enu_to_ned, yaw_ned_to_enu
+from swarmpilot.geometry import (
+    enu_to_ned,
+    ned_to_enu,
+    quat_enu_flu_from_ned_frd,
+    yaw_enu_to_ned,
+    yaw_ned_to_enu,
+)
 
 PERCEPTION_PORT_BASE = 17540  # obstacle reports for instance i go to UDP 127.0.0.1:17540+i
+
+
+# Flight-stack personalities by name. Another one (e.g. sitl/ardupilot.py) is found without editing
+# this table: personality "NAME" imports sitl.NAME and uses its FLIGHT_STACK class.
+PERSONALITIES: dict[str, type[FlightStack]] = {"px4": Px4FlightStack}
+
+
+def personality_class(name: str) -> type[FlightStack]:
+    """The FlightStack class for a personality name ('px4', or a module sitl.NAME with FLIGHT_STACK)."""
+    if name in PERSONALITIES:
+        return PERSONALITIES[name]
+    if not name.isidentifier():
+        raise InputError(f"unknown autopilot personality {name!r} (available: px4)")
+    try:
+        mod = importlib.import_module(f"sitl.{name}")
+    except ModuleNotFoundError:
+        raise InputError(f"unknown autopilot personality {name!r} (available: {', '.join(PERSONALITIES)})") from None
+    cls = getattr(mod, "FLIGHT_STACK", None)
+    if not (isinstance(cls, type) and issubclass(cls, FlightStack)):
+        raise InputError(f"sitl.{name} defines no FLIGHT_STACK (a sitl.flightstack.FlightStack subclass)")
+    PERSONALITIES[name] = cls
+    return cls
 
 
 @dataclass(frozen=True)
@@ -100,8 +129,7 @@ class Simulator:
             raise InputError(f"physics_hz must be >= 250, got {physics_hz}")
         if transport not in ("udp", "loopback"):
             raise InputError(f"transport must be 'udp' or 'loopback', got {transport!r}")
-        if personality != "px4":
-            raise InputError(f"unknown personality {personality!r} (available: px4)")
+        stack_cls = personality_class(personality)
         spawns = [_as_spawn(v) for v in vehicles]
         if not spawns:
             raise InputError("at least one vehicle is needed")
@@ -142,12 +170,9 @@ class Simulator:
         self.links: list[dict[str, Link]] = []
         self._gcs = gcs_link
         for i in range(n):
-            params = ParamTable(overrides=param_overrides)
-            self.stacks.append(Px4FlightStack(i, self.plant, params))
-        # sysid follows the instance number
-        for i, st in enumerate(self.stacks):
-            st.sysid = self.first_instance + i + 1
-            st.params.set("MAV_SYS_ID", st.sysid)
+            st = stack_cls(i, self.plant, stack_cls.make_params(param_overrides))
+            st.set_system_id(self.first_instance + i + 1)  # sysid follows the instance number
+            self.stacks.append(st)
             self.links.append(self._make_links(i, st))
         self.collisions: list[Collision] = []
         self.perceived: list[set[str]] = [set() for _ in range(n)]
@@ -159,6 +184,7 @@ class Simulator:
         self._gt_period = 1.0 / ground_truth_hz
         self._gt_next = 0.0
         self._gt_file: Any = None
+        self._gt_collisions_written = 0
         self._camera_factory = camera_factory
         self.cameras: list[CameraSource] = []
         self._cam_next: list[float] = []
@@ -312,14 +338,18 @@ class Simulator:
         dt = self.dt
         p = self.plant
         dyn, sens, ctrl = p.dyn, p.sens, p.ctrl
-        if self.steps % self._ctrl_every == 0:
+        slow = self.steps % self._ctrl_every == 0
+        if slow:
+            dt_slow = dt * self._ctrl_every
+            sens.step_slow(dt_slow, dyn)
             for st in self.stacks:
-                st.update(self.t, dt * self._ctrl_every)
-        u = ctrl.step(dt, sens.pos_est, sens.vel_est, sens.acc_est, sens.q_est, sens.rate_est)
+                st.update(self.t, dt_slow)
+            ctrl.outer(dt_slow, sens.pos_est, sens.vel_est, sens.acc_est)
+        u = ctrl.inner(dt, sens.q_est, sens.rate_est)
         prev_grounded = dyn.grounded.copy()
         self._prev_vel[:] = dyn.vel
         dyn.step(dt, u, self._wind_ned(dt))
-        sens.step(dt, dyn)
+        sens.step_fast(dyn)
         self.t += dt
         self.steps += 1
         just_down = dyn.grounded & ~prev_grounded
@@ -354,14 +384,22 @@ class Simulator:
     def _collisions(self) -> None:
         pos_map = ned_to_enu(self.plant.dyn.pos)
         alive = np.array([not s.crashed for s in self.stacks])
-        airborne = ~self.plant.dyn.grounded | np.array([s.armed for s in self.stacks])
-        for c in self.world.check_collisions(self.t, pos_map, self.radii, alive & airborne | alive):
+        for c in self.world.check_collisions(self.t, pos_map, self.radii, alive):
+            if c.kind == "vehicle":  # name the other vehicle by its instance number
+                c = dataclasses.replace(c, other=str(self.first_instance + int(c.other)))
             if not self.stacks[c.vehicle].crashed:
                 self._crash(c)
 
     def _crash(self, c: Collision) -> None:
         self.collisions.append(c)
-        self.stacks[c.vehicle].mark_crashed(f"{c.kind} {c.other}")
+        i = c.vehicle
+        if c.kind != "floor":
+            # The impact stops the vehicle where it hit (no bounce, no passing through); with the
+            # motors off it then drops to the floor.
+            self.plant.dyn.vel[i, :2] = 0.0
+            self.plant.dyn.w[i] = 0.0
+        label = c.other if c.kind in ("floor", "bounds") else f"{c.kind} {c.other}"
+        self.stacks[i].mark_crashed(label)
 
     def _perception(self) -> None:
         if not self.world.world or not self.world._hidden.any():
@@ -417,14 +455,24 @@ class Simulator:
     def _write_ground_truth(self) -> None:
         dyn = self.plant.dyn
         pos = ned_to_enu(dyn.pos)
+        vel = ned_to_enu(dyn.vel)
         _, _, yaw = quat_to_euler(dyn.q)
         yaw_map = yaw_ned_to_enu(yaw)
+        t = round(self.t, 4)
         rows = []
         for i, st in enumerate(self.stacks):
-            rows.append({"t_s": round(self.t, 4), "instance": self.first_instance + i,
+            rows.append({"t_s": t, "instance": self.first_instance + i,
                          "pos_map_m": [round(float(x), 4) for x in pos[i]],
-                         "yaw_rad": round(float(yaw_map[i]), 4), "armed": st.armed, "crashed": st.crashed})
-        self._gt_file.write(json.dumps({"schema": 1, "vehicles": rows}) + "\n")
+                         "vel_map_m_s": [round(float(x), 4) for x in vel[i]],
+                         "yaw_rad": round(float(yaw_map[i]), 4), "armed": st.armed, "crashed": st.crashed,
+                         "landed": bool(dyn.grounded[i])})
+        new = self.collisions[self._gt_collisions_written:]
+        self._gt_collisions_written = len(self.collisions)
+        line = {"schema": 1, "t_s": t, "wall_s": round(time.time(), 4), "vehicles": rows,
+                "collisions": [{"t_s": round(c.t_s, 4), "instance": self.first_instance + c.vehicle,
+                                "kind": c.kind, "other": c.other,
+                                "pos_map_m": [round(x, 4) for x in c.pos_map_m]} for c in new]}
+        self._gt_file.write(json.dumps(line) + "\n")
 
     def real_time_factor(self) -> float:
         w = self.stats["wall_s"]

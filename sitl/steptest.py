@@ -12,13 +12,14 @@ from sitl.simulator import Simulator
 from sitl.vehicle_config import SimVehicleConfig
 
 MASK_POS_YAW = 2552  # position + yaw (what MAVSDK sends)
+DEAD_BAND_M = 0.02  # a move smaller than this is still "dead" (the estimate's noise is ~1 cm)
 
 
 @dataclass(frozen=True)
 class StepMetrics:
     """Figures of one step, as in shared/reference/px4-sitl-behaviour.md (time 0 = setpoint sent)."""
 
-    dead_time_s: float  # first move by more than 1 % of the step
+    dead_time_s: float  # first move by more than 2 cm (1 % of the reference's 2 m step) towards the target
     t10_s: float
     t90_s: float
     rise_s: float
@@ -52,26 +53,37 @@ def _fly(sim: Simulator, seconds: float, sp: tuple, rec: list | None, axis: int)
             s = sim.plant.sens
             r, p, _ = quat_to_euler(sim.plant.dyn.q[0])
             tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(r) * math.cos(p)))))
-            rec.append((sim.t, float(s.pos_est[0, axis]), float(np.linalg.norm(s.vel_est[0, :2])), tilt))
+            spd = abs(float(s.vel_est[0, 2])) if axis == 2 else float(np.linalg.norm(s.vel_est[0, :2]))
+            rec.append((sim.t, float(s.pos_est[0, axis]), spd, tilt))
         sim.step()
 
 
-def horizontal_step(distance_m: float, config: SimVehicleConfig | None = None, seed: int = 0,
-                    settle_s: float = 6.0, record_s: float = 8.0) -> StepMetrics:
-    """Arm in OFFBOARD at 2 m, then step the north setpoint by distance_m (mask 2552, 20 Hz)."""
+def position_step(distance_m: float, axis: int = 0, config: SimVehicleConfig | None = None, seed: int = 0,
+                  settle_s: float = 5.0, record_s: float = 6.0, alt_m: float = 2.0) -> StepMetrics:
+    """Arm in OFFBOARD at alt_m, then step the LOCAL_NED setpoint along `axis` (0 north, 2 down) by
+    distance_m (mask 2552, 20 Hz), recording the estimate as LOCAL_POSITION_NED reports it."""
     sim = Simulator(vehicles=[(0.0, 0.0, 0.0)], vehicle_config=config, transport="loopback", seed=seed,
                     gcs_link=False)
     sim.run_for(2.5)
-    hover = (0.0, 0.0, -2.0, 0.0)
-    _fly(sim, 1.0, hover, None, 0)
+    hover = (0.0, 0.0, -alt_m, 0.0)
+    _fly(sim, 1.0, hover, None, axis)
     _cmd(sim, M.MAV_CMD_DO_SET_MODE, 1, 6)
     _cmd(sim, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    _fly(sim, settle_s, hover, None, 0)
-    x0 = float(sim.plant.sens.pos_est[0, 0])
+    _fly(sim, settle_s, hover, None, axis)
+    est = sim.plant.sens.pos_est[0]
+    target = [float(est[0]), float(est[1]), -alt_m]
+    x0 = float(est[axis])
+    target[axis] = x0 + distance_m
     t0 = sim.t
     rec: list = []
-    _fly(sim, record_s, (x0 + distance_m, float(sim.plant.sens.pos_est[0, 1]), -2.0, 0.0), rec, 0)
+    _fly(sim, record_s, (*target, 0.0), rec, axis)
     return metrics(rec, t0, x0, distance_m)
+
+
+def horizontal_step(distance_m: float, config: SimVehicleConfig | None = None, seed: int = 0,
+                    settle_s: float = 5.0, record_s: float = 6.0) -> StepMetrics:
+    """The reference page's horizontal step: north by distance_m at 2 m altitude."""
+    return position_step(distance_m, 0, config, seed, settle_s, record_s)
 
 
 def metrics(rec: list, t0: float, x0: float, step: float) -> StepMetrics:
@@ -80,12 +92,18 @@ def metrics(rec: list, t0: float, x0: float, step: float) -> StepMetrics:
     spd = np.array([r[2] for r in rec])
     tilt = np.array([r[3] for r in rec])
 
-    def first(cond: np.ndarray) -> float:
-        idx = np.nonzero(cond)[0]
-        return float(t[idx[0]]) if len(idx) else math.nan
+    def first(level: float) -> float:
+        """First time x reaches level, interpolated between the 50 Hz samples."""
+        idx = np.nonzero(x >= level)[0]
+        if not len(idx):
+            return math.nan
+        k = int(idx[0])
+        if k == 0 or x[k] == x[k - 1]:
+            return float(t[k])
+        return float(t[k - 1] + (t[k] - t[k - 1]) * (level - x[k - 1]) / (x[k] - x[k - 1]))
 
-    dead = first(x > 0.01)
-    t10 = first(x >= 0.1)
-    t90 = first(x >= 0.9)
+    dead = first(DEAD_BAND_M / abs(step))
+    t10 = first(0.1)
+    t90 = first(0.9)
     return StepMetrics(dead, t10, t90, t90 - t10, max(0.0, float(x.max()) - 1.0), float(spd.max()),
                        float(tilt.max()))

@@ -42,10 +42,14 @@ class SimVehicleConfig:
     est_flow_scale_error: float = 0.02  # 1-sigma scale error of flow velocity (per vehicle, fixed)
     est_attitude_bias_deg: float = 0.7  # tilt error of the attitude estimate (makes level drift)
     est_z_noise_m: float = 0.01
-    est_lag_s: float = 0.0  # first-order lag of the fused estimate (EKF2 fusion delay)
+    # First-order lag of the horizontal position estimate behind the integrated flow (EKF2 fuses flow
+    # late and corrects its output with a time constant); it is what gives the measured PX4 step
+    # response its overshoot (tests/unit/sitl/test_step_response.py).
+    est_lag_s: float = 0.18
+    est_z_lag_s: float = 0.0  # the same for the height estimate (rangefinder)
     # Flight-stack timing.
     boot_ready_s: float = 2.0  # arming checks pass this long after boot (reference: ~1.5-3 s)
-    setpoint_latency_s: float = 0.02  # MAVLink -> trajectory_setpoint -> controller delay
+    setpoint_latency_s: float = 0.005  # MAVLink -> trajectory_setpoint -> controller delay
     # Battery.
     battery_capacity_mah: float = 5000.0
     battery_cells: int = 4

@@ -17,8 +17,8 @@ class Collision:
 
     t_s: float
     vehicle: int  # instance index
-    kind: str  # "obstacle", "vehicle" or "floor"
-    other: str  # obstacle id, other instance index, or "floor"
+    kind: str  # "obstacle", "vehicle", "floor" or "bounds"
+    other: str  # obstacle id, other vehicle's instance number, "floor" or "bounds"
     pos_map_m: tuple[float, float, float]
 
 
@@ -47,6 +47,11 @@ class SimWorld:
     def obstacle_ids(self) -> list[str]:
         return list(self._ids)
 
+    @property
+    def obstacle_polytopes(self) -> list:
+        """All obstacles (hidden ones too) as swarmpilot.geometry polytopes, e.g. camera occluders."""
+        return list(self._polys)
+
     def clearances(self, pos_map_m: np.ndarray, radii_m: np.ndarray) -> np.ndarray:
         """(N,K) signed clearance of each vehicle sphere to each obstacle (negative = overlap)."""
         if not self._polys:
@@ -63,6 +68,16 @@ class SimWorld:
             for i, k in zip(*np.nonzero(cl < 0.0), strict=True):
                 if alive[i]:
                     out.append(Collision(t, int(i), "obstacle", self._ids[k], tuple(map(float, pos_map_m[i]))))
+        if self.world is not None:
+            # Leaving the world box sideways or through the ceiling (the floor is handled by the
+            # dynamics: landing is allowed, a hard impact is a "floor" crash).
+            lo = np.asarray(self.world.bounds.min_m, dtype=float)
+            hi = np.asarray(self.world.bounds.max_m, dtype=float)
+            r = radii_m[:, None]
+            out_lo = (pos_map_m[:, :2] - r < lo[None, :2]).any(axis=1)
+            out_hi = (pos_map_m + r > hi[None, :]).any(axis=1)
+            for i in np.nonzero((out_lo | out_hi) & alive)[0]:
+                out.append(Collision(t, int(i), "bounds", "bounds", tuple(map(float, pos_map_m[i]))))
         if n > 1:
             d = np.linalg.norm(pos_map_m[:, None, :] - pos_map_m[None, :, :], axis=2)
             lim = radii_m[:, None] + radii_m[None, :]

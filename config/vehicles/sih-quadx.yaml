@@ -23,9 +23,10 @@ est_vel_bias_walk_m_s_sqrt_s: 0.006
 est_flow_scale_error: 0.02
 est_attitude_bias_deg: 0.7
 est_z_noise_m: 0.01
-est_lag_s: 0.0
+est_lag_s: 0.18
+est_z_lag_s: 0.0
 boot_ready_s: 2.0
-setpoint_latency_s: 0.02
+setpoint_latency_s: 0.005
 battery_capacity_mah: 5000.0
 battery_cells: 4
 hover_current_a: 10.0
