@@ -14,7 +14,9 @@ import pytest
 from swarmpilot.comms.zconfig import free_tcp_ports
 from swarmpilot.gcs.cli import main
 
-pytestmark = [pytest.mark.system]
+# slow until it has been seen passing on CI hardware (it was written on a machine at load ~10 where the
+# simulator ran at 0.2-0.4 x real time); then drop `slow` so CI runs it (about 2 minutes).
+pytestmark = [pytest.mark.system, pytest.mark.slow]
 
 
 def sim_run(out, mission: str, *extra: str, first_instance: int = 30):
