@@ -1,14 +1,17 @@
 """The MPC's nonlinear program (DESIGN 5) with a fixed structure: patterns and obstacles are data.
 
-Decision vector x = [w_1 .. w_{N+M}, delta_{N+1} .. delta_{N+M}, lambda] with w_k = [v_v, v_h, omega,
-alpha]. The turn pattern enters only through the variable bounds (a turn step has v_h = omega = 0 and
-free alpha; every other step has alpha = 0), and the obstacles nearest to each sample enter as
-parameters (face normals and offsets), so one compiled solver serves every replan of a mission.
+Decision vector x = [w_1, X_1, .., w_{N+M}, X_{N+M}, delta_{N+1} .. delta_{N+M}, lambda] with inputs
+w_k = [v_v, v_h, omega, alpha] and states X_k = [x, y, z, phi, A] after step k (multiple shooting;
+A is the cumulative turn). The turn pattern enters only through the variable bounds (a turn step has
+v_h = omega = 0 and free alpha; every other step has alpha = 0), and the (follower, obstacle) pairs
+nearest to each clearance sample enter as parameters (the follower's body offset, the obstacle's
+faces), so one solver serves every replan of a mission.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -19,17 +22,19 @@ from swarmpilot.planning.model import arc, smooth_segment_distance, turn
 PAD_OFFSET = 1.0e3
 #: An unused obstacle slot: one face with slack +1e3 (distance 1 km), inactive everywhere.
 FAR_OFFSET = -1.0e3
-#: Constraint relaxation for (sample, follower) pairs that the follower never reaches, m.
+#: Constraint relaxation for pairs that are not active (the follower never reaches the sample), m.
 RELAX_M = 10.0
+#: Inputs per step, states per step.
+NW, NX = 4, 5
 
 
 @dataclass(frozen=True)
 class Layout:
-    """Sizes that fix the NLP structure (one compiled solver per layout)."""
+    """Sizes that fix the NLP structure (one solver per layout)."""
 
     n_ctrl: int       # N: control steps of dt
     n_plan: int       # M: planning steps of variable delta
-    n_fol: int        # followers
+    n_fol: int        # followers (only for bookkeeping: pairs carry the follower as data)
     n_sub: int        # clearance samples per planning step (control steps have one, at their end)
     k_pairs: int      # (follower, obstacle) pairs checked per sample
     n_faces: int      # faces per obstacle slot (padded)
@@ -44,7 +49,7 @@ class Layout:
 
     @property
     def n_x(self) -> int:
-        return 9 * self.n_steps + self.n_plan + 1
+        return (NW + NX) * self.n_steps + self.n_plan + 1
 
     def sample_steps(self) -> tuple[np.ndarray, np.ndarray]:
         """(S,) step index and (S,) fraction of the step at which each clearance sample sits."""
@@ -57,20 +62,20 @@ class Layout:
         return np.array(steps), np.array(frac)
 
 
-# Parameter vector layout: name -> size (ordered).
 def param_sizes(lay: Layout) -> list[tuple[str, int]]:
+    """Parameter vector layout: (name, size), in order."""
+    sk = lay.n_samples * lay.k_pairs
     return [
         ("x0", 4), ("v_now", 1), ("r_mig", 1), ("r_min", 1), ("a_max", 1), ("dt", 1),
-        ("o", 2 * lay.n_fol), ("h", lay.n_fol), ("target", 3), ("r_target", 1),
-        ("bmin", 3), ("bmax", 3), ("m_xy", 1), ("h_lo", 1), ("h_hi", 1),
-        ("r_a", 1), ("r_s", 1), ("w_obs", 1), ("c_osc", 1), ("w_omega", 1), ("w_lam", 1),
-        ("pair_w", lay.n_samples * lay.k_pairs * lay.n_fol),
-        ("pair_obs", lay.n_samples * lay.k_pairs * lay.n_faces * 4),
-        ("pair_act", lay.n_samples * lay.k_pairs), ("seg_on", lay.n_samples),
+        ("target", 3), ("r_target", 1), ("r_a", 1), ("r_s", 1), ("w_obs", 1), ("c_osc", 1),
+        ("w_omega", 1), ("w_lam", 1),
+        ("pair_fol", sk * 3),                   # per pair: follower body offset (o_x, o_y) and h
+        ("pair_obs", sk * lay.n_faces * 4),     # per pair: F faces [nx ny nz b]
+        ("pair_act", sk), ("seg_on", lay.n_samples),
     ]
 
 
-def pack_params(lay: Layout, values: dict[str, np.ndarray | float]) -> np.ndarray:
+def pack_params(lay: Layout, values: dict[str, Any]) -> np.ndarray:
     out = []
     for name, size in param_sizes(lay):
         v = np.asarray(values[name], dtype=float).reshape(-1)
@@ -82,41 +87,62 @@ def pack_params(lay: Layout, values: dict[str, np.ndarray | float]) -> np.ndarra
 
 @dataclass
 class Nlp:
-    """The built problem: symbolic functions and the solver for one layout."""
+    """The built problem: the solver and helper functions for one layout."""
 
     layout: Layout
     solver: ca.Function
     lbg: np.ndarray
     ubg: np.ndarray
     traj_fn: ca.Function   # (x, p) -> (states (5, N+M+1), sample positions (3, S), headings, A)
-    clear_fn: ca.Function  # (x, p) -> smooth distances (S*n*K,)
     cost_fn: ca.Function   # (x, p) -> [total, obstacle, time, oscillation, lambda]
     solver_name: str
+    build_time_s: float = 0.0
 
 
 def unpack_x(lay: Layout, x):
     """x -> (W (N+M) x 4 inputs, X (N+M) x 5 states after each step, delta (M,), lambda)."""
     ns = lay.n_steps
-    blk = x[:9 * ns]
+    nb = NW + NX
+    blk = x[:nb * ns]
     if isinstance(x, np.ndarray):
-        b = blk.reshape(ns, 9)
-        return b[:, :4], b[:, 4:], x[9 * ns:9 * ns + lay.n_plan], x[9 * ns + lay.n_plan]
-    W = [blk[9 * k:9 * k + 4] for k in range(ns)]
-    X = [blk[9 * k + 4:9 * k + 9] for k in range(ns)]
-    return W, X, x[9 * ns:9 * ns + lay.n_plan], x[9 * ns + lay.n_plan]
+        b = blk.reshape(ns, nb)
+        return b[:, :NW], b[:, NW:], x[nb * ns:nb * ns + lay.n_plan], x[nb * ns + lay.n_plan]
+    W = [blk[nb * k:nb * k + NW] for k in range(ns)]
+    X = [blk[nb * k + NW:nb * (k + 1)] for k in range(ns)]
+    return W, X, x[nb * ns:nb * ns + lay.n_plan], x[nb * ns + lay.n_plan]
 
 
 def pack_x(lay: Layout, W: np.ndarray, X: np.ndarray, delta: np.ndarray, lam: float) -> np.ndarray:
     return np.concatenate([np.hstack([W, X]).reshape(-1), np.asarray(delta, float), [float(lam)]])
 
 
+def solver_options(solver: str, max_iter: int, extra: dict | None = None) -> dict[str, Any]:
+    """Plugin options: quiet, tuned for warm starts from a nearby guess (small initial barrier)."""
+    if solver == "ipopt":
+        base: dict[str, Any] = {
+            "expand": True, "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+            "ipopt.max_iter": max_iter, "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4,
+            "ipopt.acceptable_iter": 3, "ipopt.mu_strategy": "adaptive", "ipopt.linear_solver": "mumps",
+        }
+    else:
+        base = {"expand": True, "print_time": False, "qpsol": "qrqp", "max_iter": max_iter,
+                "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False},
+                "error_on_fail": False}
+        if solver == "sqpmethod":
+            base.update({"print_header": False, "print_iteration": False})
+    base.update(extra or {})
+    return base
+
+
 def build(lay: Layout, beta: float, solver: str = "ipopt", opts: dict | None = None) -> Nlp:
     """Build the multiple-shooting NLP for `lay` with a CasADi plugin (ipopt, sqpmethod, ...).
 
-    States X_k = (x, y, z, phi, A) after each step are variables tied by gap constraints
-    X_{k+1} - F(X_k, w_k) = 0 (A is the cumulative turn), so every clearance term depends on one
-    step only and the Jacobian and Hessian stay sparse.
+    The gap constraints X_{k+1} - F(X_k, w_k) = 0 keep every clearance term a function of one step,
+    so the Jacobian and the Hessian of the Lagrangian stay sparse and cheap.
     """
+    import time
+
+    t_build = time.perf_counter()
     x = ca.SX.sym("x", lay.n_x)
     sizes = param_sizes(lay)
     p = ca.SX.sym("p", sum(s for _, s in sizes))
@@ -129,7 +155,9 @@ def build(lay: Layout, beta: float, solver: str = "ipopt", opts: dict | None = N
     W, X, delta, lam = unpack_x(lay, x)
     taus = [P["dt"][0]] * lay.n_ctrl + [delta[j] for j in range(lay.n_plan)]
     r_mig = P["r_mig"][0]
-    g, lbg, ubg = [], [], []
+    g: list[ca.SX] = []
+    lbg: list[float] = []
+    ubg: list[float] = []
 
     def leq(expr):  # expr <= 0
         g.append(expr)
@@ -138,7 +166,7 @@ def build(lay: Layout, beta: float, solver: str = "ipopt", opts: dict | None = N
 
     prev_state = ca.vertcat(P["x0"], 0)
     states = [prev_state]
-    samples_pos, samples_phi, samples_A = [], [], []
+    samples: list[tuple[ca.SX, ca.SX, ca.SX]] = []  # (leader position, heading, cumulative turn)
     step_ids, fracs = lay.sample_steps()
     for k in range(lay.n_steps):
         vv, vh, om, al = W[k][0], W[k][1], W[k][2], W[k][3]
@@ -146,18 +174,19 @@ def build(lay: Layout, beta: float, solver: str = "ipopt", opts: dict | None = N
         pos_t, phi_t = turn(pos, phi, al, r_mig)
         A_t = A + al
         for s in np.nonzero(step_ids == k)[0]:
-            sp, sphi = arc(pos_t, phi_t, vh, vv, om, taus[k] * float(fracs[s]))
-            samples_pos.append(sp)
-            samples_phi.append(sphi)
-            samples_A.append(A_t)
+            if fracs[s] < 1.0:
+                sp, sphi = arc(pos_t, phi_t, vh, vv, om, taus[k] * float(fracs[s]))
+                samples.append((sp, sphi, A_t))
+            else:
+                samples.append((X[k][0:3], X[k][3], X[k][4]))  # the step's end state
         pos_e, phi_e = arc(pos_t, phi_t, vh, vv, om, taus[k])
-        g.append(X[k] - ca.vertcat(pos_e, phi_e, A_t))  # gap constraint, exactly as fatrop wants it
-        lbg += [0.0] * 5
-        ubg += [0.0] * 5
+        g.append(X[k] - ca.vertcat(pos_e, phi_e, A_t))
+        lbg += [0.0] * NX
+        ubg += [0.0] * NX
         prev_state = X[k]
         states.append(X[k])
 
-    # C_inputs: |omega| <= v_h / R_min.
+    # C_inputs: |omega| <= v_h / R_min (the other input bounds are variable bounds).
     for k in range(lay.n_steps):
         leq(W[k][2] * P["r_min"][0] - W[k][1])
         leq(-W[k][2] * P["r_min"][0] - W[k][1])
@@ -171,86 +200,57 @@ def build(lay: Layout, beta: float, solver: str = "ipopt", opts: dict | None = N
     # C_target.
     d_end = states[-1][0:3] - P["target"]
     leq(ca.dot(d_end, d_end) - P["r_target"][0] ** 2)
-    # World bounds (floor and ceiling with the formation's height spread).
-    for sp in samples_pos:
-        leq(sp[0] - (P["bmax"][0] - P["m_xy"][0]))
-        leq((P["bmin"][0] + P["m_xy"][0]) - sp[0])
-        leq(sp[1] - (P["bmax"][1] - P["m_xy"][0]))
-        leq((P["bmin"][1] + P["m_xy"][0]) - sp[1])
-        leq(sp[2] + P["h_hi"][0] - P["bmax"][2])
-        leq(P["bmin"][2] - (sp[2] + P["h_lo"][0]))
-    # Clearance: at each sample, k_pairs (follower, obstacle) pairs chosen outside (one-hot weights
-    # pick the follower). The distance is a lower bound for the whole segment from the previous
-    # sample: per face the smooth min of the two end slacks (slack is linear along a segment), then
-    # the smooth max over faces. seg_on = 0 (after a turn) reduces it to the end point.
-    o = ca.reshape(P["o"], 2, lay.n_fol)
-    dists = []
-    obs_cost = ca.SX(0)
+
+    # Clearance: per sample, K (follower, obstacle) pairs chosen outside. The distance is a smooth
+    # lower bound over the segment from the follower's point at the previous sample (face slacks are
+    # linear along a segment); seg_on = 0 (the first sample after a turn) reduces it to the end point.
+    F, K = lay.n_faces, lay.k_pairs
     r_a, r_s = P["r_a"][0], P["r_s"][0]
-    F, K, n = lay.n_faces, lay.k_pairs, lay.n_fol
-    pts_prev = None
-    start_left = ca.vertcat(-ca.sin(P["x0"][3]), ca.cos(P["x0"][3]), 0)
-    q_start = lam * o[1, :].T
-    for s, (sp, sphi, sA) in enumerate(zip(samples_pos, samples_phi, samples_A, strict=True)):
+    obs_cost = ca.SX(0)
+    prev_s = (P["x0"][0:3], P["x0"][3], ca.SX(0))
+    for s, (sp, sphi, sA) in enumerate(samples):
         left = ca.vertcat(-ca.sin(sphi), ca.cos(sphi), 0)
-        q_all = lam * (-ca.sin(sA) * o[0, :].T + ca.cos(sA) * o[1, :].T)  # (n,)
+        pp, pphi, pA = prev_s
+        left_a = ca.vertcat(-ca.sin(pphi), ca.cos(pphi), 0)
+        cb, sb = ca.cos(sA), ca.sin(sA)
+        ca_, sa_ = ca.cos(pA), ca.sin(pA)
         on = P["seg_on"][s]
         for kk in range(K):
             j = s * K + kk
-            w = P["pair_w"][j * n:(j + 1) * n]
-            q_b = ca.dot(w, q_all)
-            h = ca.dot(w, P["h"])
-            pt_b = sp + q_b * left + ca.vertcat(0, 0, h)
-            if s == 0:
-                pt_a0 = P["x0"][0:3] + ca.dot(w, q_start) * start_left + ca.vertcat(0, 0, h)
-            else:
-                sp0, sphi0, sA0 = samples_pos[s - 1], samples_phi[s - 1], samples_A[s - 1]
-                q_a = lam * ca.dot(w, -ca.sin(sA0) * o[0, :].T + ca.cos(sA0) * o[1, :].T)
-                pt_a0 = sp0 + q_a * ca.vertcat(-ca.sin(sphi0), ca.cos(sphi0), 0) + ca.vertcat(0, 0, h)
-            pt_a = on * pt_a0 + (1 - on) * pt_b
+            ox, oy, h = P["pair_fol"][3 * j], P["pair_fol"][3 * j + 1], P["pair_fol"][3 * j + 2]
+            up = ca.vertcat(0, 0, h)
+            pt_b = sp + lam * (-sb * ox + cb * oy) * left + up
+            pt_a = pp + lam * (-sa_ * ox + ca_ * oy) * left_a + up
+            pt_a = on * pt_a + (1 - on) * pt_b
             base = j * F * 4
             blk = ca.reshape(P["pair_obs"][base:base + 4 * F], 4, F).T  # (F, 4): nx ny nz b
             d = smooth_segment_distance(pt_a, pt_b, blk[:, 0:3], blk[:, 3], beta)
-            a_si = P["pair_act"][j]
-            dists.append(d)
-            leq(r_a - d - RELAX_M * (1 - a_si))
+            act = P["pair_act"][j]
+            leq(r_a - d - RELAX_M * (1 - act))
             pen = ca.fmax(r_s - d, 0) / ca.fmax(d - r_a, 0.02)
-            obs_cost = obs_cost + a_si * pen * pen
-    del pts_prev
-    obs_cost = P["w_obs"][0] * obs_cost / lay.n_fol
+            obs_cost = obs_cost + act * pen * pen
+        prev_s = (sp, sphi, sA)
+    obs_cost = P["w_obs"][0] * obs_cost
 
     time_cost = ca.sum1(delta)
     osc = ca.SX(0)
     for k in range(lay.n_steps - 1):
-        d = W[k + 1] - W[k]
-        osc = osc + d[0] ** 2 + d[1] ** 2 + P["w_omega"][0] * d[2] ** 2
+        dw = W[k + 1] - W[k]
+        osc = osc + dw[0] ** 2 + dw[1] ** 2 + P["w_omega"][0] * dw[2] ** 2
     osc = P["c_osc"][0] * osc
     lam_cost = P["w_lam"][0] * (1 - lam) ** 2
     f = obs_cost + time_cost + osc + lam_cost
 
-    gv = ca.vertcat(*g)
-    nlp = {"x": x, "p": p, "f": f, "g": gv}
-    o_all = dict(opts or {})
-    if solver == "ipopt":
-        base = {"expand": True, "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-                "ipopt.max_iter": 300, "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4,
-                "ipopt.acceptable_iter": 5, "ipopt.mu_strategy": "adaptive",
-                "ipopt.linear_solver": "mumps"}
-    elif solver in ("sqpmethod", "feasiblesqpmethod"):
-        base = {"expand": True, "print_time": False, "qpsol": "qrqp",
-                "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False},
-                "max_iter": 100, "error_on_fail": False}
-        if solver == "sqpmethod":
-            base.update({"print_header": False, "print_iteration": False})
-    else:
-        base = {"expand": True, "print_time": False}
-    base.update(o_all)
-    slv = ca.nlpsol("mpc", solver, nlp, base)
-    traj_fn = ca.Function("traj", [x, p], [ca.horzcat(*states), ca.horzcat(*samples_pos),
-                                          ca.vertcat(*samples_phi), ca.vertcat(*samples_A)])
-    clear_fn = ca.Function("clear", [x, p], [ca.vertcat(*dists)])
+    nlp = {"x": x, "p": p, "f": f, "g": ca.vertcat(*g)}
+    if solver == "none":  # the symbolic problem only (size studies, tests)
+        return nlp  # type: ignore[return-value]
+    slv = ca.nlpsol("mpc", solver, nlp, dict(opts or solver_options(solver, 200)))
+    traj_fn = ca.Function("traj", [x, p], [ca.horzcat(*states), ca.horzcat(*[s[0] for s in samples]),
+                                          ca.vertcat(*[s[1] for s in samples]),
+                                          ca.vertcat(*[s[2] for s in samples])])
     cost_fn = ca.Function("cost", [x, p], [ca.vertcat(f, obs_cost, time_cost, osc, lam_cost)])
-    return Nlp(lay, slv, np.array(lbg), np.array(ubg), traj_fn, clear_fn, cost_fn, solver)
+    return Nlp(lay, slv, np.array(lbg), np.array(ubg), traj_fn, cost_fn, solver,
+               time.perf_counter() - t_build)
 
 
 def obstacle_block(normals: np.ndarray, offsets: np.ndarray, n_faces: int) -> np.ndarray:

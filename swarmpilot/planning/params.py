@@ -29,14 +29,17 @@ class PlannerParams(StrictModel):
     a_max_m_s2: Float = Field(0.5, gt=0.0, description="maximum horizontal leader acceleration, m/s^2")
     max_turns: Int = Field(3, ge=0, le=8, description="most turning maneuvers in one plan")
     replan_period_s: Float = Field(0.5, gt=0.0, description="time between replans, s")
-    w_obs: Float = Field(0.05, ge=0.0, description="weight of the obstacle term per sample and follower, -")
+    w_obs: Float = Field(0.05, ge=0.0, description="weight of the obstacle term (sum over the NLP's "
+                         "(follower, obstacle) pairs and samples), -")
     w_lambda: Float = Field(20.0, ge=0.0, description="weight of (1 - lambda)^2, the shape deformation, -")
-    w_omega: Float = Field(0.2, ge=0.0, description="weight of omega changes inside the oscillation term, s^2")
+    w_omega: Float = Field(0.2, ge=0.0, description="weight of omega changes inside the oscillation term, "
+                           "s^2")
     beta_1_m: Float = Field(50.0, gt=0.0, description="sharpness of the smooth max over faces, 1/m")
     nlp_margin_m: Float = Field(0.01, ge=0.0, description="extra clearance inside the NLP over r_a, m")
     check_tol_m: Float = Field(0.02, ge=0.0, description="a plan passes the exact check at >= r_a - this, m")
     n_sub: Int = Field(3, ge=1, le=10, description="clearance samples per planning step")
-    k_pairs: Int = Field(4, ge=1, le=40, description="nearest (follower, obstacle) pairs per sample in the NLP")
+    k_pairs: Int = Field(3, ge=1, le=40, description="nearest (follower, obstacle) pairs per sample in the "
+                         "NLP")
     n_faces: Int = Field(3, ge=1, le=32, description="faces per obstacle in the NLP (largest slacks)")
     select_range_m: Float = Field(1.5, gt=0.0, description="obstacles farther than this from a guessed "
                                   "follower point stay out of the NLP, m")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import time
@@ -11,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from swarmpilot.errors import InputError
-from swarmpilot.formation import FormationShape, r_min_m, straight_slots_map_m
+from swarmpilot.formation import FormationShape, r_min_m, sinc_unnormalised, straight_slots_map_m
 from swarmpilot.formation.trajectory import LeaderSegment, LeaderTrajectory
 from swarmpilot.geometry import ConvexPolytope, batch_signed_point_distances
 from swarmpilot.planning import nlp as nlpmod
@@ -22,6 +23,10 @@ from swarmpilot.planning.types import LeaderState, Plan, PlannedTurn, PlanStatus
 
 _TURN_MIN_RAD = math.radians(1.0)
 _IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+#: Built NLPs by (layout, solver, beta, max_iter), shared by the planners of one process.
+_NLP_CACHE: dict[tuple[Any, ...], nlpmod.Nlp] = {}
 
 
 class _ShapeInfo:
@@ -99,6 +104,23 @@ class Planner:
         self._ctg: CostToGo | None = None
         self._refine_rounds = 3
         self.last_stats: dict[str, Any] = {}
+        self._faces_key: Any = None
+        self._faces: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 1, 3)), np.zeros((0, 1)))
+        # The world box as six 1 m thick slabs outside it: the floor, the ceiling and the walls of
+        # the box enter the NLP and the exact check like any obstacle (clearance r_a).
+        lo, hi = self.bounds_min_m, self.bounds_max_m
+        slabs = []
+        for ax in range(3):
+            for side in (0, 1):
+                a, b = lo - 1.0, hi + 1.0
+                if side == 0:
+                    b = b.copy()
+                    b[ax] = lo[ax]
+                else:
+                    a = a.copy()
+                    a[ax] = hi[ax]
+                slabs.append(ConvexPolytope.from_box(a, b))
+        self._slabs: list[ConvexPolytope] = slabs
 
     # ------------------------------------------------------------------ public
     def replan(self, now_s: float, leader: LeaderState, obstacles: Sequence[ConvexPolytope],
@@ -154,41 +176,49 @@ class Planner:
 
         lay = nlpmod.Layout(prm.n_steps, prm.m_steps, self.shape.n, prm.n_sub, prm.k_pairs, prm.n_faces)
         nlp = self._nlp(lay)
-        results: list[tuple[float, Plan]] = []
+        obs_all = obstacles + self._slabs
+        results: list[Plan] = []
         outcomes: list[str] = []
         iters = 0
         n_cand = 0
-        candidates: list[tuple[str, list[Step]]] = []
-        if warm is not None and warm.ok and warm.trajectory is not None and cold is not True:
-            candidates.append(("warm", warm_steps(warm.trajectory, now_s, prm.n_steps, prm.m_steps,
-                                                  prm.dt_s, prm.delta_min_s)))
-        use_cold = cold is True or not candidates
-        cold_list = self._cold_candidates(leader, poly, target, corners, info)
 
         def run(name: str, steps: list[Step]) -> None:
             nonlocal iters, n_cand
             n_cand += 1
-            plan, why, it = self._solve_candidate(nlp, now_s, leader, steps, obstacles, target,
-                                                  target_radius_m, info, warm_x=None)
+            plan, why, it = self._solve_candidate(nlp, now_s, leader, steps, obs_all, target,
+                                                  target_radius_m, info)
             iters += it
             if plan is None:
                 outcomes.append(f"{name}: {why}")
             else:
-                results.append((plan.cost, plan))
+                results.append(plan)
 
-        for name, steps in candidates:
-            run(name, steps)
-        if use_cold or not results:
-            for name, steps in cold_list:
+        warm_ok = warm is not None and warm.ok and warm.trajectory is not None and cold is not True
+        if warm_ok and warm is not None:
+            run("warm", warm_steps(warm.trajectory, now_s, prm.n_steps, prm.m_steps, prm.dt_s,
+                                   prm.delta_min_s))
+        if cold is True or not results:
+            # Cold: turn patterns in order of estimated cost (c1 * turns + guessed flight time); a
+            # pattern whose lower bound c1 * turns cannot beat the best solution so far is skipped.
+            for name, steps, n_turns, _est in self._cold_candidates(leader, poly, target, corners, info):
+                if n_cand >= prm.max_candidates + (1 if warm_ok else 0):
+                    break
+                best = min((r.cost for r in results), default=math.inf)
+                if prm.c1 * n_turns >= best:
+                    outcomes.append(f"{name}: skipped (c1 * turns >= best cost {best:.2f})")
+                    continue
                 run(name, steps)
         if not results:
             return failed(PlanStatus.SOLVER_FAILED, now_s, elapsed(),
                           "no turn pattern gave a safe solution (" + "; ".join(outcomes[:4]) + ")",
                           outcomes=outcomes, iterations=iters)
-        best = min(results, key=lambda r: r[0])[1]
-        return _replace(best, solve_time_s=elapsed(), iterations=iters, candidates=n_cand,
-                        diagnostics={"outcomes": outcomes, "corners": len(corners),
-                                     "costs": [round(c, 4) for c, _ in results]})
+        best_plan = min(results, key=lambda r: r.cost)
+        diag = dict(best_plan.diagnostics)
+        diag.update({"outcomes": outcomes, "corners": len(corners),
+                     "costs": [round(r.cost, 4) for r in results],
+                     "horizon_s": float(best_plan.t_end_s - now_s)})
+        return _replace(best_plan, solve_time_s=elapsed(), iterations=iters, candidates=n_cand,
+                        diagnostics=diag)
 
     # ------------------------------------------------------------------ internals
     def _start_problem(self, fol: np.ndarray, obstacles: list[ConvexPolytope]) -> str:
@@ -206,15 +236,15 @@ class Planner:
         return ""
 
     def _nlp(self, lay: nlpmod.Layout) -> nlpmod.Nlp:
-        key = (lay, self.params.solver)
-        if key not in self._nlps:
-            opts: dict[str, Any] = {}
-            if self.params.solver == "ipopt":
-                opts = {"ipopt.max_iter": self.params.max_iter}
-            else:
-                opts = {"max_iter": self.params.max_iter}
-            self._nlps[key] = nlpmod.build(lay, self.params.beta_1_m, self.params.solver, opts)
-        return self._nlps[key]
+        prm = self.params
+        key = (lay, prm.solver, prm.beta_1_m, prm.max_iter)
+        if key not in _NLP_CACHE:
+            # Building takes seconds (symbolic derivatives); it is shared by every Planner of the
+            # process (the simulator, the evaluation and the tests build many planners).
+            opts = nlpmod.solver_options(prm.solver, prm.max_iter)
+            _NLP_CACHE[key] = nlpmod.build(lay, prm.beta_1_m, prm.solver, opts)
+        self._nlps[(lay, prm.solver)] = _NLP_CACHE[key]
+        return _NLP_CACHE[key]
 
     def _cost_to_go(self, obstacles, target, z, info: _ShapeInfo) -> CostToGo | None:
         prm = self.params
@@ -230,36 +260,48 @@ class Planner:
             self._ctg_key = key
         return self._ctg
 
-    def _cold_candidates(self, leader, poly, target, corners, info) -> list[tuple[str, list[Step]]]:
+    def _cold_candidates(self, leader, poly, target, corners, info):
+        """(name, steps, turns, estimated cost) of each turn pattern that fits the horizon, cheapest
+        estimate first (c1 * turns + the guess's flight time)."""
         prm = self.params
-        out: list[tuple[str, list[Step]]] = []
+        out = []
         idx = list(range(len(corners)))
-        subsets: list[tuple[int, ...]] = []
-        for m in range(0, min(prm.max_turns, len(corners)) + 1):
-            subsets += list(itertools.combinations(idx, m))
-        # the global path's own answer first: a turn at every sharp corner (within max_turns)
-        subsets.sort(key=lambda s: (-len(s), s))
-        for sub in subsets[: prm.max_candidates]:
-            legs, heads = legs_from_path(leader.pos_map_m, poly, float(target[2]),
-                                         [corners[i] for i in sub], info.r_mig)
-            steps = cold_steps(legs, heads, prm.n_steps, prm.m_steps, leader.v_h_m_s, prm.dt_s,
-                               prm.v_cruise_frac * prm.v_h_max_m_s, prm.a_max_m_s2, prm.delta_min_s,
-                               prm.delta_max_s)
-            if steps is not None:
-                out.append((f"turns@{list(sub)}", steps))
+        # A turn on the spot first, when the path leaves in another direction than the heading
+        # (a target behind the formation) and the leader is (nearly) stopped.
+        starts: list[tuple[str, np.ndarray, list[Step]]] = [("", leader.pos_map_m, [])]
+        d0 = poly[min(1, len(poly) - 1)] - poly[0]
+        psi = math.atan2(d0[1], d0[0]) if np.hypot(*d0) > 1e-6 else leader.heading_rad
+        alpha0 = math.remainder(psi - leader.heading_rad, 2 * math.pi)
+        if abs(alpha0) > math.radians(prm.corner_min_deg) and leader.v_h_m_s <= prm.a_max_m_s2 * prm.dt_s:
+            c = leader.pos_map_m[:2] - info.r_mig * np.array([math.cos(leader.heading_rad),
+                                                              math.sin(leader.heading_rad)])
+            p_new = np.array([*(c + info.r_mig * np.array([math.cos(psi), math.sin(psi)])),
+                              leader.pos_map_m[2]])
+            starts.append(("start+", p_new, [Step(True, prm.dt_s, heading_out_rad=psi)]))
+        for tag, p0, first in starts:
+            extra = len(first)
+            for m in range(0, min(prm.max_turns - extra, len(corners)) + 1):
+                for sub in itertools.combinations(idx, m):
+                    legs, heads = legs_from_path(p0, poly, float(target[2]), [corners[i] for i in sub],
+                                                 info.r_mig)
+                    steps = cold_steps(legs, heads, prm.n_steps - extra, prm.m_steps,
+                                       0.0 if extra else leader.v_h_m_s, prm.dt_s,
+                                       prm.v_cruise_frac * prm.v_h_max_m_s, prm.a_max_m_s2, prm.delta_min_s,
+                                       prm.delta_max_s)
+                    if steps is not None:
+                        steps = first + steps
+                        est = prm.c1 * (m + extra) + sum(st.tau_s for st in steps[prm.n_steps:])
+                        out.append((f"{tag}turns@{list(sub)}", steps, m + extra, est))
+        out.sort(key=lambda c: c[3])
         return out
 
-    def _values(self, lay, leader, target, target_radius_m, info) -> dict[str, Any]:
+    def _values(self, leader, target, target_radius_m, info) -> dict[str, Any]:
         prm = self.params
         return {
             "x0": [*leader.pos_map_m, leader.heading_rad], "v_now": leader.v_h_m_s, "r_mig": info.r_mig,
-            "r_min": info.r_min, "a_max": prm.a_max_m_s2, "dt": prm.dt_s, "o": info.o.reshape(-1),
-            "h": info.h, "target": target, "r_target": target_radius_m,
-            "bmin": self.bounds_min_m, "bmax": self.bounds_max_m,
-            "m_xy": prm.r_a_m + info.q_abs_max * 0.0, "h_lo": float(info.h.min()) - prm.r_a_m,
-            "h_hi": float(info.h.max()) + prm.r_a_m,
-            "r_a": prm.r_a_m + prm.nlp_margin_m, "r_s": prm.r_s_m, "w_obs": prm.w_obs, "c_osc": prm.c_osc,
-            "w_omega": prm.w_omega, "w_lam": prm.w_lambda,
+            "r_min": info.r_min, "a_max": prm.a_max_m_s2, "dt": prm.dt_s, "target": target,
+            "r_target": target_radius_m, "r_a": prm.r_a_m + prm.nlp_margin_m, "r_s": prm.r_s_m,
+            "w_obs": prm.w_obs, "c_osc": prm.c_osc, "w_omega": prm.w_omega, "w_lam": prm.w_lambda,
         }
 
     def _follower_points(self, sp, sphi, sA, lam, info) -> np.ndarray:
@@ -290,25 +332,19 @@ class Planner:
         return act
 
     def _solve_candidate(self, nlp: nlpmod.Nlp, now_s, leader, steps, obstacles, target, r_target,
-                         info: _ShapeInfo, warm_x=None):
+                         info: _ShapeInfo):
         prm = self.params
         lay = nlp.layout
         W, taus, flags, Xs = chase(steps, leader.pos_map_m, leader.heading_rad, info.r_mig,
                                    (prm.v_v_min_m_s, prm.v_v_max_m_s), prm.v_h_max_m_s)
         if len(W) != lay.n_steps:
             return None, f"guess has {len(W)} steps, expected {lay.n_steps}", 0
-        lam0 = 1.0
-        x0 = nlpmod.pack_x(lay, W, Xs, np.clip(taus[lay.n_ctrl:], prm.delta_min_s, prm.delta_max_s), lam0)
-        vals = self._values(lay, leader, target, r_target, info)
-        vals.update(self._pairs(lay, np.zeros((lay.n_samples, 3)), np.zeros(lay.n_samples),
-                                np.zeros(lay.n_samples), np.ones((lay.n_samples, lay.n_fol)), info, [], 1.0))
+        x0 = nlpmod.pack_x(lay, W, Xs, np.clip(taus[lay.n_ctrl:], prm.delta_min_s, prm.delta_max_s), 1.0)
+        vals = self._values(leader, target, r_target, info)
         vals["seg_on"] = self._seg_on(lay, flags)
-        p_guess = nlpmod.pack_params(lay, vals)
-        ends, sp, sphi, sA = (np.asarray(v) for v in nlp.traj_fn(x0, p_guess))
-        sp = sp.T
-        sphi = sphi.reshape(-1)
-        sA = sA.reshape(-1)
-        act = self._activity(lay, ends, taus, flags, sp, sA, info)
+        # the guess's sample points, from the same model as the NLP (states are x0's own)
+        sp, sphi, sA = self._samples_of(lay, W, Xs, taus, leader, info)
+        act = self._activity(lay, Xs, flags, sp, sA, info, leader)
         vals.update(self._pairs(lay, sp, sphi, sA, act, info, obstacles, lam=info.lam_lb))
         p = nlpmod.pack_params(lay, vals)
         lbx, ubx = self._bounds(lay, flags, info)
@@ -328,58 +364,117 @@ class Planner:
             x = np.asarray(sol["x"]).reshape(-1)
             g = np.asarray(sol["g"]).reshape(-1)
             viol = float(np.max(np.maximum(g - nlp.ubg, nlp.lbg - g)))
-            if viol > 1e-4:
+            if not viol <= 1e-4:
                 return None, f"constraint violation {viol:.2e} after {it} iterations", it_total
-            plan, why = self._make_plan(nlp, now_s, x, p, flags, obstacles, info)
+            plan, why = self._make_plan(nlp, now_s, x, p, flags, obstacles, info, leader, target, r_target)
             if plan is not None:
                 return plan, "", it_total
-            # the solution left the region the obstacle slots were chosen for: reselect, resolve
-            ends, sp, sphi, sA = (np.asarray(v) for v in nlp.traj_fn(x, p))
-            sp, sphi, sA = sp.T, sphi.reshape(-1), sA.reshape(-1)
-            lam = float(x[-1])
-            act = np.maximum(act, self._activity(lay, ends, taus_of(x, lay, prm.dt_s), flags, sp, sA, info))
-            vals.update(self._pairs(lay, sp, sphi, sA, act, info, obstacles, lam=lam))
+            # the solution left the region the obstacle pairs were chosen for: reselect, resolve
+            Wx, Xx, delta, lam = nlpmod.unpack_x(lay, x)
+            tx = np.concatenate([np.full(lay.n_ctrl, prm.dt_s), delta])
+            sp, sphi, sA = self._samples_of(lay, Wx, Xx, tx, leader, info)
+            act = np.maximum(act, self._activity(lay, Xx, flags, sp, sA, info, leader))
+            vals.update(self._pairs(lay, sp, sphi, sA, act, info, obstacles, lam=float(lam)))
             p = nlpmod.pack_params(lay, vals)
             x_init = x
         return None, why, it_total
 
+    def _samples_of(self, lay, W, Xs, taus, leader, info):
+        """(S, 3) leader positions, (S,) headings and (S,) cumulative turns at the clearance samples
+        (numeric twin of the NLP's sampling: end-of-step samples are the states themselves)."""
+        step_ids, fracs = lay.sample_steps()
+        prev = np.empty((lay.n_steps, 5))
+        prev[0] = (*leader.pos_map_m, leader.heading_rad, 0.0)
+        prev[1:] = Xs[:-1]
+        k = step_ids
+        vv, vh, om, al = W[k, 0], W[k, 1], W[k, 2], W[k, 3]
+        phi0 = prev[k, 3]
+        psi = phi0 + al
+        r = info.r_mig
+        px = prev[k, 0] + r * (np.cos(psi) - np.cos(phi0))
+        py = prev[k, 1] + r * (np.sin(psi) - np.sin(phi0))
+        tau = taus[k] * fracs
+        half = 0.5 * om * tau
+        chord = vh * tau * sinc_unnormalised(half)
+        sp = np.stack([px + chord * np.cos(psi + half), py + chord * np.sin(psi + half),
+                       prev[k, 2] + vv * tau], axis=1)
+        end = fracs >= 1.0
+        sp[end] = Xs[k[end], 0:3]
+        sphi = np.where(end, Xs[k, 3], psi + om * tau)
+        sA = np.where(end, Xs[k, 4], prev[k, 4] + al)
+        return sp, sphi, sA
+
+    def _activity(self, lay, Xs, flags, sp, sA, info, leader) -> np.ndarray:
+        """(S, n) 1 where follower i will pass sample s, 0 on the last p_i before a turn or the end."""
+        step_ids, fracs = lay.sample_steps()
+        ends = np.vstack([leader.pos_map_m[None, :], Xs[:, 0:3]])
+        seg = np.linalg.norm(np.diff(ends[:, :2], axis=0), axis=1) * (~flags)
+        arc = np.concatenate([[0.0], np.cumsum(seg)])
+        s_arc = arc[step_ids] + fracs * (arc[step_ids + 1] - arc[step_ids])
+        leg_end = np.empty(lay.n_steps)
+        nxt = arc[-1]
+        for k in range(lay.n_steps - 1, -1, -1):
+            if flags[k]:
+                nxt = arc[k]
+            leg_end[k] = nxt
+        p_i = info.p_of(sA)
+        return (s_arc[:, None] <= leg_end[step_ids][:, None] - p_i + 0.05).astype(float)
+
+    def _face_table(self, obstacles) -> tuple[np.ndarray, np.ndarray]:
+        """(J, Fmax, 3) normals and (J, Fmax) offsets of the obstacles, padded (cached per map)."""
+        key = tuple(id(o) for o in obstacles)
+        if key != self._faces_key:
+            fmax = max(len(o.offsets) for o in obstacles)
+            nrm = np.zeros((len(obstacles), fmax, 3))
+            off = np.full((len(obstacles), fmax), nlpmod.PAD_OFFSET)
+            for j, o in enumerate(obstacles):
+                nrm[j, :len(o.offsets)] = o.normals
+                off[j, :len(o.offsets)] = o.offsets
+            self._faces = (nrm, off)
+            self._faces_key = key
+        return self._faces
+
     def _pairs(self, lay, sp, sphi, sA, act, info, obstacles, lam) -> dict[str, np.ndarray]:
-        """The k_pairs nearest (follower, obstacle) pairs of each sample, each obstacle reduced to
-        its n_faces faces of largest slack there (a max over fewer faces is still a lower bound)."""
+        """The k_pairs nearest obstacles of each sample, each with its nearest follower there and
+        reduced to its n_faces faces of largest slack (a max over fewer faces is still a lower bound)."""
         S, n, K, F = lay.n_samples, lay.n_fol, lay.k_pairs, lay.n_faces
-        pair_w = np.zeros((S, K, n))
-        pair_w[:, :, 0] = 1.0
-        pair_obs = np.empty((S, K, F, 4))
-        pair_obs[:] = nlpmod.far_block(F)
+        pair_fol = np.zeros((S, K, 3))
+        pair_obs = np.broadcast_to(nlpmod.far_block(F), (S, K, F, 4)).copy()
         pair_act = np.zeros((S, K))
-        if not obstacles:
-            return {"pair_w": pair_w, "pair_obs": pair_obs, "pair_act": pair_act}
-        pts = np.minimum  # placeholder to keep names short below
-        p1 = self._follower_points(sp, sphi, sA, 1.0, info)
-        p2 = self._follower_points(sp, sphi, sA, lam, info)
-        d1 = batch_signed_point_distances(p1.reshape(-1, 3), obstacles).reshape(S, n, -1)
-        d2 = batch_signed_point_distances(p2.reshape(-1, 3), obstacles).reshape(S, n, -1)
-        d = np.minimum(d1, d2)
-        # a sample also sees what its neighbours see (the solution moves between iterations)
-        d = np.minimum(d, np.minimum(np.roll(d, 1, axis=0), np.roll(d, -1, axis=0)))
-        d = np.where(act[:, :, None] > 0.5, d, np.inf)
-        flat = d.reshape(S, -1)
-        order = np.argsort(flat, axis=1)[:, :K]
-        rng = self.params.select_range_m
-        for s in range(S):
-            for kk, c in enumerate(order[s]):
-                if not flat[s, c] <= rng:
-                    break
-                i, j = divmod(int(c), len(obstacles))
-                ob = obstacles[j]
-                slack = ob.normals @ p2[s, i] - ob.offsets
-                faces = np.argsort(-slack)[:F]
-                pair_w[s, kk] = 0.0
-                pair_w[s, kk, i] = 1.0
-                pair_obs[s, kk] = nlpmod.obstacle_block(ob.normals[faces], ob.offsets[faces], F)
-                pair_act[s, kk] = 1.0
-        del pts
-        return {"pair_w": pair_w, "pair_obs": pair_obs, "pair_act": pair_act}
+        if obstacles:
+            J = len(obstacles)
+            p1 = self._follower_points(sp, sphi, sA, 1.0, info)
+            p2 = self._follower_points(sp, sphi, sA, lam, info)
+            d = batch_signed_point_distances(np.concatenate([p1, p2]).reshape(-1, 3), obstacles)
+            d = np.minimum(d[:S * n], d[S * n:]).reshape(S, n, J)
+            # a sample also sees what its neighbours see (the solution moves between iterations)
+            d = np.minimum(d, np.minimum(np.roll(d, 1, axis=0), np.roll(d, -1, axis=0)))
+            d = np.where(act[:, :, None] > 0.5, d, np.inf)
+            # one pair per obstacle (its nearest follower), the K nearest obstacles: pairs spread
+            # over both walls of a corridor instead of K twins of the same side
+            near_f = np.argmin(d, axis=1)                                          # (S, J)
+            d_obs = np.take_along_axis(d, near_f[:, None, :], axis=1)[:, 0, :]      # (S, J)
+            kk = min(K, J)
+            oj = np.argsort(d_obs, axis=1)[:, :kk]
+            valid = np.take_along_axis(d_obs, oj, axis=1) <= self.params.select_range_m
+            fi = np.take_along_axis(near_f, oj, axis=1)
+            nrm, off = self._face_table(obstacles)
+            pts = p2[np.arange(S)[:, None], fi]                                   # (S, kk, 3)
+            slack = np.einsum("skfc,skc->skf", nrm[oj], pts) - off[oj]
+            top = np.argsort(-slack, axis=2)[:, :, :F]
+            nsel = np.take_along_axis(nrm[oj], top[..., None], axis=2)            # (S, kk, F', 3)
+            bsel = np.take_along_axis(off[oj], top, axis=2)
+            blk = np.zeros((S, kk, F, 4))
+            blk[..., 3] = nlpmod.PAD_OFFSET
+            nf = nsel.shape[2]
+            blk[:, :, :nf, 0:3] = nsel
+            blk[:, :, :nf, 3] = bsel
+            pair_obs[:, :kk] = np.where(valid[..., None, None], blk, pair_obs[:, :kk])
+            pair_fol[:, :kk, 0] = info.o[fi, 0]
+            pair_fol[:, :kk, 1] = info.o[fi, 1]
+            pair_fol[:, :kk, 2] = info.h[fi]
+            pair_act[:, :kk] = valid
+        return {"pair_fol": pair_fol, "pair_obs": pair_obs, "pair_act": pair_act}
 
     @staticmethod
     def _seg_on(lay, flags) -> np.ndarray:
@@ -396,8 +491,8 @@ class Planner:
     def _bounds(self, lay, flags, info) -> tuple[np.ndarray, np.ndarray]:
         prm = self.params
         om_max = prm.v_h_max_m_s / info.r_min
+        lo, hi = self.bounds_min_m, self.bounds_max_m
         lb, ub = [], []
-        inf5 = [np.inf] * 5
         for k in range(lay.n_steps):
             if flags[k]:
                 lb += [prm.v_v_min_m_s, 0.0, 0.0, -math.pi]
@@ -405,15 +500,16 @@ class Planner:
             else:
                 lb += [prm.v_v_min_m_s, 0.0, -om_max, 0.0]
                 ub += [prm.v_v_max_m_s, prm.v_h_max_m_s, om_max, 0.0]
-            lb += [-v for v in inf5]
-            ub += inf5
+            lb += [lo[0], lo[1], lo[2], -np.inf, -np.inf]  # the leader's knots stay in the world box
+            ub += [hi[0], hi[1], hi[2], np.inf, np.inf]
         lb += [prm.delta_min_s] * lay.n_plan
         ub += [prm.delta_max_s] * lay.n_plan
         lb.append(info.lam_lb)
         ub.append(1.0)
         return np.array(lb), np.array(ub)
 
-    def _make_plan(self, nlp: nlpmod.Nlp, now_s, x, p, flags, obstacles, info) -> tuple[Plan | None, str]:
+    def _make_plan(self, nlp: nlpmod.Nlp, now_s, x, p, flags, obstacles, info, leader, target, r_target
+                   ) -> tuple[Plan | None, str]:
         prm = self.params
         lay = nlp.layout
         W, _X, delta, lam = nlpmod.unpack_x(lay, x)
@@ -430,9 +526,11 @@ class Planner:
                 al = 0.0
                 vh = max(vh, 0.0)
             segs.append(LeaderSegment(float(taus[k]), vh, vv, om, al))
-        x0 = nlp.traj_fn(x, p)[0][:, 0]
-        x0 = np.asarray(x0).reshape(-1)
-        traj = LeaderTrajectory(now_s, tuple(x0[:3]), float(x0[3]), tuple(segs), migration_radius_m=info.r_mig)
+        traj = LeaderTrajectory(now_s, tuple(leader.pos_map_m), float(leader.heading_rad), tuple(segs),
+                                migration_radius_m=info.r_mig)
+        why = self._verify(traj, leader, target, r_target, info)
+        if why:
+            return None, why
         # exact check of the clearance of the followers' points along the plan
         min_clear = self._check_clearance(traj, obstacles, info, lam)
         if min_clear < prm.r_a_m - prm.check_tol_m:
@@ -450,11 +548,34 @@ class Planner:
         turn_now = segs[0].alpha_rad if segs[0].alpha_rad != 0.0 else 0.0
         inputs = np.column_stack([W[:, 0], W[:, 1], W[:, 2], taus, W[:, 3]])
         return Plan(status=PlanStatus.OK, t0_s=now_s, solve_time_s=0.0, trajectory=traj,
-                    turns=tuple(turns), n_maneuvers=n_turns, turn_now_rad=turn_now, lambda_lateral=lam,
+                    pieces=_pieces(traj), turns=tuple(turns), n_maneuvers=n_turns, turn_now_rad=turn_now,
+                    lambda_lateral=lam,
                     min_clearance_m=min_clear, cost=cost, inputs=inputs, t_end_s=traj.end_time_s,
                     diagnostics={"cost_terms": {"obstacle": float(costs[1]), "time": float(costs[2]),
                                                 "oscillation": float(costs[3]), "lambda": float(costs[4]),
                                                 "turns": prm.c1 * n_turns}}), ""
+
+    def _verify(self, traj: LeaderTrajectory, leader, target, r_target, info: _ShapeInfo) -> str:
+        """Why the executable trajectory breaks C_inputs, C_acc or C_target (beyond solver
+        tolerance), or "" when it satisfies them."""
+        prm = self.params
+        tol = 1e-3
+        vh = np.array([s.v_h_m_s for s in traj.segments])
+        vv = np.array([s.v_v_m_s for s in traj.segments])
+        om = np.array([s.omega_rad_s for s in traj.segments])
+        tau = np.array([s.duration_s for s in traj.segments])
+        if np.any(vh > prm.v_h_max_m_s + tol) or np.any(vv > prm.v_v_max_m_s + tol) \
+                or np.any(vv < prm.v_v_min_m_s - tol):
+            return "check: speed limit exceeded"
+        if np.any(np.abs(om) * info.r_min > vh + tol):
+            return "check: turning radius below R_min"
+        dv = np.diff(np.concatenate([[leader.v_h_m_s], vh]))
+        if np.any(np.abs(dv) > prm.a_max_m_s2 * tau + tol):
+            return "check: acceleration limit exceeded"
+        miss = float(np.linalg.norm(traj.knots[-1] - target)) - r_target
+        if miss > 1e-3:
+            return f"check: the plan ends {miss:.3f} m outside the target"
+        return ""
 
     def _check_clearance(self, traj: LeaderTrajectory, obstacles, info: _ShapeInfo, lam: float) -> float:
         """Smallest exact distance of the followers' path points to the obstacles (followers reach
@@ -482,12 +603,20 @@ class Planner:
         return float(d.min())
 
 
-def taus_of(x: np.ndarray, lay: nlpmod.Layout, dt: float) -> np.ndarray:
-    _, _, delta, _ = nlpmod.unpack_x(lay, x)
-    return np.concatenate([np.full(lay.n_ctrl, dt), delta])
+def _pieces(traj: LeaderTrajectory) -> tuple[LeaderTrajectory, ...]:
+    """The trajectory split at its turns: each piece starts where the previous turn put the leader
+    (the turn segment itself becomes a hover of the same duration at the start of its piece)."""
+    segs = traj.segments
+    if not segs:
+        return (traj,)
+    starts = sorted({0, *(k for k, sg in enumerate(segs) if sg.alpha_rad != 0.0)})
+    out = []
+    for a, b in zip(starts, [*starts[1:], len(segs)], strict=True):
+        first = (dataclasses.replace(segs[a], alpha_rad=0.0), *segs[a + 1:b])
+        out.append(LeaderTrajectory(float(traj.knot_times_s[a]), tuple(traj.knots_after_turn[a]),
+                                    float(traj.headings_after_turn_rad[a]), first))
+    return tuple(out)
 
 
 def _replace(plan: Plan, **kw: Any) -> Plan:
-    from dataclasses import replace
-
-    return replace(plan, **kw)
+    return dataclasses.replace(plan, **kw)

@@ -56,10 +56,12 @@ class Plan:
     """Result of Planner.replan. Never raises for a failed plan: check `status`.
 
     status: PlanStatus.  message: one line explaining a non-OK status (empty when OK).
-    trajectory: the executable part, a formation.LeaderTrajectory from the replan time to the first
-        turn (the formation is stopped at its end) or to the end of the plan; None unless OK.
-    pieces: every piece of the planned leader path (piece j+1 starts where turn j put the leader);
-        pieces[0] is `trajectory`. Empty unless OK.
+    trajectory: the whole planned leader motion, a formation.LeaderTrajectory from the replan time to
+        the end of the plan, every migration included as a segment with alpha_rad != 0 (v_h = 0, its
+        migration_radius_m pivots the leader as in DESIGN 4); execute it up to the first turn, migrate
+        from the followers' real positions, replan. None unless OK.
+    pieces: the same motion split at the turns: pieces[j + 1] starts where turn j put the leader
+        (each a LeaderTrajectory without turns). Empty unless OK.
     turns: the planned migrations, in time order (len == n_maneuvers).
     t0_s: the replan time; every time in the plan is absolute (same clock as t0_s).
     solve_time_s: wall time of the whole replan (all candidate NLPs, checks, global path), s.

@@ -1,0 +1,121 @@
+"""Planner replan times: cold (global path + turn patterns) and warm (receding horizon) per mission.
+
+    taskset -c 0 nice .venv/bin/python bench/planner.py [--missions corridor office corridor-10]
+        [--cold 3] [--warm 20] [--solver ipopt]
+
+Cold: a fresh Planner from the mission start (the CasADi NLP is built once per process and reported
+separately as "build"). Warm: open-loop receding horizon, replanning every replan_period_s from the
+previous plan's state at that time, warm-started from it, until its first turn or the target.
+Wall time (what a 0.5 s replan loop sees) and CPU time of this process are both printed: on a
+shared machine the wall time includes waiting for the CPU, the CPU time does not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from swarmpilot.config import load_mission  # noqa: E402
+from swarmpilot.formation import migrate, straight_slots_map_m  # noqa: E402
+from swarmpilot.planning import LeaderState, Planner  # noqa: E402
+from swarmpilot.planning import planner as planner_mod  # noqa: E402
+
+
+def _pct(v: list[float]) -> tuple[float, float, float]:
+    if not v:
+        return (math.nan, math.nan, math.nan)
+    a = np.asarray(v) * 1e3
+    return float(np.percentile(a, 50)), float(np.percentile(a, 95)), float(a.max())
+
+
+def bench_mission(name: str, n_cold: int, n_warm: int, solver: str | None) -> dict:
+    m = load_mission(ROOT / "config" / "missions" / f"{name}.yaml")
+    prm = m.planner if solver is None else m.planner.model_copy(update={"solver": solver})
+    slots = straight_slots_map_m(m.formation, m.start_pos_m, m.start_yaw_rad)
+    lead, shape = migrate(slots, m.formation.ids, float(m.start_pos_m[2]), m.start_yaw_rad,
+                          prm.migration_eps_m, m.formation.vehicle_radius_m, name=m.formation.name,
+                          min_separation_m=m.formation.min_separation_m)
+    obs = [o.polytope for o in m.world.obstacles if not o.hidden]
+    leader = LeaderState(np.asarray(lead, float).reshape(3), m.start_yaw_rad)
+    planner_mod._NLP_CACHE.clear()
+    t = time.perf_counter()
+    first = Planner(prm, shape, m.world.bounds.min_m, m.world.bounds.max_m)
+    plan = first.replan(0.0, leader, obs, m.target_pos_m, m.target_radius_m, follower_pos_map_m=slots)
+    first_s = time.perf_counter() - t
+    build_s = sum(n.build_time_s for n in planner_mod._NLP_CACHE.values())
+    cold_w, cold_c = [], []
+    for _ in range(n_cold):
+        pl = Planner(prm, shape, m.world.bounds.min_m, m.world.bounds.max_m)
+        t, c = time.perf_counter(), time.process_time()
+        plan = pl.replan(0.0, leader, obs, m.target_pos_m, m.target_radius_m, follower_pos_map_m=slots)
+        cold_w.append(time.perf_counter() - t)
+        cold_c.append(time.process_time() - c)
+    row = {"mission": name, "n": shape.n, "status": plan.status.value, "build_s": build_s, "first_s": first_s,
+           "cold_wall": _pct(cold_w), "cold_cpu": _pct(cold_c), "maneuvers": plan.n_maneuvers,
+           "candidates": plan.candidates, "horizon_s": plan.diagnostics.get("horizon_s", math.nan),
+           "N_dt_s": prm.n_steps * prm.dt_s, "M": prm.m_steps, "warm_wall": _pct([]), "warm_cpu": _pct([]),
+           "warm_iter": math.nan, "warm_fail": 0}
+    if not plan.ok:
+        return row
+    warm_w, warm_c, its, fails = [], [], [], 0
+    pl = Planner(prm, shape, m.world.bounds.min_m, m.world.bounds.max_m)
+    t_now = 0.0
+    for _ in range(n_warm):
+        t_now += prm.replan_period_s
+        turns = [tr.t_s for tr in plan.turns]
+        if (turns and turns[0] <= t_now) or t_now >= plan.t_end_s:
+            break
+        st = plan.trajectory.state_at(t_now)
+        ls = LeaderState(st.pos_map_m, st.heading_rad, st.v_h_m_s, st.v_v_m_s)
+        t, c = time.perf_counter(), time.process_time()
+        nxt = pl.replan(t_now, ls, obs, m.target_pos_m, m.target_radius_m, warm=plan)
+        warm_w.append(time.perf_counter() - t)
+        warm_c.append(time.process_time() - c)
+        if nxt.ok:
+            its.append(nxt.iterations)
+            plan = nxt
+        else:
+            fails += 1
+    row.update({"warm_wall": _pct(warm_w), "warm_cpu": _pct(warm_c), "warm_n": len(warm_w),
+                "warm_iter": float(np.median(its)) if its else math.nan, "warm_fail": fails})
+    return row
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--missions", nargs="+", default=["corridor", "office", "corridor-10"])
+    ap.add_argument("--cold", type=int, default=3, help="cold replans per mission")
+    ap.add_argument("--warm", type=int, default=20, help="most warm replans per mission")
+    ap.add_argument("--solver", default=None, help="override the NLP plugin (ipopt, sqpmethod, ...)")
+    args = ap.parse_args()
+    rows = [bench_mission(n, args.cold, args.warm, args.solver) for n in args.missions]
+    print("planner replan times, ms (p50 / p95 / max); wall = elapsed, cpu = this process")
+    hdr = (f"{'mission':<12} {'n':>2} {'status':<14} {'build s':>7} {'horizon':>8} {'turns':>5} {'cand':>4} "
+           f"{'cold wall':>20} {'cold cpu':>20} {'warm wall':>20} {'warm cpu':>20} {'it':>4} {'fail':>4}")
+    print(hdr)
+    print("-" * len(hdr))
+
+    def f3(v):
+        return "/".join(f"{x:.0f}" if math.isfinite(x) else "-" for x in v)
+
+    for r in rows:
+        hz = f"{r['horizon_s']:.1f}s" if math.isfinite(r["horizon_s"]) else "-"
+        print(f"{r['mission']:<12} {r['n']:>2} {r['status']:<14} {r['build_s']:>7.1f} {hz:>8} "
+              f"{r['maneuvers']:>5} {r['candidates']:>4} {f3(r['cold_wall']):>20} {f3(r['cold_cpu']):>20} "
+              f"{f3(r['warm_wall']):>20} "
+              f"{f3(r['warm_cpu']):>20} {r['warm_iter']:>4.0f} {r['warm_fail']:>4}")
+    print(f"horizon: N*dt = {rows[0]['N_dt_s']:.2f} s fixed steps + M = {rows[0]['M']} variable steps "
+          "(the 'horizon' column is the planned time to the target)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

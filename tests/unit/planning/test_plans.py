@@ -1,0 +1,169 @@
+"""Every plan the planner returns is checked independently: inputs, accelerations, target, the stop
+before every turn, and the clearance of the followers flown with the formation model (DESIGN 4) along
+the plan; warm starts keep the optimum; failures hold without a trajectory."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarmpilot.config import load_mission
+from swarmpilot.formation import (
+    FormationShape,
+    LeaderPath,
+    follower_desired_states,
+    migrate,
+    r_min_m,
+    reframe_shape,
+    straight_slots_map_m,
+)
+from swarmpilot.geometry import ConvexPolytope, batch_signed_point_distances
+from swarmpilot.planning import LeaderState, Plan, Planner, PlannerParams, PlanStatus
+
+MISSIONS = Path(__file__).resolve().parents[3] / "config" / "missions"
+SHAPE = FormationShape.from_slots("paper-4", 0.15, [(1, 0.5, 0.4, 0.0), (2, 0.5, -0.4, 0.0),
+                                                   (3, 0.9, 0.4, 0.2), (4, 0.9, -0.4, 0.2)])
+TOL = 2e-3
+
+
+def _box(lo, hi) -> ConvexPolytope:
+    return ConvexPolytope.from_box(np.asarray(lo, float), np.asarray(hi, float))
+
+
+def _start(shape: FormationShape, pos, yaw: float, eps=None):
+    """Leader re-placed on the envelope sphere (DESIGN 4), as at a mission start."""
+    slots = straight_slots_map_m(shape, np.asarray(pos, float), yaw)
+    lead, sh = migrate(slots, shape.ids, float(pos[2]), yaw, eps, shape.vehicle_radius_m, name=shape.name,
+                       min_separation_m=shape.min_separation_m)
+    return np.asarray(lead, float).reshape(3), sh, slots
+
+
+def follower_positions(plan: Plan, shape: FormationShape, dt_s: float = 0.02) -> np.ndarray:
+    """(T, n, 3) followers along the plan, flown with the formation model: arc-length following of
+    the planned leader path, the migrations applied from where the followers stand."""
+    shp = shape.scaled_lateral(plan.lambda_lateral) if plan.lambda_lateral != 1.0 else shape
+    out = []
+    pieces = plan.pieces
+    for j, piece in enumerate(pieces):
+        path = LeaderPath(keep_m=None)
+        path.reset(piece.start_pos_map_m, piece.start_heading_rad, piece.t0_s)
+        path.append_trajectory(piece, piece.end_time_s)
+        ts = np.arange(piece.t0_s, piece.end_time_s + 1e-9, dt_s)
+        st = follower_desired_states(shp, path, leader_arc_m=path.arc_at_time(ts),
+                                     leader_z_m=path.z_at_time(ts))
+        pos = st.pos_map_m
+        out.append(pos)
+        if j + 1 < len(pieces):  # migration: the followers stay, the leader jumps (plan's pivot)
+            nxt = pieces[j + 1]
+            shp = reframe_shape(pos[-1], shp.ids, np.asarray(nxt.start_pos_map_m), nxt.start_heading_rad,
+                                shp.vehicle_radius_m, min_separation_m=shp.min_separation_m)
+    return np.concatenate(out)
+
+
+def check_plan(plan: Plan, prm: PlannerParams, shape: FormationShape, leader: LeaderState,
+               obstacles, target, r_target, bounds) -> float:
+    """Assert C_inputs, C_acc, C_target, stop-before-turn; return the followers' min clearance."""
+    assert plan.ok and plan.trajectory is not None
+    traj = plan.trajectory
+    r_min = prm.r_min_m or r_min_m(shape, prm.rho_max)
+    v_prev = leader.v_h_m_s
+    for k, sg in enumerate(traj.segments):
+        assert -TOL <= sg.v_h_m_s <= prm.v_h_max_m_s + TOL
+        assert prm.v_v_min_m_s - TOL <= sg.v_v_m_s <= prm.v_v_max_m_s + TOL
+        assert abs(sg.omega_rad_s) * r_min <= sg.v_h_m_s + TOL, f"segment {k} turns tighter than R_min"
+        assert abs(sg.v_h_m_s - v_prev) <= prm.a_max_m_s2 * sg.duration_s + TOL, f"segment {k}: C_acc"
+        if sg.alpha_rad != 0.0:
+            assert sg.v_h_m_s == 0.0 and sg.omega_rad_s == 0.0, "a turn only while stopped"
+            assert v_prev <= prm.a_max_m_s2 * sg.duration_s + TOL
+        v_prev = sg.v_h_m_s
+    assert np.linalg.norm(traj.knots[-1] - np.asarray(target)) <= r_target + TOL
+    assert plan.n_maneuvers == sum(1 for sg in traj.segments if abs(sg.alpha_rad) > math.radians(1.0))
+    pos = follower_positions(plan, shape).reshape(-1, 3)
+    lo, hi = bounds
+    assert np.all(pos >= np.asarray(lo) - TOL) and np.all(pos <= np.asarray(hi) + TOL)
+    if not obstacles:
+        return math.inf
+    return float(batch_signed_point_distances(pos, obstacles).min())
+
+
+def _open_box_case(c1=75.0, start=(2.0, 3.0, 1.2), **kw):
+    prm = PlannerParams(c1=c1, **kw)
+    lead, shape, slots = _start(SHAPE, list(start), 0.0)
+    pl = Planner(prm, shape, [0, 0, 0], [12, 6, 3])
+    return prm, shape, pl, LeaderState(lead, 0.0), slots
+
+
+def test_a_plan_past_a_pillar_satisfies_every_constraint_and_keeps_r_a():
+    prm, shape, pl, leader, slots = _open_box_case()
+    obs = [_box([5.0, 2.4, 0.0], [5.6, 3.4, 3.0])]
+    target = [9.0, 3.2, 1.2]
+    plan = pl.replan(0.0, leader, obs, target, 0.4, follower_pos_map_m=slots)
+    assert plan.status is PlanStatus.OK, plan.message
+    clear = check_plan(plan, prm, shape, leader, obs, target, 0.4, ([0, 0, 0], [12, 6, 3]))
+    assert clear >= prm.r_a_m - prm.check_tol_m
+    assert plan.min_clearance_m >= prm.r_a_m - prm.check_tol_m
+    assert plan.solve_time_s > 0 and plan.iterations > 0
+
+
+def test_a_warm_start_from_the_plan_itself_keeps_the_optimum():
+    prm, shape, pl, leader, slots = _open_box_case()
+    obs = [_box([5.0, 2.4, 0.0], [5.6, 3.4, 3.0])]
+    target = [9.0, 3.2, 1.2]
+    cold = pl.replan(0.0, leader, obs, target, 0.4, follower_pos_map_m=slots)
+    assert cold.ok, cold.message
+    warm = pl.replan(0.0, leader, obs, target, 0.4, warm=cold, follower_pos_map_m=slots)
+    assert warm.ok, warm.message
+    assert warm.candidates == 1
+    assert warm.cost == pytest.approx(cold.cost, rel=0.02, abs=0.05)
+    assert warm.t_end_s == pytest.approx(cold.t_end_s, abs=0.3)
+
+
+def test_a_target_behind_the_formation_is_reached_by_a_turn_on_the_spot_when_turns_are_free():
+    prm, shape, pl, leader, slots = _open_box_case(c1=0.0, start=(7.0, 3.0, 1.2))
+    target = [4.0, 3.0, 1.2]
+    plan = pl.replan(0.0, leader, [], target, 0.4, follower_pos_map_m=slots)
+    assert plan.ok, plan.message
+    assert plan.n_maneuvers >= 1 and plan.turns[0].t_s == pytest.approx(0.0)
+    assert plan.turn_now_rad == pytest.approx(plan.turns[0].alpha_rad)
+    check_plan(plan, prm, shape, leader, [], target, 0.4, ([0, 0, 0], [12, 6, 3]))
+
+
+def test_a_solver_that_cannot_converge_gives_solver_failed_and_no_trajectory():
+    prm, shape, pl, leader, slots = _open_box_case(max_iter=5)
+    obs = [_box([5.0, 2.4, 0.0], [5.6, 3.4, 3.0])]
+    plan = pl.replan(0.0, leader, obs, [9.0, 3.2, 1.2], 0.4, follower_pos_map_m=slots)
+    assert plan.status is PlanStatus.SOLVER_FAILED
+    assert plan.trajectory is None and plan.pieces == () and plan.message
+
+
+def _mission_plan(name: str, c1: float | None = None):
+    m = load_mission(MISSIONS / f"{name}.yaml")
+    prm = m.planner if c1 is None else m.planner.model_copy(update={"c1": c1})
+    lead, shape, slots = _start(m.formation, m.start_pos_m, m.start_yaw_rad, prm.migration_eps_m)
+    pl = Planner(prm, shape, m.world.bounds.min_m, m.world.bounds.max_m)
+    obs = [o.polytope for o in m.world.obstacles if not o.hidden]
+    leader = LeaderState(lead, m.start_yaw_rad)
+    plan = pl.replan(0.0, leader, obs, m.target_pos_m, m.target_radius_m, follower_pos_map_m=slots)
+    return m, prm, shape, leader, obs, plan
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["corridor", "tight-corner", "office", "corridor-10"])
+def test_the_shipped_missions_get_a_plan_that_passes_every_check(name):
+    m, prm, shape, leader, obs, plan = _mission_plan(name)
+    assert plan.ok, plan.message
+    clear = check_plan(plan, prm, shape, leader, obs, m.target_pos_m, m.target_radius_m,
+                       (m.world.bounds.min_m, m.world.bounds.max_m))
+    assert clear >= prm.r_a_m - prm.check_tol_m - 0.02
+
+
+@pytest.mark.slow
+def test_c1_zero_makes_the_tight_corner_a_migration_and_a_large_c1_forbids_it():
+    *_, free = _mission_plan("tight-corner", c1=0.0)
+    *_, costly = _mission_plan("tight-corner", c1=1000.0)
+    assert free.ok and costly.ok
+    assert free.n_maneuvers >= 1
+    assert costly.n_maneuvers == 0
