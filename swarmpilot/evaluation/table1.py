@@ -54,6 +54,7 @@ def run_task(task: Task) -> dict:
     from swarmpilot.simulation.closed_loop import SimOptions, simulate_mission
 
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
     rec: dict = {"scenario": task.scenario, "c1": task.c1}
     try:
         mission = load_mission(task.mission_path)
@@ -67,6 +68,7 @@ def run_task(task: Task) -> dict:
         rec.update({"exit_status": "error", "reached_target": False, "collided": False,
                     "message": f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"})
     rec["wall_s"] = round(time.perf_counter() - t0, 3)
+    rec["cpu_s"] = round(time.process_time() - cpu0, 3)  # load-independent cost of the run
     return rec
 
 
@@ -223,6 +225,7 @@ def aggregate(records: Sequence[dict], c1_values: Sequence[float] = C1_VALUES) -
             "failures": {s: sum(1 for r in rs if r.get("exit_status") == s)
                          for s in sorted({r.get("exit_status") for r in rs} - {"reached_target"})},
             "mean_wall_s": _mean([r.get("wall_s") for r in rs]),
+            "mean_cpu_s": _mean([r.get("cpu_s") for r in rs]),
         })
     return rows
 
@@ -270,7 +273,8 @@ def table_markdown(rows: Sequence[dict], meta: dict) -> str:
     fails = {k: sum(r_["failures"].get(k, 0) for r_ in rows) for r in rows for k in r["failures"]}
     lines += ["", f"Runs not reaching the target, by exit status: {json.dumps(fails) if fails else 'none'}.",
               f"Wall time of the study: {meta.get('wall_time_min', '-')} min with {meta.get('jobs')} "
-              "worker process(es).", "",
+              f"worker process(es) (this invocation; CPU time of all recorded runs: "
+              f"{meta.get('runs_cpu_min', '-')} min).", "",
               "Curvature: mean over followers of total turning / arc length of the moving parts of each "
               "path (a turn in place during a migration is a maneuver, not curvature); see "
               "swarmpilot/evaluation/summary.py.", ""]

@@ -125,6 +125,7 @@ def simulate_mission(mission, options: SimOptions | None = None, *,
 
     options = options or SimOptions()
     wall0 = time.perf_counter()
+    cpu0 = time.process_time()
     params = planner_params_for(mission, options)
     loop = (loop_factory or default_loop_factory)(mission, params)
     shape = mission.formation
@@ -285,5 +286,6 @@ def simulate_mission(mission, options: SimOptions | None = None, *,
         extras["message"] = notes["message"]
     wall = time.perf_counter() - wall0
     extras["wall_time_s"] = round(wall, 2)
+    extras["cpu_time_s"] = round(time.process_time() - cpu0, 2)
     summary = {**compute_summary(scene, traj, slots, events), **extras}
     return SimResult(scene, traj, slots, events, summary, extras, hidden_ids, wall)

@@ -55,7 +55,8 @@ def run_table1(args: argparse.Namespace) -> int:
     meta = {"scenarios": args.scenarios, "seed": args.seed, "jobs": jobs, "c1": list(c1_values),
             "planner_overrides": overrides,
             "wall_time_min": round((time.perf_counter() - t0) / 60.0, 2),
-            "runs_total": len(records)}
+            "runs_total": len(records),
+            "runs_cpu_min": round(sum(float(r.get("cpu_s") or 0.0) for r in records) / 60.0, 2)}
     data = write_outputs(out, records, meta, c1_values)
     for r in data["rows"]:
         print(f"c1={r['c1']:>6g}: 2+/1/0 maneuvers {r['maneuvers_2plus']}/{r['maneuvers_1']}/"
