@@ -50,7 +50,8 @@ async def _mavsdk_square(sim: Simulator, port: int) -> dict:
         await off.start()
         for n, e in SQUARE_NED:
             await off.set_position_ned(PositionNedYaw(n, e, -ALT_M, 0.0))
-            await asyncio.sleep(4.0)
+            # 4 s of simulated time: the shared machine may run the simulator slower than real time.
+            await asyncio.to_thread(sim.wait, 4.0, 120.0)
             pv = (await tel.position_velocity_ned()).position
             out["corners"].append((pv.north_m, pv.east_m, pv.down_m))
         await act.land()
@@ -79,7 +80,8 @@ def test_mavsdk_connects_arms_takes_off_flies_a_2m_square_lands_and_disarms() ->
 class _PymavlinkPilot:
     """A minimal pymavlink companion: arm, OFFBOARD with pre-stream, square, land, wait for disarm."""
 
-    def __init__(self, port: int, sysid: int, origin_offset: tuple[float, float] = (0.0, 0.0)) -> None:
+    def __init__(self, sim: Simulator, port: int, sysid: int) -> None:
+        self.sim = sim
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=200 + sysid)
         self.sysid = sysid
         self.log: dict = {"corners": [], "acks": []}
@@ -87,9 +89,11 @@ class _PymavlinkPilot:
         self.pos = (0.0, 0.0, 0.0)
 
     def _pump(self, seconds: float, sp: tuple[float, float, float] | None) -> None:
-        end = time.monotonic() + seconds
+        """Run for `seconds` of simulated time (the loaded machine may run the simulator slowly)."""
+        end = self.sim.t + seconds
+        wall_end = time.monotonic() + 20 * seconds
         next_sp = 0.0
-        while time.monotonic() < end:
+        while self.sim.t < end and time.monotonic() < wall_end:
             now = time.monotonic()
             if sp is not None and now >= next_sp:
                 next_sp = now + 0.05
@@ -130,14 +134,15 @@ class _PymavlinkPilot:
             self.conn.close()
 
 
+@pytest.mark.slow  # two pilots and the simulator share one process: ~35 s simulated, minutes when loaded
 def test_pymavlink_flies_instance_1_while_instance_0_flies() -> None:
     with Simulator(vehicles=[(0.0, 0.0, 0.0), (4.0, 0.0, 0.0)]) as sim:
-        pilots = [_PymavlinkPilot(14540, 1), _PymavlinkPilot(14541, 2)]
+        pilots = [_PymavlinkPilot(sim, 14540, 1), _PymavlinkPilot(sim, 14541, 2)]
         threads = [threading.Thread(target=p.fly) for p in pilots]
         for t in threads:
             t.start()
         for t in threads:
-            t.join(timeout=60)
+            t.join(timeout=600)
         gts = [sim.ground_truth(i) for i in range(2)]
         collisions = list(sim.collisions)
     for p, gt in zip(pilots, gts, strict=True):
