@@ -61,10 +61,21 @@ def bench_mission(name: str, n_cold: int, n_warm: int, solver: str | None) -> di
     row = {"mission": name, "n": shape.n, "status": plan.status.value, "build_s": build_s, "first_s": first_s,
            "cold_wall": _pct(cold_w), "cold_cpu": _pct(cold_c), "maneuvers": plan.n_maneuvers,
            "candidates": plan.candidates, "horizon_s": plan.diagnostics.get("horizon_s", math.nan),
-           "N_dt_s": prm.n_steps * prm.dt_s, "M": prm.m_steps, "warm_wall": _pct([]), "warm_cpu": _pct([]),
-           "warm_iter": math.nan, "warm_fail": 0}
+           "N_dt_s": prm.n_steps * prm.dt_s, "M": prm.m_steps}
+    for tag in ("warm", "solve"):
+        row.update({f"{tag}_wall": _pct([]), f"{tag}_cpu": _pct([]), f"{tag}_iter": math.nan,
+                    f"{tag}_fail": 0,
+                    f"{tag}_n": 0})
     if not plan.ok:
         return row
+    first_plan = plan
+    for tag, p_w in (("warm", prm), ("solve", prm.model_copy(update={"reuse_tol_m": 0.0}))):
+        row.update(_warm_loop(tag, first_plan, p_w, shape, m, obs, n_warm))
+    return row
+
+
+def _warm_loop(tag, plan, prm, shape, m, obs, n_warm) -> dict:
+    """Receding horizon along the plan: replan every period from its state, warm-started."""
     warm_w, warm_c, its, fails = [], [], [], 0
     pl = Planner(prm, shape, m.world.bounds.min_m, m.world.bounds.max_m)
     t_now = 0.0
@@ -84,9 +95,8 @@ def bench_mission(name: str, n_cold: int, n_warm: int, solver: str | None) -> di
             plan = nxt
         else:
             fails += 1
-    row.update({"warm_wall": _pct(warm_w), "warm_cpu": _pct(warm_c), "warm_n": len(warm_w),
-                "warm_iter": float(np.median(its)) if its else math.nan, "warm_fail": fails})
-    return row
+    return {f"{tag}_wall": _pct(warm_w), f"{tag}_cpu": _pct(warm_c), f"{tag}_n": len(warm_w),
+            f"{tag}_iter": float(np.median(its)) if its else math.nan, f"{tag}_fail": fails}
 
 
 def main() -> int:
@@ -99,21 +109,31 @@ def main() -> int:
     rows = [bench_mission(n, args.cold, args.warm, args.solver) for n in args.missions]
     print("planner replan times, ms (p50 / p95 / max); wall = elapsed, cpu = this process")
     hdr = (f"{'mission':<12} {'n':>2} {'status':<14} {'build s':>7} {'horizon':>8} {'turns':>5} {'cand':>4} "
-           f"{'cold wall':>20} {'cold cpu':>20} {'warm wall':>20} {'warm cpu':>20} {'it':>4} {'fail':>4}")
+           f"{'cold wall':>16} {'cold cpu':>16} {'warm wall':>14} {'warm cpu':>14} "
+           f"{'re-solve wall':>16} {'re-solve cpu':>16} {'it':>4} {'nw':>3} {'fail':>4}")
     print(hdr)
     print("-" * len(hdr))
 
+    def f1(x: float) -> str:
+        if not math.isfinite(x):
+            return "-"
+        return f"{x:.1f}" if x < 10 else f"{x:.0f}"
+
     def f3(v):
-        return "/".join(f"{x:.0f}" if math.isfinite(x) else "-" for x in v)
+        return "/".join(f1(x) for x in v)
 
     for r in rows:
         hz = f"{r['horizon_s']:.1f}s" if math.isfinite(r["horizon_s"]) else "-"
         print(f"{r['mission']:<12} {r['n']:>2} {r['status']:<14} {r['build_s']:>7.1f} {hz:>8} "
-              f"{r['maneuvers']:>5} {r['candidates']:>4} {f3(r['cold_wall']):>20} {f3(r['cold_cpu']):>20} "
-              f"{f3(r['warm_wall']):>20} "
-              f"{f3(r['warm_cpu']):>20} {r['warm_iter']:>4.0f} {r['warm_fail']:>4}")
+              f"{r['maneuvers']:>5} {r['candidates']:>4} {f3(r['cold_wall']):>16} {f3(r['cold_cpu']):>16} "
+              f"{f3(r['warm_wall']):>14} {f3(r['warm_cpu']):>14} {f3(r['solve_wall']):>16} "
+              f"{f3(r['solve_cpu']):>16} {r['solve_iter']:>4.0f} {r['solve_n']:>3} "
+              f"{r['warm_fail'] + r['solve_fail']:>4}")
     print(f"horizon: N*dt = {rows[0]['N_dt_s']:.2f} s fixed steps + M = {rows[0]['M']} variable steps "
           "(the 'horizon' column is the planned time to the target)")
+    print("warm: default (the rest of the previous plan is kept, re-checked, when nothing changed); "
+          "re-solve: reuse_tol_m = 0, every replan solves the NLP from the shifted plan (it = IPOPT "
+          "iterations, median; nw = warm replans)")
     return 0
 
 

@@ -51,6 +51,9 @@ class PlannerParams(StrictModel):
     grid_resolution_m: Float = Field(0.1, gt=0.0, le=1.0, description="global-path grid cell, m")
     max_candidates: Int = Field(8, ge=1, le=64, description="most turn patterns solved in a cold replan")
     solver: Str = Field("ipopt", description="CasADi NLP plugin: ipopt, sqpmethod, feasiblesqpmethod")
+    reuse_tol_m: Float = Field(0.02, ge=0.0, description="a warm replan keeps the rest of the previous "
+                               "plan without solving when nothing changed and the leader is within this of "
+                               "it, m (0: always solve)")
     max_iter: Int = Field(200, ge=5, le=3000, description="iteration limit of one NLP solve")
 
     @model_validator(mode="after")

@@ -166,6 +166,11 @@ class Planner:
         why = self._start_problem(fol, obstacles)
         if why:
             return failed(PlanStatus.INFEASIBLE_START, now_s, elapsed(), why)
+        fingerprint = self._fingerprint(obstacles, target, target_radius_m)
+        if warm is not None and cold is not True and prm.reuse_tol_m > 0.0:
+            reused = self._reuse(warm, now_s, leader, obstacles, target, target_radius_m, info, fingerprint)
+            if reused is not None:
+                return _replace(reused, solve_time_s=elapsed())
         # --- global path ---
         ctg = self._cost_to_go(obstacles, target, leader.pos_map_m[2], info)
         poly = ctg.path(leader.pos_map_m[:2]) if ctg is not None else None
@@ -214,6 +219,7 @@ class Planner:
                           outcomes=outcomes, iterations=iters)
         best_plan = min(results, key=lambda r: r.cost)
         diag = dict(best_plan.diagnostics)
+        diag["fingerprint"] = fingerprint
         diag.update({"outcomes": outcomes, "corners": len(corners),
                      "costs": [round(r.cost, 4) for r in results],
                      "horizon_s": float(best_plan.t_end_s - now_s)})
@@ -221,6 +227,48 @@ class Planner:
                         diagnostics=diag)
 
     # ------------------------------------------------------------------ internals
+    def _fingerprint(self, obstacles, target, r_target) -> str:
+        """Identity of the problem a plan solved (map, target, shape, parameters), as a short hash."""
+        obs = tuple((tuple(np.round(o.aabb_min_m, 4)), tuple(np.round(o.aabb_max_m, 4)), len(o.offsets))
+                    for o in obstacles)
+        key = (obs, tuple(np.round(target, 4)), round(float(r_target), 4),
+               tuple(np.round(self.shape.slots_leader_frame_m().reshape(-1), 4)), self.params.model_dump_json())
+        return format(hash(key) & 0xFFFFFFFFFFFF, "012x")
+
+    def _reuse(self, warm: Plan, now_s, leader, obstacles, target, r_target, info, fingerprint
+               ) -> Plan | None:
+        """The warm plan from now_s on, when nothing changed since it was made: same problem, the
+        leader where the plan put it, no turn passed meanwhile. The rest of an optimal plan is optimal
+        for the rest of the problem (the virtual leader flies the plan exactly), so re-solving would
+        only re-grid it; the remainder is still re-checked (speed, R_min, C_acc, target, clearance)."""
+        prm = self.params
+        if not warm.ok or warm.trajectory is None or warm.diagnostics.get("fingerprint") != fingerprint:
+            return None
+        traj = warm.trajectory
+        if not (traj.knot_times_s[0] - 1e-9 <= now_s < traj.end_time_s - prm.dt_s):
+            return None
+        if any(tr.t_s < now_s - 1e-9 for tr in warm.turns):
+            return None  # a turn is due or done: the loop migrates from the real positions, re-solve
+        st = traj.state_at(now_s)
+        if (np.linalg.norm(st.pos_map_m - leader.pos_map_m) > prm.reuse_tol_m
+                or abs(math.remainder(st.heading_rad - leader.heading_rad, 2 * math.pi)) > 0.02
+                or abs(st.v_h_m_s - leader.v_h_m_s) > 0.05):
+            return None
+        rest = _remainder(traj, now_s)
+        if self._verify(rest, leader, target, r_target, info):
+            return None
+        clear = self._check_clearance(rest, obstacles + self._slabs, info, warm.lambda_lateral)
+        if clear < prm.r_a_m - prm.check_tol_m:
+            return None
+        turns = tuple(tr for tr in warm.turns if tr.t_s >= now_s - 1e-9)
+        first = rest.segments[0] if rest.segments else None
+        diag = dict(warm.diagnostics)
+        diag.update({"reused": True, "outcomes": [], "horizon_s": float(rest.end_time_s - now_s)})
+        return dataclasses.replace(
+            warm, t0_s=now_s, trajectory=rest, pieces=_pieces(rest), turns=turns, n_maneuvers=len(turns),
+            turn_now_rad=first.alpha_rad if first is not None and first.alpha_rad != 0.0 else 0.0,
+            min_clearance_m=clear, iterations=0, candidates=0, inputs=_inputs_of(rest), diagnostics=diag)
+
     def _start_problem(self, fol: np.ndarray, obstacles: list[ConvexPolytope]) -> str:
         prm = self.params
         lo, hi = self.bounds_min_m, self.bounds_max_m
@@ -616,6 +664,27 @@ def _pieces(traj: LeaderTrajectory) -> tuple[LeaderTrajectory, ...]:
         out.append(LeaderTrajectory(float(traj.knot_times_s[a]), tuple(traj.knots_after_turn[a]),
                                     float(traj.headings_after_turn_rad[a]), first))
     return tuple(out)
+
+
+def _remainder(traj: LeaderTrajectory, t_s: float) -> LeaderTrajectory:
+    """traj from t_s on (t_s inside it): the current segment shortened, its turn kept only if it
+    has not started yet."""
+    kt, segs = traj.knot_times_s, traj.segments
+    j = int(np.clip(np.searchsorted(kt, t_s, side="right") - 1, 0, len(segs) - 1))
+    st = traj.state_at(t_s)
+    cur = segs[j]
+    if t_s > kt[j] + 1e-9:
+        cur = dataclasses.replace(cur, duration_s=float(kt[j + 1] - t_s), alpha_rad=0.0)
+        pos, head = tuple(st.pos_map_m), float(traj.headings_after_turn_rad[j] + cur.omega_rad_s
+                                                * (t_s - kt[j]))
+    else:
+        pos, head = tuple(traj.knots[j]), float(traj.knot_headings_rad[j])
+    return LeaderTrajectory(float(t_s), pos, head, (cur, *segs[j + 1:]),
+                            migration_radius_m=traj.migration_radius_m)
+
+
+def _inputs_of(traj: LeaderTrajectory) -> np.ndarray:
+    return np.array([[s.v_v_m_s, s.v_h_m_s, s.omega_rad_s, s.duration_s, s.alpha_rad] for s in traj.segments])
 
 
 def _replace(plan: Plan, **kw: Any) -> Plan:

@@ -109,7 +109,7 @@ def test_a_plan_past_a_pillar_satisfies_every_constraint_and_keeps_r_a():
 
 
 def test_a_warm_start_from_the_plan_itself_keeps_the_optimum():
-    prm, shape, pl, leader, slots = _open_box_case()
+    prm, shape, pl, leader, slots = _open_box_case(reuse_tol_m=0.0)  # really re-solve
     obs = [_box([5.0, 2.4, 0.0], [5.6, 3.4, 3.0])]
     target = [9.0, 3.2, 1.2]
     cold = pl.replan(0.0, leader, obs, target, 0.4, follower_pos_map_m=slots)
@@ -119,6 +119,31 @@ def test_a_warm_start_from_the_plan_itself_keeps_the_optimum():
     assert warm.candidates == 1
     assert warm.cost == pytest.approx(cold.cost, rel=0.02, abs=0.05)
     assert warm.t_end_s == pytest.approx(cold.t_end_s, abs=0.3)
+
+
+def test_an_unchanged_problem_keeps_the_rest_of_the_plan_and_a_new_obstacle_forces_a_solve():
+    prm, shape, pl, leader, slots = _open_box_case()
+    obs = [_box([5.0, 2.4, 0.0], [5.6, 3.4, 3.0])]
+    target = [9.0, 3.2, 1.2]
+    plan = pl.replan(0.0, leader, obs, target, 0.4, follower_pos_map_m=slots)
+    assert plan.ok, plan.message
+    st = plan.trajectory.state_at(0.5)
+    now = LeaderState(st.pos_map_m, st.heading_rad, st.v_h_m_s, st.v_v_m_s)
+    kept = pl.replan(0.5, now, obs, target, 0.4, warm=plan)
+    assert kept.ok and kept.diagnostics.get("reused") and kept.iterations == 0
+    assert kept.trajectory.knot_times_s[0] == pytest.approx(0.5)
+    assert kept.t_end_s == pytest.approx(plan.t_end_s, abs=1e-9)
+    for t in np.linspace(0.5, plan.t_end_s, 25):
+        np.testing.assert_allclose(kept.trajectory.state_at(t).pos_map_m,
+                                   plan.trajectory.state_at(t).pos_map_m, atol=1e-6)
+    check_plan(kept, prm, shape, now, obs, target, 0.4, ([0, 0, 0], [12, 6, 3]))
+    # a late obstacle across the planned path: the plan is not kept
+    late = [*obs, _box([7.0, 2.0, 0.0], [7.2, 4.2, 3.0])]
+    fresh = pl.replan(0.5, now, late, target, 0.4, warm=plan)
+    assert not fresh.diagnostics.get("reused")
+    if fresh.ok:
+        assert check_plan(fresh, prm, shape, now, late, target, 0.4, ([0, 0, 0], [12, 6, 3])) >= \
+            prm.r_a_m - prm.check_tol_m
 
 
 def test_a_target_behind_the_formation_is_reached_by_a_turn_on_the_spot_when_turns_are_free():
@@ -132,7 +157,8 @@ def test_a_target_behind_the_formation_is_reached_by_a_turn_on_the_spot_when_tur
 
 
 def test_a_solver_that_cannot_converge_gives_solver_failed_and_no_trajectory():
-    prm, shape, pl, leader, slots = _open_box_case(max_iter=5)
+    # a small layout (its NLP builds fast) and 5 iterations: IPOPT stops before converging
+    prm, shape, pl, leader, slots = _open_box_case(max_iter=5, n_steps=8, m_steps=4, n_sub=2)
     obs = [_box([5.0, 2.4, 0.0], [5.6, 3.4, 3.0])]
     plan = pl.replan(0.0, leader, obs, [9.0, 3.2, 1.2], 0.4, follower_pos_map_m=slots)
     assert plan.status is PlanStatus.SOLVER_FAILED
