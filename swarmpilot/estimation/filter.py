@@ -32,6 +32,7 @@ from swarmpilot.estimation.types import (
     NeighbourObservation,
     RangeSample,
 )
+from swarmpilot.geometry.frames import rotation_matrix_from_quat_wxyz
 
 F64 = NDArray[np.float64]
 G_MAP_M_S2 = np.array([0.0, 0.0, -9.80665])
@@ -44,16 +45,16 @@ I3, I9 = np.eye(3), np.eye(NX)
 class FilterParams:
     """Noise model and gates. Densities are continuous-time (per sqrt(Hz))."""
 
-    accel_noise_m_s2_sqrt_hz: float = 0.12  # accelerometer white noise plus attitude error, as a density
+    accel_noise_m_s2_sqrt_hz: float = 0.05  # accelerometer white noise plus unmodelled attitude error
     accel_bias_walk_m_s3_sqrt_hz: float = 0.003
     accel_bias_sigma0_m_s2: float = 0.1  # initial bias uncertainty
-    flow_rate_sigma_rad_s: float = 0.06  # compensated flow rate noise per sample (sensor + gyro)
+    flow_rate_sigma_rad_s: float = 0.075  # compensated flow rate noise per sample (sensor + gyro)
     flow_distance_rel_sigma: float = 0.03  # relative error of the ground distance that scales the flow
     flow_min_quality: int = 50
     flow_max_tilt_rad: float = 0.7
     flow_min_integration_s: float = 0.005
     flow_max_integration_s: float = 0.5
-    range_sigma_m: float = 0.02
+    range_sigma_m: float = 0.01
     neighbour_vel_sigma_m_s: float = 0.3  # uncertainty of a neighbour's broadcast velocity (extrapolation)
     max_neighbour_age_s: float = 0.5
     gate_probability: float = 0.999  # chi-square gate on the innovation (Mahalanobis)
@@ -72,15 +73,6 @@ class FilterParams:
                              f"got {self.gate_probability!r}")
         if self.ci_weights < 3:
             raise InputError("FilterParams.ci_weights: must be >= 3")
-
-
-def rot_from_quat_wxyz(q: tuple[float, ...] | F64) -> F64:
-    w, x, y, z = q
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def _finite(*vals: Any) -> bool:
@@ -288,7 +280,7 @@ class VehicleFilter:
             self._reject("imu", "implausible")
             return False
         self._imu = s
-        self._rot = rot_from_quat_wxyz(s.q_map_from_body_wxyz)
+        self._rot = rotation_matrix_from_quat_wxyz(s.q_map_from_body_wxyz)
         self._accept("imu")
         return True
 

@@ -24,6 +24,7 @@ from swarmpilot.estimation.types import (
     NeighbourObservation,
     RangeSample,
 )
+from swarmpilot.geometry.frames import quat_wxyz_from_rotation_matrix
 
 F64 = NDArray[np.float64]
 G = 9.80665
@@ -120,8 +121,7 @@ def _cross(a: F64, b: F64) -> F64:
 
 
 def quat_from_rot(r: F64) -> tuple[float, float, float, float]:
-    w = math.sqrt(max(1.0 + r[0, 0] + r[1, 1] + r[2, 2], 1e-12)) / 2
-    return (w, (r[2, 1] - r[1, 2]) / (4 * w), (r[0, 2] - r[2, 0]) / (4 * w), (r[1, 0] - r[0, 1]) / (4 * w))
+    return tuple(float(v) for v in quat_wxyz_from_rotation_matrix(r))  # type: ignore[return-value]
 
 
 def _rotvec(axis_angle: F64) -> F64:
@@ -168,7 +168,7 @@ class RunResult:
 
 def run_formation(kind: str = "hover", duration_s: float = 60.0, seed: int = 0, neighbours: bool = True,
                   global_fix: bool = False, n_vehicles: int = 4, cfg: SensorConfig | None = None,
-                  params: FilterParams | None = None) -> RunResult:
+                  params: FilterParams | None = None, nis_log: int = 0) -> RunResult:
     """Simulate the sensors of a formation and run one filter per vehicle, with broadcasts."""
     cfg = cfg or SensorConfig()
     rng = np.random.default_rng(seed)
@@ -180,7 +180,7 @@ def run_formation(kind: str = "hover", duration_s: float = 60.0, seed: int = 0, 
     scale = 1.0 + rng.normal(size=n) * cfg.flow_scale_error
     filters = []
     for i in range(n):
-        f = VehicleFilter(params)
+        f = VehicleFilter(params, nis_log=nis_log)
         p0, v0, _ = traj.pos_vel_acc(i, 0.0)
         f.initialize(0.0, p0 + rng.normal(size=3) * 0.02, 0.03, v0, 0.05)
         filters.append(f)
