@@ -54,10 +54,12 @@ class FlightLog:
                 self._f.close()
                 self._f = None
 
-    def write(self, record_type: str, /, **fields: Any) -> None:
+    def write(self, record_type: str, /, t_s: float | None = None, **fields: Any) -> None:
+        """One record; t_s defaults to now (pass the time the logged values refer to, if earlier)."""
         if self._f is None:
             return
-        rec = {"v": SCHEMA_VERSION, "t_s": self._clock(), "type": record_type, **fields}
+        rec = {"v": SCHEMA_VERSION, "t_s": self._clock() if t_s is None else t_s, "type": record_type,
+               **fields}
         try:
             line = json.dumps(_clean(rec), separators=(",", ":"))
             with self._lock:

@@ -70,6 +70,7 @@ class FollowerOutput:
     leader_v_h_m_s: float | None = None
     safety: SafetyReport = field(default_factory=SafetyReport)
     formation_error_m: float | None = None
+    t_s: float | None = None  # the time the slot was evaluated for
 
 
 def _t3(a) -> tuple[float, float, float]:
@@ -216,11 +217,11 @@ class FollowerCore:
         return None
 
     # control -----------------------------------------------------------------------------------
-    def desired_now(self) -> tuple[Setpoint, tuple] | None:
+    def desired_now(self, now: float | None = None) -> tuple[Setpoint, tuple] | None:
         """This vehicle's curvilinear slot now (and the leader state), None if not in the shape."""
         if self._traj is None or self._path is None or self._shape is None:
             return None
-        now = self._clock()
+        now = self._clock() if now is None else now
         shape, _ = advance_path(self._shape, self._path, self._traj, now)
         self._shape = shape
         if self.vehicle_id not in shape.ids:
@@ -246,7 +247,7 @@ class FollowerCore:
         leader = None
         if self._traj is not None:
             try:
-                got = self.desired_now()
+                got = self.desired_now(now)
             except (InputError, ValueError, FloatingPointError):
                 self.counters["tick_error"] += 1
                 got = None
@@ -281,7 +282,7 @@ class FollowerCore:
         return FollowerOutput(cmd, desired, reason,
                               _t3(leader[0]) if leader else None,
                               float(leader[1]) if leader else None,
-                              float(leader[2]) if leader else None, report, err)
+                              float(leader[2]) if leader else None, report, err, now)
 
     def _blend(self, desired: Setpoint, dt: float) -> Setpoint:
         """Continuity of the command: where it would jump (a replan that moved the slot, a changed

@@ -106,7 +106,7 @@ class PlannerService:
                  flightlog: Any = None, replan_rate_hz: float = 10.0,
                  loop_factory: Callable[..., Any] = default_loop_factory,
                  election_params: Any = None, map_store: Any = None, join_map: bool = True,
-                 node: Any = None, warm: bool = True) -> None:
+                 node: Any = None, warm: bool = True, busy: Callable[[], bool] | None = None) -> None:
         from swarmpilot.comms.mapstore import MapStore
         from swarmpilot.daemon.flightlog import FlightLog
 
@@ -137,6 +137,7 @@ class PlannerService:
         self._last_msg: LeaderTrajectory | None = None
         self._pub_lock = threading.Lock()
         self.warm = warm
+        self._busy = busy  # while it returns True the warm-up waits (a vehicle taking off, landing)
         self._warm: dict[int, Any] = {}  # id(mission) -> warmed Planner
         self._warming: dict[int, threading.Event] = {}  # id(mission) -> set when the warm-up ended
         self.republished = 0
@@ -193,6 +194,10 @@ class PlannerService:
             threading.Thread(target=self._warm_up, args=(m,), name="planner-warm", daemon=True).start()
 
     def _warm_up(self, m: Mission) -> None:
+        # Building a solver takes seconds of CPU (partly holding the GIL): not during the host
+        # vehicle's link, preflight, takeoff or landing sequences.
+        while self._busy is not None and self._busy() and not self._stop.wait(0.5):
+            pass
         t = time.monotonic()
         try:
             self._warm[id(m)] = warm_planner(m)

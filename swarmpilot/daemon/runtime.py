@@ -90,8 +90,10 @@ def run_daemon(cfg: DaemonConfig) -> int:
         if cfg.planner.candidate:
             from swarmpilot.daemon.planner_service import PlannerService
 
+            host = daemon
             planner = PlannerService(session, Candidate(cfg.planner.priority, cfg.node_id),
                                      flightlog=flightlog,
+                                     busy=host.in_critical_sequence if host is not None else None,
                                      replan_rate_hz=cfg.planner.replan_rate_hz, map_store=store,
                                      join_map=daemon is None).start()
         if daemon is None:
@@ -108,7 +110,9 @@ def run_daemon(cfg: DaemonConfig) -> int:
                 if delay < 0:  # overran (CPU starved): resynchronise, do not burst
                     next_t = time.monotonic()
                     delay = 0.0
-                time.sleep(delay)
+                # a new trajectory wakes the loop early (an extra tick; the period grid stays)
+                if daemon.wake.wait(delay):
+                    daemon.wake.clear()
             code = daemon.exit_code
             daemon.log_counters()
             drops = {f"{k}/{r}": n for (k, r), n in session.counters.dropped().items()}

@@ -150,6 +150,8 @@ class VehicleDaemon:
         self._stop_reason: str | None = None
         self._sigterm_action: str | None = None
         self.done = threading.Event()  # set when the daemon may exit
+        self.wake = threading.Event()
+        self.takeoff_retry_s = 2.0  # set by inputs that should not wait for the next period
         self.exit_code = 0
         self._last_state_t = -math.inf
         self._last_log_t = -math.inf
@@ -195,6 +197,7 @@ class VehicleDaemon:
     def _on_trajectory(self, traj: LeaderTrajectory) -> None:
         with self._lock:
             self._new_traj = traj
+        self.wake.set()  # the main loop ticks at once: the new plan reaches the autopilot without waiting
 
     def _on_state(self, st: VehicleState) -> None:
         if st.id != self.vid:
@@ -266,18 +269,28 @@ class VehicleDaemon:
         self._post(Event.PREFLIGHT_OK, ", ".join(f"{k}={v:g}" for k, v in dict(done or {}).items()))
 
     def _job_takeoff(self) -> None:
-        est = self.estimate()
-        try:
-            if est is None or self._slot_z is None:
-                raise InputError("no position estimate or no slot height")
-            alt = max(0.3, self._slot_z - est.pos_map_m[2])
-            self.bridge.takeoff(alt, timeout_s=self.cfg.follower.takeoff_timeout_s)
-        except Exception as exc:
-            log.error("takeoff failed: %s", exc)
-            self.counters["takeoff_failed"] += 1
-            self._post(Event.CMD_LAND, f"takeoff failed: {exc}")
+        for attempt in (1, 2):
+            est = self.estimate()
+            try:
+                if est is None or self._slot_z is None:
+                    raise InputError("no position estimate or no slot height")
+                alt = max(0.3, self._slot_z - est.pos_map_m[2])
+                self.bridge.takeoff(alt, timeout_s=self.cfg.follower.takeoff_timeout_s)
+            except Exception as exc:
+                self.counters["takeoff_failed"] += 1
+                on_ground = not self.bridge.armed and est is not None and self._slot_z is not None \
+                    and self._slot_z - est.pos_map_m[2] > 0.25
+                if attempt == 1 and on_ground and self._stop_reason is None:
+                    # e.g. the arming confirmation came late on a starved link: still on the ground,
+                    # disarmed, so one more try is safe
+                    log.warning("takeoff failed on the ground (%s): retrying once", exc)
+                    time.sleep(self.takeoff_retry_s)
+                    continue
+                log.error("takeoff failed: %s", exc)
+                self._post(Event.CMD_LAND, f"takeoff failed: {exc}")
+                return
+            self._post(Event.AT_SLOT)
             return
-        self._post(Event.AT_SLOT)
 
     def _job_land(self) -> None:
         try:
@@ -351,6 +364,12 @@ class VehicleDaemon:
         elif note:
             log.info("%s: %s", ev.value, note)
         return ok
+
+    def in_critical_sequence(self) -> bool:
+        """Linking, preflight, on the ground waiting to take off, taking off or landing: timing matters
+        (arming confirmations, climb); CPU-heavy side work (a planner warm-up) should wait."""
+        return self.worker.busy is not None or self.lifecycle.state in (
+            State.CONFIGURED, State.LINKING, State.PREFLIGHT, State.READY, State.TAKEOFF, State.LANDING)
 
     def request_stop(self, reason: str = "sigterm") -> None:
         """SIGTERM/SIGINT (signal-handler safe: only sets a flag the next tick acts on)."""
@@ -455,7 +474,7 @@ class VehicleDaemon:
             self._publish_state(est, out)
         if now - self._last_log_t >= 1.0 / self.cfg.log.flight_rate_hz:
             self._last_log_t = now
-            self._log_tick(est, out)
+            self._log_tick(est, out, now)
         if now - self._last_counters_t >= COUNTERS_EVERY_S:
             self._last_counters_t = now
             self.log_counters()
@@ -575,10 +594,10 @@ class VehicleDaemon:
             self.counters["state_not_published"] += 1
             log.warning("vehicle state not published: %s", exc)
 
-    def _log_tick(self, est: Estimate | None, out: FollowerOutput | None) -> None:
+    def _log_tick(self, est: Estimate | None, out: FollowerOutput | None, now: float) -> None:
         tm = self.follower.traj_msg
         self.flightlog.write(
-            "tick", lifecycle=self.lifecycle.state.value,
+            "tick", t_s=out.t_s if out is not None and out.t_s is not None else now, lifecycle=self.lifecycle.state.value,
             est=None if est is None else {"pos_map_m": est.pos_map_m, "vel_map_m_s": est.vel_map_m_s,
                                           "yaw_rad": est.yaw_rad, "autopilot_t_s": est.autopilot_t_s},
             desired=out.desired.as_dict() if out is not None and out.desired is not None else None,

@@ -157,10 +157,13 @@ def test_swarmpilotd_takes_off_to_its_slot_follows_a_trajectory_and_lands_on_sig
                                                   planner_priority=1, dt_s=0.1)
             stop = threading.Event()
 
+            published: dict[int, float] = {}
+
             def planner() -> None:  # a planner republishes the same plan with a newer seq
                 seq = 0
                 while not stop.wait(0.3):
                     seq += 1
+                    published[seq] = time.time()
                     hub.publish_trajectory(LeaderTrajectory(
                         **{**{f: getattr(msg, f) for f in msg.__struct_fields__}, "seq": seq}))
 
@@ -224,3 +227,10 @@ def test_swarmpilotd_takes_off_to_its_slot_follows_a_trajectory_and_lands_on_sig
           f"max {err.max():.3f} m (bound {bound:.2f} m); loop ticks {recs[-2].get('daemon', {})}")
     assert np.median(err) < bound
     assert recs[-1]["type"] == "stop" and recs[-1]["exit_code"] == 0
+    # publication -> adopted by the follower (the setpoint goes to the streamer in the same tick, and
+    # the streamer sends on update): the daemon's share of the end-to-end latency
+    lat = np.array([r["t_s"] - published[r["seq"]] for r in recs
+                    if r["type"] == "trajectory" and r["seq"] in published]) * 1000.0
+    print(f"trajectory publication -> follower: n={lat.size}, p50 {np.percentile(lat, 50):.1f} ms, "
+          f"p99 {np.percentile(lat, 99):.1f} ms")
+    assert lat.size >= 20 and np.percentile(lat, 50) < 200.0

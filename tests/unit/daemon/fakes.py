@@ -48,6 +48,7 @@ class FakeBridge:
         self.mode = "POSCTL"
         self.hb = Health()
         self.fail: set[str] = set()
+        self.fail_once: set[str] = set()
         self.follow = True
         self._put((0.0, 0.0, 0.0))
 
@@ -60,6 +61,9 @@ class FakeBridge:
 
     def _maybe_fail(self, name: str) -> None:
         self.calls.append(name)
+        if name in self.fail_once:
+            self.fail_once.discard(name)
+            raise RuntimeError(f"{name} refused (once)")
         if name in self.fail:
             raise RuntimeError(f"{name} refused")
 

@@ -90,6 +90,27 @@ def test_takeoff_climbs_to_the_slot_height_then_holds_the_slot_until_start():
     assert session.states[-1].lifecycle == "formation" and session.states[-1].armed
 
 
+def test_a_takeoff_that_fails_on_the_ground_is_retried_once_then_it_lands():
+    d, clk, bridge, _, _ = make()
+    d.takeoff_retry_s = 0.0
+    bridge.fail_once.add("takeoff 1.20")
+    d.session.cb["mission"](mission_msg())
+    run(d, clk, 0.1)
+    assert d.in_critical_sequence()  # ready: on the ground, waiting for takeoff
+    command(d, "takeoff")
+    run(d, clk, 0.2)
+    assert d.lifecycle.state is State.FORMATION and bridge.calls.count("takeoff 1.20") == 2
+    assert not d.in_critical_sequence()
+    d2, clk2, bridge2, _, _ = make()
+    d2.takeoff_retry_s = 0.0
+    bridge2.fail.add("takeoff 1.20")
+    d2.session.cb["mission"](mission_msg())
+    run(d2, clk2, 0.1)
+    command(d2, "takeoff")
+    run(d2, clk2, 0.2)
+    assert bridge2.calls.count("takeoff 1.20") == 2 and d2.lifecycle.state is State.LANDED
+
+
 def test_in_mission_it_follows_the_trajectory_at_the_loop_rate_with_feed_forward():
     d, clk, bridge, session, _ = make()
     to_mission(d, clk)
