@@ -596,8 +596,9 @@ class VehicleDaemon:
 
     def _log_tick(self, est: Estimate | None, out: FollowerOutput | None, now: float) -> None:
         tm = self.follower.traj_msg
+        t_eval = out.t_s if out is not None and out.t_s is not None else now
         self.flightlog.write(
-            "tick", t_s=out.t_s if out is not None and out.t_s is not None else now, lifecycle=self.lifecycle.state.value,
+            "tick", t_s=t_eval, lifecycle=self.lifecycle.state.value,
             est=None if est is None else {"pos_map_m": est.pos_map_m, "vel_map_m_s": est.vel_map_m_s,
                                           "yaw_rad": est.yaw_rad, "autopilot_t_s": est.autopilot_t_s},
             desired=out.desired.as_dict() if out is not None and out.desired is not None else None,
