@@ -150,7 +150,9 @@ def main() -> int:
             "version": 1,
             "id": vid,
             "swarm": swarm,
-            "mavlink": {"url": f"udpin:127.0.0.1:{dport}", "autopilot": "px4"},
+            # a long link_lost_s: on a loaded machine the simulator's heartbeats lag (sim time), which
+            # would land the vehicles mid-measurement; the setpoint path measured here is wall-clock
+            "mavlink": {"url": f"udpin:127.0.0.1:{dport}", "autopilot": "px4", "link_lost_s": 60.0},
             "frame": {"origin_map_m": [float(x) for x in spawn[k]]},
             "zenoh": {
                 "listen": [f"tcp/127.0.0.1:{zports[1 + k]}"],
