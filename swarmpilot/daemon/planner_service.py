@@ -153,17 +153,9 @@ class PlannerService:
         s.subscribe_states(self._on_state)
         s.watch_planners(self._on_planner)
         s.serve_mission(lambda: self.mission)
-        if self._join_map:
-            try:
-                s.join_map(self.map, serve=True)
-            except Exception as exc:
-                log.warning("map snapshot failed: %s", exc)
-        try:
-            m = s.fetch_mission()
-            if m is not None:
-                self._on_mission(m)
-        except Exception as exc:
-            log.warning("mission query failed: %s", exc)
+        from swarmpilot.daemon.catchup import catch_up
+
+        catch_up(s, self.map if self._join_map else None, self._on_mission)
         self.node.start()
         self._thread = threading.Thread(target=self._run, name="planner", daemon=True)
         self._thread.start()

@@ -173,16 +173,9 @@ class VehicleDaemon:
         s.subscribe_mission(self._on_mission)
         s.serve_commands(self.vid, self._on_command)
         s.declare_vehicle_alive(self.vid)
-        try:
-            s.join_map(self.map, serve=True)
-        except Exception as exc:  # no map yet is fine: the subscription keeps it in sync
-            log.warning("map snapshot failed: %s", exc)
-        try:
-            m = s.fetch_mission()
-            if m is not None:
-                self._on_mission(m)
-        except Exception as exc:
-            log.warning("mission query failed: %s", exc)
+        from swarmpilot.daemon.catchup import catch_up
+
+        catch_up(s, self.map, self._on_mission)
         self.worker.start()
         self.flightlog.write("start", node_id=self.node_id, vehicle_id=self.vid,
                              config=str(self.cfg.path) if self.cfg.path else None,
