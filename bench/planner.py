@@ -24,7 +24,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from swarmpilot.config import load_mission  # noqa: E402
-from swarmpilot.formation import migrate, straight_slots_map_m  # noqa: E402
+from swarmpilot.formation import (  # noqa: E402
+    LeaderPath,
+    follower_desired_states,
+    migrate,
+    straight_slots_map_m,
+)
 from swarmpilot.planning import LeaderState, Planner  # noqa: E402
 from swarmpilot.planning import planner as planner_mod  # noqa: E402
 
@@ -78,6 +83,9 @@ def _warm_loop(tag, plan, prm, shape, m, obs, n_warm) -> dict:
     """Receding horizon along the plan: replan every period from its state, warm-started."""
     warm_w, warm_c, its, fails = [], [], [], 0
     pl = Planner(prm, shape, m.world.bounds.min_m, m.world.bounds.max_m)
+    shp = shape.scaled_lateral(plan.lambda_lateral) if plan.lambda_lateral != 1.0 else shape
+    path = LeaderPath()
+    path.reset(plan.trajectory.start_pos_map_m, plan.trajectory.start_heading_rad, plan.trajectory.t0_s)
     t_now = 0.0
     for _ in range(n_warm):
         t_now += prm.replan_period_s
@@ -86,8 +94,10 @@ def _warm_loop(tag, plan, prm, shape, m, obs, n_warm) -> dict:
             break
         st = plan.trajectory.state_at(t_now)
         ls = LeaderState(st.pos_map_m, st.heading_rad, st.v_h_m_s, st.v_v_m_s)
+        path.append_trajectory(plan.trajectory, t_now)  # the followers fly the formation model
+        fol = follower_desired_states(shp, path).pos_map_m
         t, c = time.perf_counter(), time.process_time()
-        nxt = pl.replan(t_now, ls, obs, m.target_pos_m, m.target_radius_m, warm=plan)
+        nxt = pl.replan(t_now, ls, obs, m.target_pos_m, m.target_radius_m, warm=plan, follower_pos_map_m=fol)
         warm_w.append(time.perf_counter() - t)
         warm_c.append(time.process_time() - c)
         if nxt.ok:

@@ -41,7 +41,10 @@ class _ShapeInfo:
         self.o = slots[:, :2] - c[:2]          # body offsets from the envelope centre
         self.h = slots[:, 2].copy()
         self.p = shape.p_m.copy()
-        self.r_min = params.r_min_m if params.r_min_m is not None else r_min_m(shape, params.rho_max)
+        if params.r_min_m is not None:
+            self.r_min = params.r_min_m
+        else:  # DESIGN 4's speed bound, raised until no two followers come closer on a steady arc
+            self.r_min = _separation_r_min(shape, r_min_m(shape, params.rho_max))
         self.q_abs_max = float(np.max(np.abs(shape.q_m)))
         self.lam_lb = max(params.lambda_min, _min_lambda(shape))
 
@@ -56,6 +59,36 @@ class _ShapeInfo:
         along = np.cos(A) * self.o[None, :, 0] + np.sin(A) * self.o[None, :, 1]
         p_turned = self.r_mig - along
         return np.where(np.abs(A) < 1e-9, self.p[None, :], p_turned)
+
+
+def _arc_separation(shape: FormationShape, radius_m: float) -> float:
+    """Smallest 3D distance between two followers while the leader turns steadily on radius_m
+    (left and right): follower i sits at arc -p_i on the leader's circle, q_i along its normal."""
+    p, q, h = shape.p_m, shape.q_m, shape.h_m
+    best = math.inf
+    for r in (radius_m, -radius_m):
+        th = -p / r
+        x = r * np.sin(th) - q * np.sin(th)
+        y = r * (1.0 - np.cos(th)) + q * np.cos(th)
+        pts = np.stack([x, y, h], axis=1)
+        d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+        d[np.diag_indices(len(p))] = np.inf
+        best = min(best, float(d.min()))
+    return best
+
+
+def _separation_r_min(shape: FormationShape, r0_m: float) -> float:
+    """r0_m, or the smallest larger radius (within 1 cm) at which steady arcs keep the shape's
+    minimum separation (paper-10 at R = 1.0 m brings followers 5 and 7 to 0.297 m < 0.30 m)."""
+    if shape.n < 2 or _arc_separation(shape, r0_m) >= shape.min_separation_m - 1e-9:
+        return r0_m
+    lo, hi = r0_m, 2.0 * r0_m
+    while _arc_separation(shape, hi) < shape.min_separation_m and hi < 100.0 * r0_m:
+        hi *= 2.0
+    while hi - lo > 0.01:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _arc_separation(shape, mid) < shape.min_separation_m else (lo, mid)
+    return hi
 
 
 def _min_lambda(shape: FormationShape) -> float:
