@@ -118,7 +118,7 @@ def run_sim(args: argparse.Namespace) -> int:
         plots=not args.no_plots,
         log_level=args.log_level,
     )
-    out = prepare_out_dir(Path(args.out) if args.out else default_out_dir(mission.name))
+    out = Path(args.out) if args.out else default_out_dir(mission.name)
     tty = sys.stderr.isatty()
 
     def progress(line: str) -> None:
@@ -128,7 +128,8 @@ def run_sim(args: argparse.Namespace) -> int:
     def say(msg: str) -> None:
         print(("\r\x1b[K" if tty else "") + f"sim run: {msg}", file=sys.stderr, flush=True)
 
-    run = SimRun(args.mission, out, opt, say=say, progress=None if args.quiet else progress)
+    run = SimRun(args.mission, out, opt, say=say, progress=None if args.quiet else progress)  # validates
+    prepare_out_dir(out)
     res = run.run()
     if tty:
         print(file=sys.stderr)
