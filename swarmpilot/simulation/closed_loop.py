@@ -17,7 +17,8 @@ from swarmpilot.evaluation.trajectories import LEADER_ID, Trajectories
 from swarmpilot.simulation.plant import FollowerPlant, PlantParams
 
 # Loop statuses that end a run if they persist (the loop holds; nothing will change on its own).
-_GIVE_UP = {"infeasible_start": "infeasible_start", "unreachable_target": "unreachable_target"}
+_GIVE_UP = {"infeasible_start": "infeasible_start", "unreachable_target": "unreachable_target",
+            "holding": "timeout"}
 
 
 @dataclass(frozen=True)
@@ -30,6 +31,7 @@ class SimOptions:
     max_time_s: simulated-time limit, s (None: 60 s + 8 s per metre of start-target distance).
     settle_s: after the leader reached the target, time allowed for followers to reach their slots.
     give_up_s: an infeasible_start / unreachable_target status lasting this long ends the run.
+    hold_give_up_s: a hold (no safe plan, the loop retrying) lasting this long ends it as a timeout.
     planner_overrides: extra PlannerParams fields (validated).
     """
 
@@ -40,6 +42,7 @@ class SimOptions:
     max_time_s: float | None = None
     settle_s: float = 10.0
     give_up_s: float = 5.0
+    hold_give_up_s: float = 20.0
     plant: PlantParams = field(default_factory=PlantParams)
     planner_overrides: dict[str, Any] = field(default_factory=dict)
 
@@ -236,9 +239,11 @@ def simulate_mission(mission, options: SimOptions | None = None, *,
                 break
         if status in _GIVE_UP:
             bad_since.setdefault(status, t)
-            if t - bad_since[status] >= options.give_up_s:
+            limit = options.hold_give_up_s if status == "holding" else options.give_up_s
+            if t - bad_since[status] >= limit:
                 end_status = _GIVE_UP[status]
-                notes["message"] = step.message
+                notes["message"] = (f"holding for {limit:g} s without a safe plan: {step.message}"
+                                    if status == "holding" else step.message)
                 break
         else:
             bad_since.clear()

@@ -138,6 +138,22 @@ def test_a_run_that_never_arrives_times_out(tmp_path):
     assert res.traj.t_s[-1] == pytest.approx(3.0)
 
 
+def test_a_hold_that_lasts_ends_the_run_as_a_timeout_naming_the_reason(tmp_path):
+    mission = _mission(tmp_path)
+
+    class Holding(StraightLoop):
+        def step(self, now_s, pos, vel):
+            st = self.traj.state_at(0.0)
+            return LoopStep(LoopStatus.HOLDING, LeaderState(st.pos_map_m, st.heading_rad), self.traj, self.shape,
+                            message="solver_failed: no turn pattern gave a safe solution")
+
+    res = simulate_mission(mission, SimOptions(max_time_s=100.0, hold_give_up_s=2.0),
+                           loop_factory=lambda m, p: Holding(m))
+    s = res.summary
+    assert s["exit_status"] == "timeout" and "no turn pattern" in s["message"]
+    assert res.traj.t_s[-1] == pytest.approx(2.0)
+
+
 def test_trajectories_written_have_the_contract_header(tmp_path):
     from swarmpilot.evaluation.rundir import summarize_run_dir, write_run_dir
 
