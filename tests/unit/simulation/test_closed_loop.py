@@ -144,8 +144,8 @@ def test_a_hold_that_lasts_ends_the_run_as_a_timeout_naming_the_reason(tmp_path)
     class Holding(StraightLoop):
         def step(self, now_s, pos, vel):
             st = self.traj.state_at(0.0)
-            return LoopStep(LoopStatus.HOLDING, LeaderState(st.pos_map_m, st.heading_rad), self.traj, self.shape,
-                            message="solver_failed: no turn pattern gave a safe solution")
+            return LoopStep(LoopStatus.HOLDING, LeaderState(st.pos_map_m, st.heading_rad), self.traj,
+                            self.shape, message="solver_failed: no turn pattern gave a safe solution")
 
     res = simulate_mission(mission, SimOptions(max_time_s=100.0, hold_give_up_s=2.0),
                            loop_factory=lambda m, p: Holding(m))
