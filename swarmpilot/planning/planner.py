@@ -335,7 +335,9 @@ class Planner:
                round(info.q_abs_max, 4))
         if key != self._ctg_key:
             grid = GridMap(self.bounds_min_m, self.bounds_max_m, obstacles, z_lo, z_hi, prm.grid_resolution_m)
-            hard = prm.r_a_m + info.lam_lb * info.q_abs_max
+            # half a cell of slack: a passage exactly as wide as needed must not vanish on the grid
+            # (the NLP and the exact check enforce the real clearance)
+            hard = prm.r_a_m + info.lam_lb * info.q_abs_max - 0.5 * prm.grid_resolution_m
             soft = prm.r_a_m + info.q_abs_max + 0.15
             self._ctg = CostToGo(grid, target, hard, soft)
             self._ctg_key = key

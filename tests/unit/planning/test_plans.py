@@ -187,9 +187,25 @@ def test_the_shipped_missions_get_a_plan_that_passes_every_check(name):
 
 
 @pytest.mark.slow
-def test_c1_zero_makes_the_tight_corner_a_migration_and_a_large_c1_forbids_it():
-    *_, free = _mission_plan("tight-corner", c1=0.0)
-    *_, costly = _mission_plan("tight-corner", c1=1000.0)
-    assert free.ok and costly.ok
-    assert free.n_maneuvers >= 1
-    assert costly.n_maneuvers == 0
+def test_the_tight_corner_is_passed_only_with_a_migration_whatever_c1():
+    # 1.35 m wide, the shape may not compress: no arc of R_min fits, a stop-and-turn does
+    for c1 in (0.0, 1000.0):
+        m, prm, shape, leader, obs, plan = _mission_plan("tight-corner", c1=c1)
+        assert plan.ok, plan.message
+        assert plan.n_maneuvers >= 1 and plan.lambda_lateral == 1.0
+        assert any("turns@[]" in o for o in plan.diagnostics["outcomes"])  # the turn-free try failed
+        check_plan(plan, prm, shape, leader, obs, m.target_pos_m, m.target_radius_m,
+                   (m.world.bounds.min_m, m.world.bounds.max_m))
+
+
+def test_c1_decides_between_a_turn_on_the_spot_and_a_u_turn_arc():
+    free = _open_box_case(c1=0.0, start=(7.0, 3.0, 1.2))
+    costly = _open_box_case(c1=1000.0, start=(7.0, 3.0, 1.2))
+    plans = []
+    for prm, shape, pl, leader, slots in (free, costly):
+        plan = pl.replan(0.0, leader, [], [4.0, 3.0, 1.2], 0.4, follower_pos_map_m=slots)
+        assert plan.ok, plan.message
+        check_plan(plan, prm, shape, leader, [], [4.0, 3.0, 1.2], 0.4, ([0, 0, 0], [12, 6, 3]))
+        plans.append(plan)
+    assert plans[0].n_maneuvers >= 1
+    assert plans[1].n_maneuvers == 0
