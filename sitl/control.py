@@ -12,6 +12,11 @@ from sitl.dynamics import G_M_S2, PITCH_SIGNS, ROLL_SIGNS, YAW_SIGNS
 from sitl.params import ParamTable
 
 
+
+def _clip(x, lo, hi):
+    """np.clip without its dispatch overhead (this runs ~20 times per physics step)."""
+    return np.minimum(np.maximum(x, lo), hi)
+
 class ControlGains:
     """Per-vehicle gain arrays refreshed from the parameter tables."""
 
@@ -114,7 +119,7 @@ class FleetController:
         vpp = np.nan_to_num(vel_sp_pos)
         ff_xy = np.nan_to_num(vel_sp[:, :2] - vpp[:, :2])
         vel_sp[:, :2] = _constrain_xy(vpp[:, :2], ff_xy, g.vel_max_xy, np.isfinite(vel_sp[:, :2]))
-        vel_sp[:, 2] = np.clip(vel_sp[:, 2], -g.vel_max_up, g.vel_max_dn)
+        vel_sp[:, 2] = _clip(vel_sp[:, 2], -g.vel_max_up, g.vel_max_dn)
         # --- velocity PID (PX4 _velocityControl) ---
         vel_err = vel_sp - vel
         acc_sp_vel = vel_err * g.vel_p + self.vel_int - acc * g.vel_d
@@ -146,7 +151,7 @@ class FleetController:
         acc_lim = np.where(over[:, None], acc_prod, acc_xy)
         ve[:, :2] -= (2.0 / g.vel_p[:, :2]) * (acc_xy - acc_lim)
         self.vel_int += np.where(act[:, None], ve * g.vel_i * dt, 0.0)
-        self.vel_int[:, 2] = np.clip(self.vel_int[:, 2], -G_M_S2, G_M_S2)
+        self.vel_int[:, 2] = _clip(self.vel_int[:, 2], -G_M_S2, G_M_S2)
         self.thr_sp = thr
         self.vel_sp_out = np.nan_to_num(vel_sp)
         # --- thrust + yaw -> attitude setpoint (ControlMath::thrustToAttitude) ---
@@ -164,15 +169,15 @@ class FleetController:
         # Yaw-rate feed-forward in body frame.
         if self.yawrate_sp.any():
             rate_sp += _body_z_of_ned_z(q) * self.yawrate_sp[:, None]
-        rate_sp = np.clip(rate_sp, -g.rate_max, g.rate_max)
+        rate_sp = _clip(rate_sp, -g.rate_max, g.rate_max)
         self.rate_sp = rate_sp
         # --- rate PID (RateControl) ---
         rate_err = rate_sp - rate
         ang_acc = (rate - self.prev_rate) / dt
         self.prev_rate = rate.copy()
         torque = g.rate_p * rate_err + self.rate_int - g.rate_d * ang_acc
-        self.rate_int = np.clip(self.rate_int + np.where(act[:, None], g.rate_i * rate_err * dt, 0.0), -0.3, 0.3)
-        torque = np.clip(torque, -1.0, 1.0)
+        self.rate_int = _clip(self.rate_int + np.where(act[:, None], g.rate_i * rate_err * dt, 0.0), -0.3, 0.3)
+        torque = _clip(torque, -1.0, 1.0)
         # --- mixer with roll/pitch priority ---
         t = self.thr_norm
         rp = self.MIX_SCALE_RP * (torque[:, 0:1] * ROLL_SIGNS + torque[:, 1:2] * PITCH_SIGNS)
@@ -187,7 +192,7 @@ class FleetController:
         ymag = np.abs(yw).max(axis=1)
         yscale = np.where(ymag > np.maximum(room, 0.0), np.maximum(room, 0.0) / np.maximum(ymag, 1e-9), 1.0)
         u += yw * yscale[:, None]
-        u = np.clip(u, 0.0, 1.0)
+        u = _clip(u, 0.0, 1.0)
         idle = self.armed & ~act
         u[idle] = self.idle_thrust
         u[~self.armed] = 0.0
@@ -226,7 +231,7 @@ def _constrain_xy(v0: np.ndarray, v1: np.ndarray, vmax: np.ndarray, finite: np.n
 
 def _limit_tilt(body_z: np.ndarray, tilt_max: np.ndarray) -> np.ndarray:
     """PX4 ControlMath::limitTilt against world up (0,0,1)."""
-    cos_t = np.clip(body_z[:, 2], -1.0, 1.0)
+    cos_t = _clip(body_z[:, 2], -1.0, 1.0)
     ang = np.arccos(cos_t)
     over = ang > tilt_max
     if not over.any():
@@ -302,7 +307,7 @@ def _attitude_control(q: np.ndarray, qd: np.ndarray, gain: np.ndarray, yaw_w: np
     ex, ey, ez = 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)
     fx, fy, fz = 2 * (dx * dz + dw * dy), 2 * (dy * dz - dw * dx), 1 - 2 * (dx * dx + dy * dy)
     # Shortest rotation from e_z to e_z_d applied to q -> reduced (tilt-only) setpoint.
-    rw = 1.0 + np.clip(ex * fx + ey * fy + ez * fz, -1.0, 1.0)
+    rw = 1.0 + _clip(ex * fx + ey * fy + ez * fz, -1.0, 1.0)
     rx, ry, rz = ey * fz - ez * fy, ez * fx - ex * fz, ex * fy - ey * fx
     nrm = np.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
     red = _qmul((rw / nrm, rx / nrm, ry / nrm, rz / nrm), (w, x, y, z))
@@ -311,8 +316,8 @@ def _attitude_control(q: np.ndarray, qd: np.ndarray, gain: np.ndarray, yaw_w: np
         red = tuple(np.where(bad, d, r) for r, d in zip(red, (dw, dx, dy, dz), strict=True))
     mw, _, _, mz = _qmul((red[0], -red[1], -red[2], -red[3]), (dw, dx, dy, dz))
     sgn = np.where(mw >= 0, 1.0, -1.0)
-    mw = np.clip(mw * sgn, -1.0, 1.0)
-    mz = np.clip(mz * sgn, -1.0, 1.0)
+    mw = _clip(mw * sgn, -1.0, 1.0)
+    mz = _clip(mz * sgn, -1.0, 1.0)
     zero = np.zeros_like(mw)
     fin = _qmul(red, (np.cos(yaw_w * np.arccos(mw)), zero, zero, np.sin(yaw_w * np.arcsin(mz))))
     ew, ex_, ey_, ez_ = _qmul((w, -x, -y, -z), fin)

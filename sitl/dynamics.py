@@ -8,6 +8,11 @@ import numpy as np
 
 from sitl.vehicle_config import SimVehicleConfig
 
+
+def _clip(x, lo, hi):
+    """np.clip without its dispatch overhead (this runs ~20 times per physics step)."""
+    return np.minimum(np.maximum(x, lo), hi)
+
 G_M_S2 = 9.80665
 
 # SIH motor layout (quad X): rows roll, pitch, yaw signs per motor.
@@ -61,7 +66,7 @@ def quat_to_euler(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """wxyz -> (roll, pitch, yaw) ZYX, radians."""
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    pitch = np.arcsin(_clip(2 * (w * y - z * x), -1.0, 1.0))
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return roll, pitch, yaw
 
@@ -103,6 +108,7 @@ class FleetDynamics:
         self.w = np.zeros((n, 3))
         self.u = np.zeros((n, 4))  # motor states, 0..1
         self.acc = np.zeros((n, 3))  # kinematic acceleration of the last step (NED)
+        self.touchdowns: list[tuple[int, float]] = []  # (vehicle, impact speed m/s) since last read
         self.grounded = np.ones(n, dtype=bool)
         self.floor_z = np.zeros(n)  # floor height (NED z) under each vehicle
 
@@ -112,7 +118,7 @@ class FleetDynamics:
         Written component-wise (no stacking or cross products): numpy's per-call overhead dominates at
         fleet sizes of 1-20, and this runs at 250 Hz.
         """
-        self.u += (dt / self.tau)[:, None] * (np.clip(u_cmd, 0.0, 1.0) - self.u)
+        self.u += (dt / self.tau)[:, None] * (_clip(u_cmd, 0.0, 1.0) - self.u)
         u = self.u
         qw, qx, qy, qz = self.q.T
         thrust = self.t_max * u.sum(axis=1) / self.mass
@@ -174,7 +180,7 @@ class FleetDynamics:
             qn[:, 2] = ny * inv
             qn[:, 3] = nz * inv
             self.q[air] = qn
-            self.w[air] = np.clip(w[air] + wdot[air] * dt, -6 * np.pi, 6 * np.pi)
+            self.w[air] = _clip(w[air] + wdot[air] * dt, -6 * np.pi, 6 * np.pi)
         self.grounded = ground
         self.acc = acc
 
@@ -182,6 +188,8 @@ class FleetDynamics:
         """First contact with the floor: the impact deceleration, then stand level (SIH keeps the
         attitude; a tilted landed vehicle would not stand). Grounded vehicles are not rotated further."""
         acc[just] = -self.vel[just] / dt
+        for i in np.nonzero(just)[0]:
+            self.touchdowns.append((int(i), float(np.linalg.norm(self.vel[i]))))
         _, _, yaw = quat_to_euler(self.q[just])
         self.q[just] = quat_from_euler(np.zeros_like(yaw), np.zeros_like(yaw), yaw)
 

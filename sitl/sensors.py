@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sitl.dynamics import G_M_S2, FleetDynamics, quat_exp_rotvec, quat_mul, quat_to_euler, rotate_to_body
+from sitl.dynamics import G_M_S2, FleetDynamics, quat_exp_rotvec, quat_to_euler, rotate_to_body
 from sitl.vehicle_config import SimVehicleConfig
 
 
@@ -41,6 +41,9 @@ class FleetSensors:
         ang = rng.uniform(0, 2 * np.pi, size=n)
         self.q_bias = quat_exp_rotvec(np.column_stack((tilt * np.cos(ang), tilt * np.sin(ang), np.zeros(n))))
         self.z_noise = np.array([x.est_z_noise_m for x in c])
+        b0, b1, b2, b3 = self.q_bias.T
+        self._bias_mat = np.stack((np.stack((b0, -b1, -b2, -b3), -1), np.stack((b1, b0, b3, -b2), -1),
+                                   np.stack((b2, -b3, b0, b1), -1), np.stack((b3, b2, -b1, b0), -1)), 1)
         self.vel_bias = np.zeros((n, 2))
         self.pos_est = np.zeros((n, 3))
         self.vel_est = np.zeros((n, 3))
@@ -74,7 +77,8 @@ class FleetSensors:
 
     def step_fast(self, dyn: FleetDynamics) -> None:
         """Attitude and rates at the physics rate (what the attitude and rate loops use)."""
-        self.q_est = quat_mul(dyn.q, self.q_bias)
+        # q_est = q (x) q_bias, as one batched matrix product with q_bias's right-multiplication matrix.
+        self.q_est = np.matmul(self._bias_mat, dyn.q[:, :, None])[:, :, 0]
         self.rate_est = dyn.w + self.gyro_bias
         self._euler = None
 

@@ -164,6 +164,7 @@ class Simulator:
         self.plant = Plant(configs, dyn, sens, ctrl)
         self.rng = np.random.default_rng(seed + 7919)
         self.gust = np.zeros((n, 3))
+        self._wind_mean_ned: np.ndarray | None = None
         self.t = 0.0
         self.steps = 0
         self.stacks: list[FlightStack] = []
@@ -195,7 +196,6 @@ class Simulator:
         self._ctrl_every = max(1, int(round(physics_hz / 50.0)))  # flight-stack logic at 50 Hz
         self._coll_every = max(1, int(round(physics_hz / 50.0)))
         self._sense_every = max(1, int(round(physics_hz / 10.0)))
-        self._prev_vel = np.zeros((n, 3))
 
     # ---------- construction helpers ----------
     def _make_links(self, i: int, st: FlightStack) -> dict[str, Link]:
@@ -346,18 +346,15 @@ class Simulator:
                 st.update(self.t, dt_slow)
             ctrl.outer(dt_slow, sens.pos_est, sens.vel_est, sens.acc_est)
         u = ctrl.inner(dt, sens.q_est, sens.rate_est)
-        prev_grounded = dyn.grounded.copy()
-        self._prev_vel[:] = dyn.vel
         dyn.step(dt, u, self._wind_ned(dt))
         sens.step_fast(dyn)
         self.t += dt
         self.steps += 1
-        just_down = dyn.grounded & ~prev_grounded
-        if just_down.any():
-            for i in np.nonzero(just_down)[0]:
-                spd = float(np.linalg.norm(self._prev_vel[i]))
+        if dyn.touchdowns:
+            for i, spd in dyn.touchdowns:
                 if spd > self.world.floor_crash_speed_m_s and not self.stacks[i].crashed:
-                    self._crash(Collision(self.t, int(i), "floor", "floor", tuple(self._pos_map(i))))
+                    self._crash(Collision(self.t, i, "floor", "floor", tuple(self._pos_map(i))))
+            dyn.touchdowns = []
         if self.steps % self._coll_every == 0:
             self._collisions()
         if self.steps % self._sense_every == 0:
@@ -372,11 +369,13 @@ class Simulator:
 
     def _wind_ned(self, dt: float) -> np.ndarray:
         w = self.wind
-        mean = enu_to_ned(np.asarray(w.mean_map_m_s, dtype=float))
-        if w.gust_sigma_m_s > 0:
-            a = dt / w.gust_tau_s
-            self.gust += -a * self.gust + w.gust_sigma_m_s * math.sqrt(2 * a) * self.rng.normal(size=self.gust.shape)
-        return mean[None, :] + self.gust
+        if self._wind_mean_ned is None:
+            self._wind_mean_ned = np.tile(enu_to_ned(np.asarray(w.mean_map_m_s, dtype=float)), (self.n, 1))
+        if w.gust_sigma_m_s <= 0:
+            return self._wind_mean_ned
+        a = dt / w.gust_tau_s
+        self.gust += -a * self.gust + w.gust_sigma_m_s * math.sqrt(2 * a) * self.rng.normal(size=self.gust.shape)
+        return self._wind_mean_ned + self.gust
 
     def _pos_map(self, i: int) -> np.ndarray:
         return ned_to_enu(self.plant.dyn.pos[i])

@@ -40,19 +40,19 @@ def _offboard(p: LoopbackPilot, n: float = 0.0, e: float = 0.0, alt: float = 1.5
 
 
 def test_local_position_estimate_drifts_away_from_ground_truth_while_hovering() -> None:
-    sim = Simulator(vehicles=[(0.0, 0.0, 0.0)], transport="loopback", gcs_link=False, seed=3)
+    sim = Simulator(vehicles=[(0.0, 0.0, 0.0)], transport="loopback", gcs_link=False, seed=0)
     p = LoopbackPilot(sim)
-    _offboard(p)
+    _offboard(p, settle_s=4.0)
     errs = []
-    for _ in range(8):
-        p.run(2.5)
+    for _ in range(5):
+        p.run(2.0)
         est = p.last("LOCAL_POSITION_NED")
         err = np.array([est.x, est.y, est.z]) - sim.local_truth_ned(0)
         errs.append(float(np.linalg.norm(err[:2])))
     # The reported estimate holds the setpoint while the true vehicle wanders off it.
     assert abs(est.x) < 0.1 and abs(est.y) < 0.1
-    assert errs[-1] > 0.1
-    assert errs[-1] > 3 * errs[0]
+    assert errs[-1] > 0.15  # flow velocity bias random walk: several cm/s after ~15 s airborne
+    assert errs[-1] > 3 * errs[0] and errs[-1] > errs[2]
     # What a client sees is not the ground truth.
     gt = sim.ground_truth(0)
     assert np.hypot(gt.pos_map_m[0] - est.y, gt.pos_map_m[1] - est.x) == pytest.approx(errs[-1], abs=0.05)

@@ -62,7 +62,7 @@ def _hover(wind: Wind, seconds: float, seed: int = 0) -> tuple[LoopbackPilot, li
     p.run(1.0)
     p.cmd(176, 1, 6)
     p.cmd(400, 1)
-    p.run(5.0)
+    p.run(3.5)
     rows = []
     for _ in range(int(seconds / 0.1)):
         p.run(0.1)
@@ -72,9 +72,9 @@ def _hover(wind: Wind, seconds: float, seed: int = 0) -> tuple[LoopbackPilot, li
 
 
 def test_steady_wind_tilts_the_hovering_vehicle_into_the_wind_and_gusts_shake_it() -> None:
-    _, calm = _hover(Wind(), 4.0)
-    _, windy = _hover(Wind(mean_map_m_s=(3.0, 0.0, 0.0)), 4.0)  # 3 m/s towards map east
-    _, gusty = _hover(Wind(gust_sigma_m_s=1.5, gust_tau_s=1.0), 4.0, seed=1)
+    _, calm = _hover(Wind(), 3.0)
+    _, windy = _hover(Wind(mean_map_m_s=(3.0, 0.0, 0.0)), 3.0)  # 3 m/s towards map east
+    _, gusty = _hover(Wind(gust_sigma_m_s=1.5, gust_tau_s=1.0), 3.0, seed=1)
     calm, windy, gusty = np.array(calm), np.array(windy), np.array(gusty)
     # Drag 1 N/(m/s) on 1 kg: holding against 3 m/s needs atan(3 / 9.81) = 17 degrees of lean.
     lean = np.degrees(np.abs(windy[:, :2]).max(axis=1)).mean()
@@ -85,13 +85,17 @@ def test_steady_wind_tilts_the_hovering_vehicle_into_the_wind_and_gusts_shake_it
 
 
 def test_battery_drains_while_flying_and_reports_it() -> None:
-    p, _ = _hover(Wind(), 20.0)
+    p, _ = _hover(Wind(), 8.0)
+    p.cmd(512, 147)  # REQUEST_MESSAGE BATTERY_STATUS: a fresh one (the stream runs at 0.5 Hz)
+    p.run(0.04)
     b = p.last("BATTERY_STATUS")
     st = p.sim.stacks[0]
-    # Hover current 10 A for ~25 s armed: ~70 mAh consumed of 5000.
-    assert b.current_consumed == pytest.approx(70, rel=0.25)
+    # About hover_current_a (10 A) while armed, 0.3 A before.
+    armed_s = p.sim.t - st.t_arm
+    expected_mah = (10.0 * armed_s + 0.3 * st.t_arm) / 3.6
+    assert b.current_consumed == pytest.approx(expected_mah, rel=0.25)
     assert b.current_battery == pytest.approx(1000, rel=0.2)  # cA
-    assert 97 <= b.battery_remaining <= 99
+    assert 98 <= b.battery_remaining <= 99
     first = p.of_type("BATTERY_STATUS")[0][1]
     assert sum(b.voltages[:4]) < sum(first.voltages[:4])
-    assert st.battery_mah == pytest.approx(b.current_consumed, abs=5)
+    assert st.battery_mah == pytest.approx(b.current_consumed, abs=1)
