@@ -167,7 +167,7 @@ class FollowerCore:
         self._path: LeaderPath | None = None
         self._received_s: float | None = None
         self.last_cmd: Setpoint | None = None
-        self.counters: dict[str, int] = {"bad_trajectory": 0, "tick_error": 0, "holds": 0}
+        self.counters: dict[str, int] = {"bad_trajectory": 0, "tick_error": 0, "holds": 0, "history_kept": 0}
         self._hold: str | None = None
         self.blend_rate_m_s = float(blend_rate_m_s)
         self._offset = np.zeros(3)  # command - slot, decaying at blend_rate_m_s
@@ -176,14 +176,40 @@ class FollowerCore:
         self._last_step_s: float | None = None
 
     # inputs ------------------------------------------------------------------------------------
+    def _same_history(self, msg: LeaderTrajectory) -> bool:
+        """True if `msg` describes the same leader motion as the current trajectory up to where the
+        path has been built (a republication, or a replan that changes only the future)."""
+        old, path = self.traj_msg, self._path
+        if old is None or path is None or len(path) == 0:
+            return False
+        if (old.t0_s, old.start_pos_map_m, old.start_heading_rad, old.shape, old.migration_radius_m) != (
+                msg.t0_s, msg.start_pos_map_m, msg.start_heading_rad, msg.shape, msg.migration_radius_m):
+            return False
+        t_built, t = path.end_t_s, old.t0_s
+        for a, b in zip(old.segments, msg.segments, strict=False):
+            if a != b:
+                return False
+            t += a.duration_s
+            if t > t_built:
+                return True
+        return len(old.segments) == len(msg.segments)
+
     def set_trajectory(self, msg: LeaderTrajectory) -> bool:
-        """Adopt a gate-accepted trajectory; False (and counted) if the formation model refuses it."""
+        """Adopt a gate-accepted trajectory; False (and counted) if the formation model refuses it.
+        The leader path is rebuilt from the trajectory's start unless the history so far is unchanged
+        (rebuilding a long plan costs tens of ms; republications and most replans keep the history)."""
         try:
-            traj = msg.to_formation()
-            shape = msg.formation_shape()
-            path = LeaderPath()
-            now = self._clock()
-            shape, _ = advance_path(shape, path, traj, now)
+            same = self._same_history(msg)
+            old = self.traj_msg
+            republished = same and old is not None and self._traj is not None and old.segments == msg.segments
+            traj = self._traj if republished else msg.to_formation()
+            if same:
+                self.counters["history_kept"] += 1
+                shape, path = self._shape, self._path
+            else:
+                shape = msg.formation_shape()
+                path = LeaderPath()
+                shape, _ = advance_path(shape, path, traj, self._clock())
         except (InputError, ValueError, IndexError):
             self.counters["bad_trajectory"] += 1
             return False

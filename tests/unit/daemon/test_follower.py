@@ -222,3 +222,30 @@ def test_the_follower_applies_the_filter_with_the_formations_separation_by_defau
     assert out.safety.active
     assert np.linalg.norm(np.subtract(out.cmd.pos_map_m, (slot[0] + 0.1, slot[1], slot[2]))) == \
         pytest.approx(0.3)
+
+
+def test_a_replan_that_keeps_the_history_gives_the_same_slots_as_a_rebuild_from_the_start():
+    import msgspec
+
+    segs = [(1.0, 0.5, 0.0, 0.2)] * 20
+    replan = segs[:6] + [(1.0, 0.4, 0.0, -0.3)] * 14  # the same first 6 s, another future
+    clk = Clock()
+    kept = FollowerCore(1, stale_after_s=100.0, blend_rate_m_s=0.0, clock=clk)
+    kept.set_trajectory(traj_msg(segs))
+    for k in range(100):  # fly 4 s along the first plan
+        clk.t = T0 + 0.04 * (k + 1)
+        kept.step(None)
+    new = traj_msg(replan, seq=1)
+    assert kept.set_trajectory(msgspec.structs.replace(traj_msg(segs), seq=1))  # a republication
+    assert kept.set_trajectory(new)
+    assert kept.counters["history_kept"] == 2
+    fresh = FollowerCore(1, stale_after_s=100.0, blend_rate_m_s=0.0, clock=clk)
+    fresh.set_trajectory(new)
+    for _ in range(100):
+        clk.t += 0.04
+        a, b = kept.step(None), fresh.step(None)
+        assert a.cmd.pos_map_m == pytest.approx(b.cmd.pos_map_m, abs=1e-9)
+        assert a.cmd.vel_map_m_s == pytest.approx(b.cmd.vel_map_m_s, abs=1e-9)
+    # a replan that rewrites the past is rebuilt from the start
+    assert kept.set_trajectory(traj_msg([(1.0, 0.3, 0.0, 0.0)] * 20, seq=2))
+    assert kept.counters["history_kept"] == 2
