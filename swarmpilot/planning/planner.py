@@ -204,14 +204,6 @@ class Planner:
             reused = self._reuse(warm, now_s, leader, obstacles, target, target_radius_m, info, fingerprint)
             if reused is not None:
                 return _replace(reused, solve_time_s=elapsed())
-        # --- global path ---
-        ctg = self._cost_to_go(obstacles, target, leader.pos_map_m[2], info)
-        poly = ctg.path(leader.pos_map_m[:2]) if ctg is not None else None
-        if poly is None:
-            return failed(PlanStatus.UNREACHABLE_TARGET, now_s, elapsed(),
-                          "no path into the target on the known map inflated by the formation")
-        corners = merged_corners(poly, math.radians(prm.corner_min_deg), 1.2)
-
         lay = nlpmod.Layout(prm.n_steps, prm.m_steps, self.shape.n, prm.n_sub, prm.k_pairs, prm.n_faces)
         nlp = self._nlp(lay)
         obs_all = obstacles + self._slabs
@@ -235,7 +227,16 @@ class Planner:
         if warm_ok and warm is not None:
             run("warm", warm_steps(warm.trajectory, now_s, prm.n_steps, prm.m_steps, prm.dt_s,
                                    prm.delta_min_s))
+        corners: list[Any] = []
         if cold is True or not results:
+            # --- global path (only when the warm solve did not give a plan) ---
+            ctg = self._cost_to_go(obstacles, target, leader.pos_map_m[2], info)
+            poly = ctg.path(leader.pos_map_m[:2]) if ctg is not None else None
+            if poly is None:
+                return failed(PlanStatus.UNREACHABLE_TARGET, now_s, elapsed(),
+                              "no path into the target on the known map inflated by the formation",
+                              outcomes=outcomes, iterations=iters)
+            corners = merged_corners(poly, math.radians(prm.corner_min_deg), 1.2)
             # Cold: turn patterns in order of estimated cost (c1 * turns + guessed flight time); a
             # pattern whose lower bound c1 * turns cannot beat the best solution so far is skipped.
             for name, steps, n_turns, _est in self._cold_candidates(leader, poly, target, corners, info):
