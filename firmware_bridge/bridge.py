@@ -86,6 +86,8 @@ class Bridge:
         self._statustexts: list[StatusText] = []
         self._st_lock = threading.Lock()
         self._st_open_id = 0
+        self._mode_lock = threading.RLock()  # one mode change at a time (watchdog hold vs caller)
+        self._mode_epoch = 0
         self.stall_events: list[str] = []  # what the watchdog did, for logs and tests
         self.link.add_hook(self._on_message)
 
@@ -297,6 +299,12 @@ class Bridge:
     def set_mode(self, name: str, timeout_s: float | None = None) -> None:
         """DO_SET_MODE, confirmed from HEARTBEAT or CURRENT_MODE. PX4 acknowledges twice (MAVLink
         layer ACCEPTED, then the commander's verdict): any refusal among the ACKs raises."""
+        self.streamer.freeze()  # the caller decides the mode now: the watchdog must not override it
+        with self._mode_lock:
+            self._mode_epoch += 1
+            self._set_mode_locked(name, timeout_s)
+
+    def _set_mode_locked(self, name: str, timeout_s: float | None) -> None:
         self._require()
         mc = mode_command(self.autopilot, name, self.armed)
         am = self.armed_mode
@@ -411,10 +419,13 @@ class Bridge:
     def land(self) -> None:
         """PX4: NAV_LAND (AUTO.LAND); ArduPilot: LAND mode. Setpoint streaming stops once accepted."""
         ap = self._supported()
+        self.streamer.freeze()
         if ap is Autopilot.PX4:
             nan = math.nan
-            self.command_long(MAV_CMD_NAV_LAND, (nan, nan, nan, nan, nan, nan, nan))
-            self.telemetry.wait_for(lambda: self.mode == LAND_MODE[ap], self.config.mode_timeout_s)
+            with self._mode_lock:
+                self._mode_epoch += 1
+                self.command_long(MAV_CMD_NAV_LAND, (nan, nan, nan, nan, nan, nan, nan))
+                self.telemetry.wait_for(lambda: self.mode == LAND_MODE[ap], self.config.mode_timeout_s)
         else:
             self.set_mode(LAND_MODE[ap])
         self.streamer.stop()
@@ -482,12 +493,23 @@ class Bridge:
         if ap is Autopilot.PX4:
             done = {"COM_OBL_RC_ACT": self.set_param("COM_OBL_RC_ACT", 5 if hold else 4, params.INT32)}
         else:
+            gcs_id = self._ardupilot_gcs_sysid_param()
             done = {
-                "SYSID_MYGCS": self.set_param("SYSID_MYGCS", self.link.source_system, params.INT16),
+                gcs_id: self.set_param(gcs_id, self.link.source_system, params.INT16),
                 "FS_GCS_ENABLE": self.set_param("FS_GCS_ENABLE", 7 if hold else 5, params.INT8),
             }
         self._log("preflight: " + ", ".join(f"{k}={v:g}" for k, v in done.items()))
         return done
+
+    def _ardupilot_gcs_sysid_param(self) -> str:
+        """ArduPilot 4.7 renamed SYSID_MYGCS to MAV_GCS_SYSID; use whichever this firmware has."""
+        for name in ("MAV_GCS_SYSID", "SYSID_MYGCS"):
+            try:
+                self.get_param(name, timeout_s=1.5)
+                return name
+            except ParamError:
+                continue
+        raise ParamError("neither MAV_GCS_SYSID nor SYSID_MYGCS answers: cannot set the GCS failsafe")
 
     # offboard
     def set_setpoint(self, sp: MapSetpoint) -> None:
@@ -538,17 +560,23 @@ class Bridge:
     def _on_stall(self, sp: LocalNedSetpoint) -> None:
         # Runs on the streamer thread: the mode change (seconds at worst) goes to its own thread.
         self.stall_events.append(f"stall: holding at NED {tuple(round(c, 2) for c in sp.pos_ned_m)}")
+        epoch = self._mode_epoch
 
         def request_hold() -> None:
             try:
-                self.hold()
+                with self._mode_lock:
+                    if self._mode_epoch != epoch:  # the caller chose a mode since (land, say): keep it
+                        self.stall_events.append("hold mode skipped: a later mode request wins")
+                        return
+                    self._mode_epoch += 1
+                    self._set_mode_locked(self._hold_mode(), None)
                 self.stall_events.append(f"hold mode {self.mode}")
             except Exception as exc:  # keep streaming the hold setpoint regardless
                 self.stall_events.append(f"hold request failed: {exc}")
 
         threading.Thread(target=request_hold, name="stall-hold", daemon=True).start()
 
-    def takeoff(self, alt_m: float, timeout_s: float = 30.0) -> None:
+    def takeoff(self, alt_m: float, timeout_s: float = 30.0, arm_retry_s: float = 30.0) -> None:
         """Arm and climb alt_m above the current position, ending in offboard/GUIDED position hold.
         PX4: offboard climb (never AUTO.TAKEOFF's MIS_TAKEOFF_ALT, DESIGN 3); ArduPilot: GUIDED,
         arm, NAV_TAKEOFF."""
@@ -560,7 +588,7 @@ class Bridge:
         target = (x, y, z0 + alt_m)
         if ap is Autopilot.ARDUPILOT:
             self.set_mode("GUIDED")
-            self.arm(retry_denied_for_s=5.0)
+            self.arm(retry_denied_for_s=arm_retry_s)  # FAILED "Need Position Estimate" until the EKF is ready
             self.command_long(MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, float(alt_m)))
             self._log(f"NAV_TAKEOFF to {alt_m:.2f} m")
             self._wait_altitude(target[2], timeout_s)
@@ -568,7 +596,7 @@ class Bridge:
             self.streamer.start()
             return
         self.start_offboard(start)
-        self.arm(retry_denied_for_s=5.0)
+        self.arm(retry_denied_for_s=arm_retry_s)
         # ramp the setpoint up at climb speed with velocity feed-forward, then hold at the top
         v = self.config.climb_speed_m_s
         t0 = self._clock()

@@ -88,6 +88,12 @@ class SetpointStreamer:
         if self._send_on_update:
             self._wake.set()
 
+    def freeze(self) -> None:
+        """Keep sending the current setpoint without the watchdog (the caller has handed control
+        to an autopilot mode, e.g. landing, and will not update it any more)."""
+        with self._lock:
+            self._watch = False
+
     @property
     def current(self) -> LocalNedSetpoint | None:
         with self._lock:

@@ -46,6 +46,7 @@ class ScriptedAutopilot:
         self.commands: list = []  # COMMAND_LONG received
         self.setpoints: list[tuple[float, object]] = []
         self.params: dict[str, tuple[float, int]] = {}
+        self.param_names: set[str] | None = None  # None: answer every PARAM_REQUEST_READ
         self.heartbeats_from_bridge: list = []
         self.bad = 0
         self.unsigned_rejected = 0
@@ -130,6 +131,8 @@ class ScriptedAutopilot:
             self.mav.param_value_send(name.encode(), m.param_value, m.param_type, 1, 0)
         elif kind == "PARAM_REQUEST_READ":
             name = m.param_id.rstrip("\x00")
+            if self.param_names is not None and name not in self.param_names:
+                return  # an unknown parameter gets no answer
             value, ptype = self.params.get(name, (0.0, mavlink.MAV_PARAM_TYPE_INT32))
             self.mav.param_value_send(name.encode(), value, ptype, 1, 0)
         elif kind == "COMMAND_LONG":

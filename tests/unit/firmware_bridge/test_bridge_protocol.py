@@ -131,9 +131,17 @@ def test_px4_preflight_sets_offboard_loss_to_hold_in_bytewise_encoding(peer_fact
 def test_ardupilot_preflight_sets_gcs_failsafe_to_brake_or_land(peer_factory, bridge_factory):
     peer = peer_factory(autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, custom_mode=5)
     with bridge_factory(peer, offboard_loss_action="land") as b:
-        b.preflight()
+        assert b.preflight() == {"MAV_GCS_SYSID": 1.0, "FS_GCS_ENABLE": 5.0}  # ArduPilot 4.7 name
     assert peer.params["FS_GCS_ENABLE"][0] == 5.0
-    assert peer.params["SYSID_MYGCS"][0] == 1.0
+    assert peer.params["MAV_GCS_SYSID"][0] == 1.0
+
+
+def test_ardupilot_before_4_7_gets_its_gcs_id_as_sysid_mygcs(peer_factory, bridge_factory):
+    peer = peer_factory(autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, custom_mode=5)
+    peer.param_names = {"SYSID_MYGCS", "FS_GCS_ENABLE"}
+    with bridge_factory(peer, offboard_loss_action="hold") as b:
+        assert b.preflight() == {"SYSID_MYGCS": 1.0, "FS_GCS_ENABLE": 7.0}
+    assert "MAV_GCS_SYSID" not in peer.params
 
 
 def test_setpoints_stream_in_local_ned_with_the_right_mask(peer_factory, bridge_factory):
