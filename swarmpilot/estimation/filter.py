@@ -1,12 +1,14 @@
-"""Per-vehicle Kalman filter: position and velocity in the map frame plus the accelerometer bias, predicted
-with the IMU, updated with optical flow, rangefinder, neighbours (covariance intersection) and global fixes.
+"""Per-vehicle Kalman filter: position and velocity in the map frame plus the accelerometer bias and the flow
+scale error, predicted with the IMU, updated with optical flow, rangefinder, neighbours (covariance
+intersection) and global fixes.
 
-State x = [p_map (3), v_map (3), b_acc_flu (3)]. Prediction: a_map = R (f_flu - b) + g, with zero-order hold
-of the last IMU sample between samples. Updates use the Joseph form and keep P symmetric. Every input is
-an event on one time line: a measurement older than the newest event (a delayed camera or flow sample) rolls
-the filter back to the snapshot before it and replays the later events, within `max_delay_s`.
-Bad inputs (NaN, zero distance, quality 0, out-of-order, too old, gated outliers) are rejected and counted in
-`stats`, never propagated and never raised.
+State x = [p_map (3), v_map (3), b_acc_flu (3), s_flow (1)]; the flow measures (1 + s_flow) times the body
+velocity (lens and distance calibration), the bias that makes flow-only flight drift along its path.
+Prediction: a_map = R (f_flu - b) + g, with zero-order hold of the last IMU sample between samples.
+Updates use the Joseph form and keep P symmetric. Every input is an event on one time line: a measurement
+older than the newest event (a delayed camera or flow sample) rolls the filter back to the snapshot before
+it and replays the later events, within `max_delay_s`. Bad inputs (NaN, zero distance, quality 0,
+out-of-order, too old, gated outliers) are rejected and counted in `stats`, never propagated or raised.
 """
 
 from __future__ import annotations
@@ -36,8 +38,9 @@ from swarmpilot.geometry.frames import rotation_matrix_from_quat_wxyz
 
 F64 = NDArray[np.float64]
 G_MAP_M_S2 = np.array([0.0, 0.0, -9.80665])
-NX = 9
+NX = 10
 P_, V_, B_ = slice(0, 3), slice(3, 6), slice(6, 9)
+S_ = 9
 I3, I9 = np.eye(3), np.eye(NX)
 
 
@@ -48,6 +51,8 @@ class FilterParams:
     accel_noise_m_s2_sqrt_hz: float = 0.05  # accelerometer white noise plus unmodelled attitude error
     accel_bias_walk_m_s3_sqrt_hz: float = 0.003
     accel_bias_sigma0_m_s2: float = 0.1  # initial bias uncertainty
+    flow_scale_sigma0: float = 0.03  # initial uncertainty of the flow scale error (relative)
+    flow_scale_walk_per_sqrt_s: float = 0.0003
     flow_rate_sigma_rad_s: float = 0.075  # compensated flow rate noise per sample (sensor + gyro)
     flow_distance_rel_sigma: float = 0.03  # relative error of the ground distance that scales the flow
     flow_min_quality: int = 50
@@ -63,6 +68,7 @@ class FilterParams:
 
     def __post_init__(self) -> None:
         for k in ("accel_noise_m_s2_sqrt_hz", "accel_bias_walk_m_s3_sqrt_hz", "accel_bias_sigma0_m_s2",
+                  "flow_scale_sigma0", "flow_scale_walk_per_sqrt_s",
                   "flow_rate_sigma_rad_s", "flow_distance_rel_sigma", "range_sigma_m",
                   "neighbour_vel_sigma_m_s", "max_neighbour_age_s", "max_delay_s"):
             v = getattr(self, k)
@@ -140,7 +146,7 @@ class VehicleFilter:
         self.x[P_] = np.asarray(pos_map_m, float).reshape(3)
         self.x[V_] = np.asarray(vel_map_m_s, float).reshape(3)
         self.P = np.diag([pos_sigma_m**2] * 3 + [vel_sigma_m_s**2] * 3
-                         + [self.params.accel_bias_sigma0_m_s2**2] * 3)
+                         + [self.params.accel_bias_sigma0_m_s2**2] * 3 + [self.params.flow_scale_sigma0**2])
         self.t_s = float(t_s)
         self._events = []
         self._last_t = {}
@@ -151,7 +157,7 @@ class VehicleFilter:
 
     def estimate(self) -> Estimate:
         return Estimate(self.t_s, tuple(self.x[P_]), tuple(self.x[V_]), tuple(self.x[B_]),  # type: ignore[arg-type]
-                        self.P[P_, P_].copy(), self.P.copy())
+                        float(self.x[S_]), self.P[P_, P_].copy(), self.P.copy())
 
     # --- input ---------------------------------------------------------------------------------------
     def add(self, sample: Any, neighbour: NeighbourEstimate | None = None) -> bool:
@@ -269,6 +275,7 @@ class VehicleFilter:
         P[d + 3, d] += qa * dt**2 / 2
         P[d + 3, d + 3] += qa * dt
         P[d + 6, d + 6] += qb * dt
+        P[S_, S_] += p.flow_scale_walk_per_sqrt_s**2 * dt
         self.P = 0.5 * (P + P.T)
 
     def _on_imu(self, s: ImuSample) -> bool:
@@ -343,10 +350,14 @@ class VehicleFilter:
             return False
         wx = (s.flow_xy_flu_rad[0] - s.gyro_xy_flu_rad[0]) / T
         wy = (s.flow_xy_flu_rad[1] - s.gyro_xy_flu_rad[1]) / T
-        z = np.array([-wy * d, wx * d])  # body-frame horizontal velocity
+        z = np.array([-wy * d, wx * d])  # body-frame horizontal velocity, times (1 + s_flow)
+        k = 1.0 + self.x[S_]
+        rt = R_mb.T[:2, :]
+        vb = rt @ self.x[V_]
         H = np.zeros((2, NX))
-        H[:, V_] = R_mb.T[:2, :]
-        y = z - H @ self.x
+        H[:, V_] = k * rt
+        H[:, S_] = vb
+        y = z - k * vb
         sig2 = (d * p.flow_rate_sigma_rad_s) ** 2 + (p.flow_distance_rel_sigma**2) * float(z @ z) / 2
         return self._kalman("flow", y, H, np.eye(2) * sig2)
 

@@ -160,5 +160,6 @@ class Estimate:
     pos_map_m: Vec3
     vel_map_m_s: Vec3
     accel_bias_flu_m_s2: Vec3
+    flow_scale_error: float  # the flow reads (1 + this) times the true velocity
     pos_cov_m2: F64 = field(repr=False)
-    cov: F64 = field(repr=False)  # full 9x9 state covariance (position, velocity, accel bias)
+    cov: F64 = field(repr=False)  # full 10x10 state covariance (position, velocity, accel bias, flow scale)

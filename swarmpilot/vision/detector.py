@@ -17,6 +17,7 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import erf
 
 from swarmpilot.errors import InputError
 from swarmpilot.vision.camera import PATTERN_INNER_RATIO
@@ -161,8 +162,6 @@ def _fit_levels(roi_f: NDArray[np.float64], sel: NDArray[np.bool_], cu: float, c
     gy = (s_inv[0, 1] * dx + s_inv[1, 1] * dy) / r
     grad = np.maximum(np.hypot(gx, gy), 1e-9)
     k = 1.0 / (sigma_px * math.sqrt(2.0))
-    from scipy.special import erf
-
     dist_out = (r - 1.0) / grad  # px outside the outer edge
     near = dist_out < 1.2  # the face margin can be thinner than the mask: leave the background out
     cov_out = 0.5 * (1.0 - erf(dist_out[near] * k))
@@ -198,8 +197,6 @@ def _model_residual(roi_f: NDArray, sel: NDArray[np.bool_], outer: tuple[float, 
     """RMS difference between the window and the ideal blurred ring (measured outer and inner ellipses,
     measured levels), relative to the contrast. Letters and squares that pass the moment tests (a bold
     'o' has the right axis ratio) leave residuals at their flat sides and corners that a ring does not."""
-    from scipy.special import erf
-
     ys, xs = np.nonzero(sel)
     eo = _ellipse_coords(outer[0], outer[1], outer[2], xs, ys)
     ei = _ellipse_coords(inner[0], inner[1], inner[2], xs, ys)
