@@ -91,6 +91,29 @@ def _shape_from_arrays(like: FormationShape, p: np.ndarray, q: np.ndarray, h: np
     return FormationShape(like.name, like.vehicle_radius_m, slots, like.min_separation_m)
 
 
+def _lambda_floor(shape: FormationShape) -> float:
+    """Smallest lateral scale at which every pair of slots keeps the shape's minimum separation."""
+    pts = shape.slots_leader_frame_m()
+    if len(pts) < 2:
+        return 0.0
+
+    def ok(lam: float) -> bool:
+        s = pts * np.array([1.0, lam, 1.0])
+        d = np.linalg.norm(s[:, None] - s[None], axis=-1)
+        d[np.diag_indices(len(s))] = np.inf
+        return bool(d.min() >= shape.min_separation_m + 1e-6)
+
+    if ok(0.0):
+        return 0.0
+    if not ok(1.0):
+        return 1.0
+    lo, hi = 0.0, 1.0
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if ok(mid) else (mid, hi)
+    return hi
+
+
 def _approach(x: np.ndarray | float, goal: np.ndarray | float, step: float):
     """Move x towards goal by at most `step` per component."""
     return np.asarray(x) + np.clip(np.asarray(goal) - np.asarray(x), -step, step)
@@ -160,6 +183,7 @@ class MissionPlannerLoop:
         self._residual = np.zeros((3, nominal.n))    # (p, q, h) left by a migration from real positions
         self._lam = 1.0
         self._lam_goal = 1.0
+        self._lam_floor = _lambda_floor(nominal)
         self._start_pose = (lead, float(start_heading_rad))
         self._traj: LeaderTrajectory | None = None   # executed: since the last migration, to the next turn
         self._path: LeaderPath | None = None
@@ -242,7 +266,12 @@ class MissionPlannerLoop:
 
     def shape_now(self) -> FormationShape:
         """The executed shape: nominal with the lateral scale applied, plus any migration residual."""
-        base = self._nominal if self._lam == 1.0 else self._nominal.scaled_lateral(self._lam)
+        base = self._nominal
+        if self._lam < 1.0:
+            try:
+                base = self._nominal.scaled_lateral(max(self._lam, self._lam_floor))
+            except FormationError:
+                base = self._nominal
         if not np.any(self._residual):
             return base
         try:
@@ -316,7 +345,15 @@ class MissionPlannerLoop:
                                         name=shape.name, min_separation_m=shape.min_separation_m)
         except FormationError:
             nominal_new = real
-        base = nominal_new if self._lam == 1.0 else nominal_new.scaled_lateral(self._lam)
+        # after a turn the lateral axis is another one: the scale continues on the new shape, never
+        # below what keeps its slots apart (the residual carries the real positions meanwhile)
+        self._lam_floor = _lambda_floor(nominal_new)
+        self._lam = max(self._lam, self._lam_floor)
+        self._lam_goal = max(self._lam_goal, self._lam_floor)
+        try:
+            base = nominal_new if self._lam == 1.0 else nominal_new.scaled_lateral(self._lam)
+        except FormationError:
+            base = nominal_new
         self._nominal = nominal_new
         self._residual = np.stack([real.p_m - base.p_m, real.q_m - base.q_m, real.h_m - base.h_m])
         self._traj = LeaderTrajectory(now, tuple(lead_new), head_new, ())
@@ -382,7 +419,7 @@ class MissionPlannerLoop:
         self._turn = None if j is None else (float(kt[j]), float(segs[j].alpha_rad))
         if self._turn is not None and self._turn[0] < now:
             self._turn = (now, self._turn[1])
-        self._lam_goal = float(plan.lambda_lateral)
+        self._lam_goal = max(float(plan.lambda_lateral), self._lam_floor)
         self._plan = plan
         self._fails = 0
         self._hold = None

@@ -198,6 +198,31 @@ def test_a_turn_waits_for_stopped_followers_then_migrates_from_their_real_positi
     np.testing.assert_allclose(later[-1][1].shape.p_m, loop.nominal_shape.p_m, atol=1e-9)
 
 
+def test_a_migration_while_narrowed_keeps_every_pair_of_slots_apart():
+    from dataclasses import replace
+
+    shape4 = FormationShape.from_slots("four", 0.15, [(1, 0.5, 0.4, 0.0), (2, 0.5, -0.4, 0.0),
+                                                      (3, 0.9, 0.4, 0.2), (4, 0.9, -0.4, 0.2)])
+
+    class NarrowCorner(ScriptedPlanner):
+        def replan(self, now_s, leader, *a, **kw):
+            return replace(super().replan(now_s, leader, *a, **kw), lambda_lateral=0.5)
+
+    prm = PlannerParams(replan_period_s=0.5)
+    loop = MissionPlannerLoop(prm, shape4, BMIN, BMAX, {}, np.array([2.5, 5.0, 1.0]), 0.4, START, 0.0,
+                              planner=NarrowCorner(_corner_plan), turn_wait_timeout_s=0.5)
+    pos = straight_slots_map_m(shape4, START, 0.0)
+    migs = []
+    for k in range(80):  # followers parked (the timeout executes the turn): only the shape matters
+        s = loop.step(0.05 * k, pos, np.zeros((4, 3)))
+        if s.migration is not None:
+            migs.append(s.migration)
+        slots = s.shape.slots_leader_frame_m()
+        d = np.linalg.norm(slots[:, None] - slots[None], axis=-1)[np.triu_indices(4, 1)]
+        assert d.min() >= shape4.min_separation_m - 1e-9
+    assert len(migs) == 1
+
+
 def test_a_turn_is_executed_after_the_wait_timeout_even_if_followers_never_settle():
     loop = _loop(ScriptedPlanner(_corner_plan), turn_wait_timeout_s=1.0)
     _fly(loop, 2.45)
