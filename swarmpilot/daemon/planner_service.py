@@ -106,7 +106,8 @@ class PlannerService:
                  flightlog: Any = None, replan_rate_hz: float = 10.0,
                  loop_factory: Callable[..., Any] = default_loop_factory,
                  election_params: Any = None, map_store: Any = None, join_map: bool = True,
-                 node: Any = None, warm: bool = True, busy: Callable[[], bool] | None = None) -> None:
+                 node: Any = None, warm: bool = True, busy: Callable[[], bool] | None = None,
+                 max_lookahead_s: float = 3.0) -> None:
         from swarmpilot.comms.mapstore import MapStore
         from swarmpilot.daemon.flightlog import FlightLog
 
@@ -142,6 +143,10 @@ class PlannerService:
         self._warming: dict[int, threading.Event] = {}  # id(mission) -> set when the warm-up ended
         self.republished = 0
         self._standing: tuple[np.ndarray, float, Any] = (np.zeros(3), 0.0, None)
+        self.max_lookahead_s = max_lookahead_s
+        self._lookahead_s = max_lookahead_s  # until solves were measured: the first plan starts later
+        self._solve_s: list[float] = []
+        self._t_loop = -math.inf
 
     def start(self) -> PlannerService:
         from swarmpilot.comms.election_node import ElectionNode
@@ -303,6 +308,8 @@ class PlannerService:
             self._loop = self._build(mission, now)
             self._loop_mission = mission
             self._last_traj_obj = None
+            self._t_loop = -math.inf
+            self._lookahead_s = max(self._lookahead_s, min(self.max_lookahead_s, 1.0))
             # The first solve of a term can take seconds: first tell the followers, under the new
             # epoch, to stand where they are (the leader at the resume pose), so failover is one message.
             pos0, head0, shape0 = self._standing
@@ -327,7 +334,18 @@ class PlannerService:
         shape_now = getattr(loop, "shape_now", None)
         order = list(shape_now().ids) if callable(shape_now) else ids
         pos, vel = self._follower_arrays(order)
-        step = loop.step(now, pos, vel)
+        # Latency compensation: the loop plans for the time its plan will be out (now + the expected
+        # solve time), so a seconds-long solve does not leave the published leader seconds ahead of
+        # where the followers are (measured: a 2.4 s first solve put the slots 2.2 m ahead). Until
+        # then the followers keep flying the previous trajectory (or stand).
+        t_loop = max(now + self._lookahead_s, self._t_loop)
+        self._t_loop = t_loop
+        wall0 = time.monotonic()
+        step = loop.step(t_loop, pos, vel)
+        if step.plan is not None:
+            self._solve_s.append(time.monotonic() - wall0)
+            del self._solve_s[:-5]
+            self._lookahead_s = min(self.max_lookahead_s, max(0.05, 1.2 * max(self._solve_s)))
         fresh = (step.plan is not None or step.migration is not None
                  or step.trajectory is not self._last_traj_obj
                  or now - self._last_pub_s >= REPUBLISH_S)

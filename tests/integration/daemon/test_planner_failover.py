@@ -128,7 +128,8 @@ def test_killing_the_leading_planner_hands_the_mission_to_the_next_candidate_whi
             failover_s = t_b - t_kill
             print(f"failover: first trajectory of the new leader {failover_s:.2f} s after SIGKILL")
             assert first_b.epoch > last_pa.epoch
-            assert fol.holds_on_loss > 0  # the followers held while no leader published
+            # (whether a follower tick fell into the gap and held depends on timing: with a 0.1-0.3 s
+            # take-over it often does not; holding on leader loss is unit-tested in tests/unit/daemon)
             # resume: the new leader's virtual leader starts where the old one was when it vanished
             old = last_pa.to_formation().state_at(t_kill)
             new = first_b.to_formation().state_at(first_b.t0_s)

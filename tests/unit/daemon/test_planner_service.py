@@ -45,12 +45,14 @@ class ScriptedLoop:
         self.pos, self.heading = np.asarray(pos, float), float(heading)
         self.t0 = None
         self.added: list[str] = []
+        self.times: list[float] = []
         ScriptedLoop.built.append(self)
 
     def add_obstacle(self, oid, poly) -> None:
         self.added.append(oid)
 
     def step(self, now, pos, vel):
+        self.times.append(now)
         if self.t0 is None:
             self.t0 = now
         traj = FTraj(self.t0, tuple(self.pos), self.heading, (LeaderSegment(20.0, 0.5, 0.0, 0.0),))
@@ -94,6 +96,27 @@ def test_the_leader_waits_until_every_follower_was_started_then_publishes_from_t
     clk.t += 0.1
     assert svc.step_once(clk()).seq == 2
     assert len(ScriptedLoop.built) == 1  # the same loop keeps running
+
+
+def test_the_loop_plans_for_when_its_plan_will_be_out_and_never_steps_back_in_time():
+    clk = Clock()
+    svc, node = service(clk)
+    flying(svc)
+    svc.step_once(clk())
+    loop = ScriptedLoop.built[0]
+    assert loop.times == [pytest.approx(T0 + 3.0)]  # no solve measured yet: the most conservative
+    # the scripted solves are instant: the look-ahead shrinks to its floor, but loop time stays monotonic
+    for _ in range(3):
+        clk.t += 0.1
+        svc.step_once(clk())
+    assert all(b >= a for a, b in zip(loop.times, loop.times[1:], strict=False))
+    assert svc._lookahead_s == pytest.approx(0.05)
+    clk.t += 5.0
+    svc.step_once(clk())
+    assert loop.times[-1] == pytest.approx(clk.t + 0.05)
+    # the published plan starts moving the leader only at the planned time: the followers are not left behind
+    stand_until = node.published[-1].to_formation().state_at(T0 + 2.9)
+    assert stand_until.v_h_m_s == 0.0
 
 
 def test_a_follower_candidate_publishes_nothing_and_losing_the_lead_drops_the_loop():
