@@ -201,4 +201,10 @@ def build_tables(
                 ReplanEvent(float(r["t_s"]) - t_first_move, float(ms), str(r.get("status", "")))
             )
     events.notes.setdefault("t_first_move_wall_s", t_first_move)
+    # Largest step of the executed leader between samples: v_max / GRID_HZ normally, up to the pivot of a
+    # migration; more means a trajectory arrived with its start in the past (planned from a stale time).
+    steps = np.linalg.norm(np.diff(lpos, axis=0), axis=1) if lpos.shape[0] > 1 else np.zeros(1)
+    k = int(np.argmax(steps))
+    events.notes["leader_max_step_m"] = {"m": round(float(steps[k]), 4), "t_s": round(float(t_rel[k + 1]), 3)
+                                         if lpos.shape[0] > 1 else 0.0}
     return traj, slots, events

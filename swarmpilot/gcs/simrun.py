@@ -616,6 +616,7 @@ class SimRun:
             "crashed_vehicles": crashed,
             "trajectories_received": len(self.received),
             "sim_real_time_factor": rtf,
+            "leader_max_step_m": events.notes.get("leader_max_step_m"),
         }
         summary = write_run_dir(
             self.out,

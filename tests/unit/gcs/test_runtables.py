@@ -130,6 +130,7 @@ def test_build_tables_puts_the_leader_first_move_at_zero_and_samples_everyone_to
     t_sim = traj.t_s[k] + events.notes["t_first_move_wall_s"] - W0
     assert traj.positions(ids[2])[k, 2] == pytest.approx(0.1 * t_sim, abs=1e-6)
     assert slots is not None and slots.positions(ids[1])[k, 2] == pytest.approx(0.1 * t_sim, abs=1e-6)
+    assert events.notes["leader_max_step_m"]["m"] == pytest.approx(0.4 / 20.0, abs=1e-6)  # no jump
     # plan records without a solve time (no replan that step) are not replans
     assert [r.solve_ms for r in events.replans] == [12.5]
     assert events.replans[0].t_s == pytest.approx(W0 + 3.5 - events.notes["t_first_move_wall_s"])
