@@ -294,6 +294,10 @@ class PatternDetector:
         for i in idx:
             self.stats.candidates += 1
             x, y, cw, ch = (int(v) for v in st[i, :4])
+            inside = x > 0 and y > 0 and x + cw < w and y + ch < h
+            if inside and not self._encloses(labels, i + 1, x, y, cw, ch):
+                self.stats.reject("no_hole")
+                continue
             mx, my = cw // 3 + 3, ch // 3 + 3
             x0, y0 = max(x - mx, 0), max(y - my, 0)
             x1, y1 = min(x + cw + mx, w), min(y + ch + my, h)
@@ -302,6 +306,16 @@ class PatternDetector:
             if det is not None and not any(self._same(det, o) for o in out):
                 out.append(det)
         return out
+
+    @staticmethod
+    def _encloses(labels: NDArray, lab: int, x: int, y: int, cw: int, ch: int) -> bool:
+        """Cheap pre-test of a ring: the component lies on both sides of its box centre along the centre
+        row and column (a ring does; bars, blobs cut in L shapes and noise mostly do not)."""
+        cx, cy = x + cw // 2, y + ch // 2
+        row = labels[cy, x:x + cw] == lab
+        col = labels[y:y + ch, cx] == lab
+        lx, ly = cx - x, cy - y
+        return bool(row[:lx].any() and row[lx:].any() and col[:ly].any() and col[ly:].any())
 
     def _track_one(self, gray: NDArray[np.uint8], tr: PatternDetection) -> PatternDetection | None:
         h, w = gray.shape
