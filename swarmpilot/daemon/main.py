@@ -40,6 +40,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"swarmpilotd: {exc}", file=sys.stderr)
         return 2
     if args.check:
+        from swarmpilot.comms.zconfig import load_zenoh_config
+
+        try:  # builds the zenoh.Config (file + overrides) without opening anything
+            load_zenoh_config(cfg.zenoh_config_file, cfg.zenoh_overrides())
+        except ConfigError as exc:
+            print(f"swarmpilotd: {args.config}: zenoh: {exc}", file=sys.stderr)
+            return 2
         print(f"swarmpilotd: {args.config}: ok: {summary(cfg)}")
         return 0
     level = (args.log_level or cfg.log.level).upper()

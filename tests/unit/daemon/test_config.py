@@ -79,3 +79,11 @@ def test_swarmpilotd_check_validates_and_a_broken_file_exits_2_with_one_line(tmp
 def test_every_lifecycle_state_has_a_wire_name_the_messages_accept():
     assert set(WIRE_NAME) == set(State)
     assert set(WIRE_NAME.values()) <= set(LIFECYCLE_STATES)
+
+
+def test_check_also_builds_the_zenoh_configuration_and_reports_a_bad_endpoint(tmp_path, capsys):
+    bad = tmp_path / "z.yaml"
+    bad.write_text("version: 1\nid: gcs\nplanner: {candidate: true}\nzenoh: {listen: ['nonsense']}\n")
+    assert main(["--config", str(bad), "--check"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "z.yaml: zenoh: " in err and len(err.splitlines()) == 1
