@@ -1,4 +1,4 @@
-"""Rendered ring images -> detections -> identity association -> filter, for one MAV of the 4-MAV formation."""
+"""Rendered ring images -> detections -> identity association -> filter, for one MAV of the formation."""
 
 import math
 
