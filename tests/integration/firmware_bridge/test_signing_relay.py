@@ -1,6 +1,7 @@
-"""MAVLink 2 signing end to end with the simulated PX4: a relay stands in for an autopilot with signing
-on (it signs what the vehicle sends and passes on only correctly signed traffic), so the bridge links,
-commands and configures the vehicle over a signed link, and an unsigned intruder is rejected."""
+"""MAVLink 2 signing end to end with the simulated PX4 and ArduCopter: a relay stands in for an
+autopilot with signing on (it signs what the vehicle sends and passes on only correctly signed
+traffic), so the bridge links, commands and configures the vehicle over a signed link, and an
+unsigned intruder is rejected."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ import os
 import socket
 import threading
 import time
+
+import pytest
 
 os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import all as mavlink  # noqa: E402
@@ -88,15 +91,22 @@ class SigningRelay:
                 self.forwarded_to_vehicle += 1
 
 
+@pytest.mark.parametrize(
+    ("instance", "autopilot", "firmware", "boot_mode", "preflight"),
+    [
+        (15, "px4", "1.16.0", "AUTO.LOITER", {"COM_OBL_RC_ACT": 5.0}),
+        (14, "ardupilot", "4.7.0-dev", "STABILIZE", {"MAV_GCS_SYSID": 15.0, "FS_GCS_ENABLE": 7.0}),
+    ],
+)
 def test_signed_link_commands_the_vehicle_and_unsigned_intruders_are_rejected_both_ways(
-    sitl_factory, tools
+    sitl_factory, tools, instance: int, autopilot: str, firmware: str, boot_mode: str, preflight: dict
 ) -> None:
-    sitl = sitl_factory(15)
+    sitl = sitl_factory(instance, autopilot)
     with SigningRelay(15540 + sitl.instance, 15580 + sitl.instance) as relay:
         b = tools.connect(sitl, url=f"udpout:127.0.0.1:{relay.port}", signing_key_hex=KEY.hex())
         try:
-            assert b.autopilot.value == "px4" and b.info.firmware_version == "1.16.0"
-            assert b.preflight() == {"COM_OBL_RC_ACT": 5.0}  # a signed PARAM_SET reached the vehicle
+            assert b.autopilot.value == autopilot and b.info.firmware_version == firmware
+            assert b.preflight() == preflight  # signed PARAM_SETs reached the vehicle and were echoed
             assert b.health().signature_rejected == 0
             # An intruder sends unsigned packets to the bridge: a HEARTBEAT claiming armed OFFBOARD...
             intruder = mavlink.MAVLink(None, srcSystem=b.link.target_system, srcComponent=1)
@@ -118,7 +128,7 @@ def test_signed_link_commands_the_vehicle_and_unsigned_intruders_are_rejected_bo
             assert b.health().signature_rejected >= 5
             assert relay.rejected >= 1
             sitl.wait_sim_s(1.0)
-            assert not b.armed and b.mode == "AUTO.LOITER"
+            assert not b.armed and b.mode == boot_mode
             assert not sitl.truth()["armed"]
         finally:
             b.close()
