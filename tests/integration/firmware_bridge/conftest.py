@@ -201,3 +201,67 @@ class ControlLoop:
 
 
 Tools.ControlLoop = ControlLoop  # type: ignore[attr-defined]
+
+
+CHILD_BRIDGE = r"""
+import sys, time
+sys.path.insert(0, sys.argv[2])
+from firmware_bridge import Bridge, BridgeConfig, MapLocalFrame, MapSetpoint
+x, y = float(sys.argv[4]), float(sys.argv[5])
+cfg = BridgeConfig(url=sys.argv[1], heartbeat_timeout_s=30.0, command_timeout_s=10.0,
+                   command_retry_s=1.0, mode_timeout_s=10.0, frame=MapLocalFrame((x, y, 0.0)),
+                   offboard_loss_action=sys.argv[3])
+b = Bridge(cfg).connect()
+b.preflight()
+b.takeoff(1.5)
+print("READY", flush=True)
+while True:
+    b.set_setpoint(MapSetpoint((x, y, 1.5), 0.0))
+    time.sleep(0.05)
+"""
+
+
+def kill_flying_bridge(sitl: SitlProcess, action: str, expected_mode: str, workdir: Path) -> dict:
+    """Fly with a bridge in its own process (preflight with `action`, takeoff to 1.5 m, streaming), SIGKILL
+    it, and watch with a second bridge (system id 200, on the vehicle's listen port, so the simulator
+    copies its traffic to it) until the autopilot shows expected_mode. Times are simulation seconds."""
+    import signal
+
+    script = workdir / "bridge_child.py"
+    script.write_text(CHILD_BRIDGE)
+    child = subprocess.Popen(
+        [sys.executable, str(script), sitl.url, str(REPO), action, str(SPAWN_MAP_M[0]), str(SPAWN_MAP_M[1])],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 240
+        line = ""
+        while "READY" not in line:
+            line = child.stdout.readline()
+            assert line or child.poll() is None, "bridge child exited"
+            assert time.monotonic() < deadline, "bridge child never took off"
+        watch_url = f"udpout:127.0.0.1:{15580 + sitl.instance}"
+        with connected(sitl, url=watch_url, source_system=200) as watcher:
+            mode_before = watcher.mode
+            sitl.wait_sim_s(2.0)
+            child.send_signal(signal.SIGKILL)
+            child.wait(10)
+            out = {
+                "mode_before": mode_before,
+                "t_kill": sitl.truth()["t_s"],
+                "aloft": sitl.truth()["pos_map_m"],
+            }
+            assert watcher.telemetry.wait_for(lambda: watcher.mode == expected_mode, 60.0), watcher.mode
+            out["t_switch"] = sitl.truth()["t_s"]
+            sitl.wait_sim_s(5.0)
+            out["later"] = sitl.truth()
+        return out
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait(10)
+
+
+Tools.kill_flying_bridge = staticmethod(kill_flying_bridge)  # type: ignore[attr-defined]

@@ -5,10 +5,8 @@ when the bridge process dies, and the bring-up tool."""
 from __future__ import annotations
 
 import math
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -76,61 +74,16 @@ def test_ardupilot_guided_takeoff_tracks_within_0_2_m_brakes_on_a_stall_and_land
     )
 
 
-CHILD = r"""
-import sys, time
-sys.path.insert(0, sys.argv[2])
-from firmware_bridge import Bridge, BridgeConfig, MapLocalFrame, MapSetpoint
-cfg = BridgeConfig(url=sys.argv[1], heartbeat_timeout_s=30.0, command_timeout_s=10.0,
-                   command_retry_s=1.0, mode_timeout_s=10.0, frame=MapLocalFrame((3.0, 3.0, 0.0)))
-b = Bridge(cfg).connect()
-b.preflight()
-b.takeoff(1.5)
-print("READY", flush=True)
-while True:
-    b.set_setpoint(MapSetpoint((3.0, 3.0, 1.5), 0.0))
-    time.sleep(0.05)
-"""
-
-
 @pytest.mark.slow
 def test_a_killed_bridge_process_leaves_ardupilot_braking_on_its_gcs_failsafe(
     sitl_factory, tools, tmp_path
 ) -> None:
     sitl = sitl_factory(18, "ardupilot")
-    script = tmp_path / "child.py"
-    script.write_text(CHILD)
-    child = subprocess.Popen(
-        [sys.executable, str(script), sitl.url, str(REPO)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    try:
-        deadline = time.monotonic() + 240
-        line = ""
-        while "READY" not in line:
-            line = child.stdout.readline()
-            assert line or child.poll() is None, "bridge child exited"
-            assert time.monotonic() < deadline, "bridge child never took off"
-        watch_url = f"udpout:127.0.0.1:{15580 + sitl.instance}"
-        with tools.connect(sitl, url=watch_url, source_system=200) as watcher:  # not the GCS id
-            assert watcher.mode == "GUIDED"
-            sitl.wait_sim_s(2.0)
-            child.send_signal(signal.SIGKILL)
-            child.wait(10)
-            t_kill = sitl.truth()["t_s"]
-            aloft = sitl.truth()["pos_map_m"]
-            assert watcher.telemetry.wait_for(lambda: watcher.mode == "BRAKE", 60.0), watcher.mode
-            t_switch = sitl.truth()["t_s"]
-            sitl.wait_sim_s(4.0)
-            later = sitl.truth()
-        # FS_GCS_TIMEOUT 5 s after the last HEARTBEAT of MAV_GCS_SYSID (our 1 Hz heartbeat: up to 1 s more).
-        assert 4.5 < t_switch - t_kill < 7.5, t_switch - t_kill
-        assert later["armed"] and math.dist(later["pos_map_m"], aloft) < 0.3
-    finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait(10)
+    r = tools.kill_flying_bridge(sitl, "hold", "BRAKE", tmp_path)
+    assert r["mode_before"] == "GUIDED"
+    # FS_GCS_TIMEOUT 5 s after the last HEARTBEAT of MAV_GCS_SYSID (our 1 Hz heartbeat: up to 1 s more).
+    assert 4.5 < r["t_switch"] - r["t_kill"] < 7.5, r
+    assert r["later"]["armed"] and math.dist(r["later"]["pos_map_m"], r["aloft"]) < 0.3
 
 
 def _cli(*args: str) -> list[str]:

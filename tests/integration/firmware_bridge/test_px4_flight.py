@@ -4,11 +4,6 @@ in-process watchdog, and PX4's own failsafe when the bridge process is killed.""
 from __future__ import annotations
 
 import math
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -89,68 +84,20 @@ def test_a_stalled_control_loop_makes_the_streamer_hold_and_request_px4_hold_mod
         b.wait_landed(timeout_s=90.0)
 
 
-CHILD = r"""
-import sys, time
-sys.path.insert(0, sys.argv[2])
-from firmware_bridge import Bridge, BridgeConfig, MapLocalFrame, MapSetpoint
-cfg = BridgeConfig(url=sys.argv[1], heartbeat_timeout_s=30.0, command_timeout_s=10.0,
-                   command_retry_s=1.0, mode_timeout_s=10.0, frame=MapLocalFrame((3.0, 3.0, 0.0)),
-                   offboard_loss_action=sys.argv[3])
-b = Bridge(cfg).connect()
-b.preflight()
-b.takeoff(1.5)
-print("READY", flush=True)
-while True:
-    b.set_setpoint(MapSetpoint((3.0, 3.0, 1.5), 0.0))
-    time.sleep(0.05)
-"""
-
-
 @pytest.mark.parametrize(("action", "expected_mode"), [("hold", "AUTO.LOITER"), ("land", "AUTO.LAND")])
 def test_a_killed_bridge_process_leaves_px4_in_its_configured_offboard_loss_action(
     sitl_factory, tools, tmp_path: Path, action: str, expected_mode: str
 ) -> None:
     sitl = sitl_factory(13)
-    script = tmp_path / "child.py"
-    script.write_text(CHILD)
-    repo = str(Path(__file__).resolve().parents[3])
-    child = subprocess.Popen(
-        [sys.executable, str(script), sitl.url, repo, action],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    try:
-        deadline = time.monotonic() + 240
-        line = ""
-        while "READY" not in line:
-            line = child.stdout.readline()
-            assert line or child.poll() is None, "bridge child exited"
-            assert time.monotonic() < deadline, "bridge child never took off"
-        # A watcher (another system id, sending to the vehicle's port, so the simulator copies its
-        # traffic to it) is connected before the kill to time the switch.
-        watch_url = f"udpout:127.0.0.1:{15580 + sitl.instance}"
-        with tools.connect(sitl, url=watch_url, source_system=200) as watcher:
-            assert watcher.mode == "OFFBOARD"
-            sitl.wait_sim_s(2.0)
-            child.send_signal(signal.SIGKILL)
-            child.wait(10)
-            t_kill = sitl.truth()["t_s"]
-            aloft = sitl.truth()["pos_map_m"]
-            assert watcher.telemetry.wait_for(lambda: watcher.mode == expected_mode, 60.0), watcher.mode
-            t_switch = sitl.truth()["t_s"]
-            sitl.wait_sim_s(5.0)
-            later = sitl.truth()
-        # PX4: COM_OF_LOSS_T = 1 s, then the action (reference: 1.13-1.19 s in CURRENT_MODE); our reading
-        # adds up to ~0.5 s of polling on a busy machine.
-        assert 0.9 < t_switch - t_kill < 2.5, t_switch - t_kill
-        if action == "hold":
-            assert later["armed"] and later["pos_map_m"][2] == pytest.approx(ALT_M, abs=0.25)
-            assert _dist(later["pos_map_m"], aloft) < 0.3  # holding, not PX4's default drifting descent
-        else:
-            assert later["pos_map_m"][2] < aloft[2] - 0.5  # descending in place (0.7 m/s)
-            assert _dist(later["pos_map_m"][:2], aloft[:2]) < 0.3
-    finally:
-        if child.poll() is None:
-            os.kill(child.pid, signal.SIGKILL)
-            child.wait(10)
+    r = tools.kill_flying_bridge(sitl, action, expected_mode, tmp_path)
+    assert r["mode_before"] == "OFFBOARD"
+    t_switch, t_kill, aloft, later = r["t_switch"], r["t_kill"], r["aloft"], r["later"]
+    # PX4: COM_OF_LOSS_T = 1 s, then the action (reference: 1.13-1.19 s in CURRENT_MODE); our reading
+    # adds up to ~0.5 s of polling on a busy machine.
+    assert 0.9 < t_switch - t_kill < 2.5, t_switch - t_kill
+    if action == "hold":
+        assert later["armed"] and later["pos_map_m"][2] == pytest.approx(ALT_M, abs=0.25)
+        assert _dist(later["pos_map_m"], aloft) < 0.3  # holding, not PX4's default drifting descent
+    else:
+        assert later["pos_map_m"][2] < aloft[2] - 0.5  # descending in place (0.7 m/s)
+        assert _dist(later["pos_map_m"][:2], aloft[:2]) < 0.3

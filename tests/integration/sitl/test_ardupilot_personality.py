@@ -79,6 +79,19 @@ def _sim(**params: float) -> Simulator:
     )
 
 
+def _airborne_in_guided(settle_s: float) -> tuple[Simulator, Pilot]:
+    """Boot (estimate ready at 1 s), GUIDED, arm, NAV_TAKEOFF to 2 m and settle_s to get there."""
+    sim = _sim(SIM_EKF_READY_S=1.0)
+    pilot = Pilot(sim)
+    pilot.run(1.2)
+    pilot.cmd(M.MAV_CMD_DO_SET_MODE, 1, GUIDED)
+    pilot.cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    pilot.run(0.5)
+    pilot.cmd(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)
+    pilot.run(settle_s)
+    return sim, pilot
+
+
 def test_ardupilot_heartbeat_and_command_replies_before_the_position_estimate_match_arducopter() -> None:
     sim = _sim(SIM_EKF_READY_S=30.0)
     pilot = Pilot(sim)
@@ -111,14 +124,7 @@ def test_ardupilot_heartbeat_and_command_replies_before_the_position_estimate_ma
 
 
 def test_a_setpoint_outside_guided_is_dropped_silently_and_never_applied_later() -> None:
-    sim = _sim(SIM_EKF_READY_S=1.0)
-    pilot = Pilot(sim)
-    pilot.run(1.2)
-    pilot.cmd(M.MAV_CMD_DO_SET_MODE, 1, GUIDED)
-    pilot.cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    pilot.run(0.3)
-    pilot.cmd(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)
-    pilot.run(7.0)
+    sim, pilot = _airborne_in_guided(7.0)
     assert -sim.plant.dyn.pos[0, 2] == pytest.approx(2.0, abs=0.15)
     pilot.cmd(M.MAV_CMD_DO_SET_MODE, 1, LOITER)
     pilot.run(1.0)
@@ -136,14 +142,7 @@ def test_a_setpoint_outside_guided_is_dropped_silently_and_never_applied_later()
 @pytest.fixture(scope="module")
 def flown() -> dict:
     """GUIDED takeoff to 2 m, a 2 m position step, then 1 m/s velocity setpoints that stop."""
-    sim = _sim(SIM_EKF_READY_S=1.0)
-    pilot = Pilot(sim)
-    pilot.run(1.2)
-    pilot.cmd(M.MAV_CMD_DO_SET_MODE, 1, GUIDED)
-    pilot.cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    pilot.run(0.5)
-    pilot.cmd(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)
-    pilot.run(8.0)
+    sim, pilot = _airborne_in_guided(8.0)
     out: dict = {"takeoff_alt_m": -float(sim.plant.dyn.pos[0, 2])}
     est = sim.plant.sens.pos_est[0].copy()
     t0 = sim.t

@@ -86,6 +86,27 @@ def test_stalled_control_loop_turns_into_hold_at_last_position_once(fake_clock):
     assert not s.stalled and s.stats().stalls == 1
 
 
+def test_bridge_held_and_frozen_setpoints_are_exempt_from_the_watchdog_until_the_next_update(fake_clock):
+    sent, stalls = [], []
+    s = _streamer(fake_clock, sent, stalls, watchdog_s=0.5)
+    s.set_setpoint(MapSetpoint((2.0, 3.0, 1.0)), watch=False)  # e.g. the top of a takeoff
+    for _ in range(60):
+        fake_clock.advance(1 / 30)
+        s.tick()
+    assert stalls == [] and len(sent) == 60
+    s.set_setpoint(MapSetpoint((2.0, 3.0, 1.2)))  # the control loop takes over: watched again
+    for _ in range(30):
+        fake_clock.advance(1 / 30)
+        s.tick()
+    assert len(stalls) == 1
+    s.set_setpoint(MapSetpoint((2.0, 3.0, 1.2)))
+    s.freeze()  # the caller asked for a mode (landing): no watchdog hold may follow
+    for _ in range(60):
+        fake_clock.advance(1 / 30)
+        s.tick()
+    assert len(stalls) == 1 and not s.stalled
+
+
 def test_a_failing_transport_is_counted_not_raised(fake_clock):
     def boom(_sp):
         raise OSError("network down")
