@@ -176,9 +176,9 @@ def paced_run(n: int, args: argparse.Namespace) -> dict:
     fleet = Fleet(sim)
     sim.start()
     try:
-        t_end = time.monotonic() + args.paced_s + 6.5
+        t_end = time.monotonic() + 10 * (args.paced_s + 6.5)
         armed_at = None
-        while time.monotonic() < t_end:
+        while time.monotonic() < t_end and sim.t < args.paced_s + 6.5:
             with sim._lock:
                 fleet.feed()
                 if armed_at is None and sim.t > 2.5:
@@ -215,7 +215,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--vehicles", type=int, nargs="+", default=[1, 4, 10, 20])
     ap.add_argument("--sim-s", type=float, default=10.0, help="simulated seconds measured per repeat")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--paced-s", type=float, default=0.0, help="also run the real-time loop this long (s)")
+    ap.add_argument("--paced-s", type=float, default=0.0,
+                    help="also run the real-time loop for this many simulated seconds after take-off")
     ap.add_argument("--first-instance", type=int, default=0)
     ap.add_argument("--no-sockets", dest="sockets", action="store_false")
     ap.add_argument("--cameras", choices=("none", "measurement"), default="none")

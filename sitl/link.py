@@ -82,6 +82,9 @@ class Link:
     def poll(self) -> list[mavlink.MAVLink_message]:
         return []
 
+    def flush(self) -> None:
+        """Send what _transmit collected (UDP batches packets into datagrams)."""
+
     def close(self) -> None:
         pass
 
@@ -89,12 +92,15 @@ class Link:
 class UdpLink(Link):
     """Listens on 127.0.0.1:listen_port, sends to 127.0.0.1:send_port (and replies to any sender)."""
 
+    MAX_DATAGRAM = 1400
+
     def __init__(self, name: str, sysid: int, listen_port: int, send_port: int) -> None:
         super().__init__(name, sysid)
         self.listen_port = listen_port
         self.send_addr = (HOST, send_port)
         self.sock: socket.socket | None = None
         self.peers: set[tuple[str, int]] = set()
+        self._out = bytearray()
 
     def open(self) -> None:
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -111,15 +117,29 @@ class UdpLink(Link):
         return self.sock.fileno() if self.sock else -1
 
     def _transmit(self, buf: bytes) -> None:
+        # Like PX4's mavlink module on UDP: packets are collected and sent as one datagram per cycle
+        # (flush(), called by the simulator every few milliseconds), at most MAX_DATAGRAM bytes.
         if self.sock is None:
             return
+        if len(self._out) + len(buf) > self.MAX_DATAGRAM:
+            self.flush()
+        self._out += buf
+
+    def flush(self) -> None:
+        if not self._out or self.sock is None:
+            return
+        data = bytes(self._out)
+        self._out.clear()
         try:
-            self.sock.sendto(buf, self.send_addr)
-            for p in self.peers:
-                if p != self.send_addr:
-                    self.sock.sendto(buf, p)
+            self.sock.sendto(data, self.send_addr)
         except OSError:
             pass  # nobody listening yet: PX4 keeps sending too
+        for p in self.peers:
+            if p != self.send_addr:
+                try:
+                    self.sock.sendto(data, p)
+                except OSError:
+                    pass
 
     def poll(self) -> list[mavlink.MAVLink_message]:
         if self.sock is None:
@@ -139,6 +159,7 @@ class UdpLink(Link):
 
     def close(self) -> None:
         if self.sock is not None:
+            self.flush()
             self.sock.close()
             self.sock = None
 

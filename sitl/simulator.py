@@ -196,6 +196,7 @@ class Simulator:
         self._ctrl_every = max(1, int(round(physics_hz / 50.0)))  # flight-stack logic at 50 Hz
         self._coll_every = max(1, int(round(physics_hz / 50.0)))
         self._sense_every = max(1, int(round(physics_hz / 10.0)))
+        self._flush_every = max(1, int(round(physics_hz / 125.0)))  # UDP datagrams at <= 125 Hz per link
 
     # ---------- construction helpers ----------
     def _make_links(self, i: int, st: FlightStack) -> dict[str, Link]:
@@ -361,6 +362,10 @@ class Simulator:
             self._perception()
         for st in self.stacks:
             st.emit(self.t)
+        if self.steps % self._flush_every == 0 and self.transport == "udp":
+            for d in self.links:
+                for link in d.values():
+                    link.flush()
         if self._gt_file is not None and self.t >= self._gt_next:
             self._gt_next += self._gt_period
             self._write_ground_truth()
