@@ -85,10 +85,11 @@ class LoopStep:
     message: str = ""
 
 
-def _shape_from_arrays(like: FormationShape, p: np.ndarray, q: np.ndarray, h: np.ndarray) -> FormationShape:
+def _shape_from_arrays(like: FormationShape, p: np.ndarray, q: np.ndarray, h: np.ndarray,
+                       min_separation_m: float) -> FormationShape:
     slots = tuple(FollowerSlot(f.id, float(pi), float(qi), float(hi))
                   for f, pi, qi, hi in zip(like.followers, p, q, h, strict=True))
-    return FormationShape(like.name, like.vehicle_radius_m, slots, like.min_separation_m)
+    return FormationShape(like.name, like.vehicle_radius_m, slots, min_separation_m)
 
 
 def _lambda_floor(shape: FormationShape) -> float:
@@ -142,7 +143,8 @@ class MissionPlannerLoop:
                  start_pos_map_m: Any, start_heading_rad: float, *, planner: Planner | None = None,
                  stop_speed_m_s: float = 0.05, stop_slot_error_m: float = 0.15,
                  turn_wait_timeout_s: float = 10.0, lateral_rate_m_s: float = 0.25,
-                 hold_decel_m_s2: float | None = None, stall_s: float = 3.0) -> None:
+                 hold_decel_m_s2: float | None = None, stall_s: float = 3.0,
+                 separation_margin_m: float = 0.1) -> None:
         self.params = params
         target = np.asarray(target_pos_m, dtype=float).reshape(3)
         start = np.asarray(start_pos_map_m, dtype=float).reshape(3)
@@ -176,9 +178,19 @@ class MissionPlannerLoop:
         self._progress: tuple[float, np.ndarray] | None = None  # (t, pos) at the last 0.1 m of progress
         self._force_cold = False
         # the formation file's shape at the start pose; the leader re-placed on the envelope sphere
+        # The planner narrows the shape down to its minimum separation; with the file's default
+        # (two radii, the collision distance) tracking noise alone would then be a collision. The
+        # nominal shape carries a margin (used when it is valid for the shape).
+        self._sep_real = float(shape.min_separation_m)
+        self._sep = self._sep_real + max(float(separation_margin_m), 0.0)
         slots = straight_slots_map_m(shape, start, start_heading_rad)
-        lead, nominal = migrate(slots, self._ids, float(start[2]), float(start_heading_rad), self._eps,
-                                self._r_v, name=shape.name, min_separation_m=shape.min_separation_m)
+        try:
+            lead, nominal = migrate(slots, self._ids, float(start[2]), float(start_heading_rad), self._eps,
+                                    self._r_v, name=shape.name, min_separation_m=self._sep)
+        except FormationError:
+            self._sep = self._sep_real
+            lead, nominal = migrate(slots, self._ids, float(start[2]), float(start_heading_rad), self._eps,
+                                    self._r_v, name=shape.name, min_separation_m=self._sep)
         self._nominal: FormationShape = nominal      # unscaled shape the planner plans for
         self._residual = np.zeros((3, nominal.n))    # (p, q, h) left by a migration from real positions
         self._lam = 1.0
@@ -276,7 +288,7 @@ class MissionPlannerLoop:
             return base
         try:
             return _shape_from_arrays(base, base.p_m + self._residual[0], base.q_m + self._residual[1],
-                                      base.h_m + self._residual[2])
+                                      base.h_m + self._residual[2], self._sep_real)
         except FormationError:
             return base
 
@@ -334,7 +346,7 @@ class MissionPlannerLoop:
         shape = self._nominal
         try:
             lead_new, real = migrate(fol, self._ids, float(st.pos_map_m[2]), head_new, self._eps, self._r_v,
-                                     name=shape.name, min_separation_m=shape.min_separation_m)
+                                     name=shape.name, min_separation_m=self._sep_real)
         except FormationError as exc:
             self._set_hold(now, LoopStatus.HOLDING, f"migration impossible: {exc}")
             return None

@@ -120,6 +120,18 @@ def test_the_leader_is_replaced_on_the_envelope_sphere_and_the_followers_do_not_
     np.testing.assert_allclose(s.shape.q_m, [0.4, -0.4], atol=1e-9)
 
 
+def test_the_planner_gets_the_shape_with_a_separation_margin_over_the_collision_distance():
+    planner = ScriptedPlanner(_straight())
+    loop = _loop(planner)
+    loop.step(0.0, straight_slots_map_m(SHAPE, START, 0.0), np.zeros((2, 3)))
+    # two radii (0.3 m) is where the evaluation calls it a collision; narrowing stops 0.1 m above
+    assert planner.calls[0]["shape"].min_separation_m == pytest.approx(0.4)
+    tight = FormationShape.from_slots("tight", 0.15, [(1, 0.5, 0.17, 0.0), (2, 0.5, -0.17, 0.0)])
+    loop = MissionPlannerLoop(PlannerParams(), tight, BMIN, BMAX, {}, TARGET, 0.4, START, 0.0,
+                              planner=planner)
+    assert loop.nominal_shape.min_separation_m == pytest.approx(0.3)  # 0.34 m apart: no room for it
+
+
 def test_it_replans_every_period_warm_started_from_the_previous_plan():
     planner = ScriptedPlanner(_straight())
     steps = _fly(_loop(planner), 3.0)
