@@ -136,6 +136,8 @@ class Planner:
         self._ctg_key: Any = None
         self._ctg: CostToGo | None = None
         self._refine_rounds = 3
+        self._lam_ub = 1.0
+        self._fol_now: np.ndarray = np.zeros((0, 3))
         self.last_stats: dict[str, Any] = {}
         self._faces_key: Any = None
         self._faces: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 1, 3)), np.zeros((0, 1)))
@@ -200,6 +202,7 @@ class Planner:
         if why:
             return failed(PlanStatus.INFEASIBLE_START, now_s, elapsed(), why)
         fingerprint = self._fingerprint(obstacles, target, target_radius_m)
+        self._fol_now = fol
         if warm is not None and cold is not True and prm.reuse_tol_m > 0.0:
             reused = self._reuse(warm, now_s, leader, obstacles, target, target_radius_m, info, fingerprint)
             if reused is not None:
@@ -207,6 +210,7 @@ class Planner:
         lay = nlpmod.Layout(prm.n_steps, prm.m_steps, self.shape.n, prm.n_sub, prm.k_pairs, prm.n_faces)
         nlp = self._nlp(lay)
         obs_all = obstacles + self._slabs
+        self._lam_ub = self._lateral_ceiling(fol, leader, obs_all, info, warm)
         results: list[Plan] = []
         outcomes: list[str] = []
         iters = 0
@@ -294,6 +298,10 @@ class Planner:
         clear = self._check_clearance(rest, obstacles + self._slabs, info, warm.lambda_lateral)
         if clear < prm.r_a_m - prm.check_tol_m:
             return None
+        if warm.lambda_lateral < 0.99 and self._lateral_ceiling(
+                self._fol_now, leader, obstacles + self._slabs, info, None) >= 1.0 \
+                and self._check_clearance(rest, obstacles + self._slabs, info, 1.0) >= prm.r_a_m:
+            return None  # the narrow part is behind: re-solve so that the shape widens again
         turns = tuple(tr for tr in warm.turns if tr.t_s >= now_s - 1e-9)
         first = rest.segments[0] if rest.segments else None
         diag = dict(warm.diagnostics)
@@ -316,6 +324,23 @@ class Planner:
                 return (f"follower {self.shape.followers[i].id} is {d[i, j]:.2f} m from an obstacle, "
                         f"inside r_a = {prm.r_a_m:.2f} m")
         return ""
+
+    def _lateral_ceiling(self, fol, leader, obs_all, info: _ShapeInfo, warm: Plan | None) -> float:
+        """Largest lateral scale the plan may choose now. The followers still fly the path behind the
+        leader (a door they are in); the plan only checks the path ahead. If the straight way from
+        each follower to its slot beside the leader at full width is not clear, the shape may not
+        widen beyond its present scale (the warm plan's) until they are out."""
+        prm = self.params
+        left = np.array([-math.sin(leader.heading_rad), math.cos(leader.heading_rad), 0.0])
+        slot = leader.pos_map_m[None, :] + info.o[:, 1:2] * left[None, :]
+        slot[:, 2] += info.h
+        if len(fol) != len(slot):
+            return 1.0
+        f = np.linspace(0.0, 1.0, 9)[:, None, None]
+        pts = (fol[None] * (1 - f) + slot[None] * f).reshape(-1, 3)
+        if float(batch_signed_point_distances(pts, obs_all).min()) >= prm.r_a_m + prm.nlp_margin_m:
+            return 1.0
+        return warm.lambda_lateral if warm is not None and warm.ok else info.lam_lb
 
     def _nlp(self, lay: nlpmod.Layout) -> nlpmod.Nlp:
         prm = self.params
@@ -589,7 +614,7 @@ class Planner:
         lb += [prm.delta_min_s] * lay.n_plan
         ub += [prm.delta_max_s] * lay.n_plan
         lb.append(info.lam_lb)
-        ub.append(1.0)
+        ub.append(max(info.lam_lb, self._lam_ub))
         return np.array(lb), np.array(ub)
 
     def _make_plan(self, nlp: nlpmod.Nlp, now_s, x, p, flags, obstacles, info, leader, target, r_target

@@ -209,3 +209,21 @@ def test_c1_decides_between_a_turn_on_the_spot_and_a_u_turn_arc():
         plans.append(plan)
     assert plans[0].n_maneuvers >= 1
     assert plans[1].n_maneuvers == 0
+
+
+@pytest.mark.slow
+def test_the_shape_does_not_widen_while_followers_are_still_in_the_door_and_a_late_panel_is_avoided():
+    m, prm, shape, leader, known, plan = _mission_plan("office")
+    assert plan.ok and plan.lambda_lateral < 0.9, "the 1.0 m door needs a compressed shape"
+    every = [o.polytope for o in m.world.obstacles]  # the late panel is now known
+    t = 6.0  # the leader is past the door, the rear followers are still in it
+    st = plan.trajectory.state_at(t)
+    now = LeaderState(st.pos_map_m, st.heading_rad, st.v_h_m_s, st.v_v_m_s)
+    fol = follower_positions(plan, shape, dt_s=0.02)[int(round(t / 0.02))]
+    nxt = Planner(prm, shape, m.world.bounds.min_m, m.world.bounds.max_m).replan(
+        t, now, every, m.target_pos_m, m.target_radius_m, warm=plan, follower_pos_map_m=fol)
+    assert nxt.ok, nxt.message
+    assert nxt.lambda_lateral <= plan.lambda_lateral + 1e-6
+    clear = check_plan(nxt, prm, shape, now, every, m.target_pos_m, m.target_radius_m,
+                       (m.world.bounds.min_m, m.world.bounds.max_m))
+    assert clear >= prm.r_a_m - prm.check_tol_m - 0.02
