@@ -94,6 +94,20 @@ class PerceptionSection(StrictModel):
                                                                "(sitl: 17540 + instance)")
 
 
+class EstimationSection(StrictModel):
+    """Which estimate the follower loop, the VehicleState and the flight log use (docs/daemon.md)."""
+
+    source: Literal["autopilot", "onboard_kf"] = Field(
+        "autopilot", description="autopilot: LOCAL_POSITION_NED; onboard_kf: the daemon's Kalman filter "
+                                 "(IMU, optical flow, range; swarmpilot.estimation)")
+    log_kf: Bool = Field(False, description="with source autopilot: run the onboard filter alongside and "
+                                            "log it (comparison); always on with onboard_kf")
+    max_correction_m: Float = Field(1.0, ge=0.0, le=10.0, description="onboard_kf: largest offset between "
+                                    "the filter's and the autopilot's position applied to setpoints, m")
+    init_sigma_m: Float = Field(0.05, gt=0.0, le=10.0, description="position 1-sigma of the filter at "
+                                                                    "rest before takeoff, m")
+
+
 class LogSection(StrictModel):
     dir: Str | None = Field(None, description="flight log directory (JSON lines); null: no flight log")
     level: Literal["debug", "info", "warning", "error"] = "info"
@@ -110,6 +124,7 @@ class _DaemonFile(StrictModel):
     planner: PlannerSection = Field(default_factory=PlannerSection)
     follower: FollowerSection = Field(default_factory=FollowerSection)
     perception: PerceptionSection = Field(default_factory=PerceptionSection)
+    estimation: EstimationSection = Field(default_factory=EstimationSection)
     log: LogSection = Field(default_factory=LogSection)
 
     @model_validator(mode="after")
@@ -128,6 +143,8 @@ class _DaemonFile(StrictModel):
                 raise ValueError("frame: only meaningful with a mavlink section")
             if type(self.id) is int:
                 raise ValueError(f"id: a planner-only node needs a text id (e.g. gcs), got {self.id!r}")
+        if self.mavlink is None and "estimation" in self.model_fields_set:
+            raise ValueError("estimation: only meaningful with a mavlink section")
         if self.perception.source == "sitl_udp" and self.perception.port is None:
             raise ValueError("perception.port: required with source sitl_udp")
         return self
@@ -147,6 +164,7 @@ class DaemonConfig:
         self.planner = model.planner
         self.follower = model.follower
         self.perception = model.perception
+        self.estimation = model.estimation
         self.log = model.log
         self.zenoh_config_file = model.zenoh.config  # a relative file resolved against the config's dir
 

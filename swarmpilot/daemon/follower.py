@@ -30,6 +30,8 @@ class Estimate:
     vel_map_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     yaw_rad: float = 0.0
     autopilot_t_s: float | None = None  # the autopilot's own time stamp of the estimate (time since boot)
+    source: str = "autopilot"  # or "onboard_kf" (daemon/estimator.py)
+    pos_cov_m2: tuple[tuple[float, float, float], ...] | None = None  # None: the autopilot gives none
 
 
 @dataclass(frozen=True)

@@ -160,6 +160,16 @@ class VehicleDaemon:
         self._health: set[str] = set()
         self._link_up = False
         self.counter_sources: list[Callable[[], dict[str, int]]] = []  # e.g. the perception listener
+        self.est_source: str = cfg.estimation.source
+        self.kf: Any = None  # the onboard filter (daemon/estimator.py) with onboard_kf or estimation.log_kf
+        if self.est_source == "onboard_kf" or cfg.estimation.log_kf:
+            from swarmpilot.daemon.estimator import OnboardEstimator
+
+            self.kf = OnboardEstimator(bridge.config.frame, clock=clock,
+                                       init_sigma_m=cfg.estimation.init_sigma_m)
+            self.counter_sources.append(self.kf.all_counters)
+        self._kf_est: Any = None
+        self._ap_est: Estimate | None = None
 
     # wiring --------------------------------------------------------------------------------------
     def start(self, gate: Any = None, serve_epoch: bool = True) -> VehicleDaemon:
@@ -176,6 +186,8 @@ class VehicleDaemon:
         from swarmpilot.daemon.catchup import catch_up
 
         catch_up(s, self.map, self._on_mission)
+        if self.kf is not None:
+            self.kf.attach(self.bridge.telemetry)
         self.worker.start()
         self.flightlog.write("start", node_id=self.node_id, vehicle_id=self.vid,
                              config=str(self.cfg.path) if self.cfg.path else None,
@@ -399,8 +411,8 @@ class VehicleDaemon:
                              lifecycle=self.lifecycle.state.value)
 
     # estimate ------------------------------------------------------------------------------------
-    def estimate(self) -> Estimate | None:
-        """The autopilot's LOCAL_POSITION_NED in the map frame (the KF replaces this when wired)."""
+    def autopilot_estimate(self) -> Estimate | None:
+        """The autopilot's LOCAL_POSITION_NED in the map frame."""
         from firmware_bridge.telemetry import Attitude, LocalPosition
 
         tel = self.bridge.telemetry
@@ -412,6 +424,45 @@ class VehicleDaemon:
         yaw = fr.yaw_ned_to_map(att.yaw_ned_rad) if att is not None else 0.0
         return Estimate(self.clock(), fr.ned_to_map(lp.pos_ned_m), fr.ned_vec_to_map(lp.vel_ned_m_s), yaw,
                         float(lp.time_boot_s))
+
+    def estimate(self) -> Estimate | None:
+        """The estimate the follower flies on: estimation.source (the onboard filter's after the last
+        tick, else the autopilot's; onboard_kf falls back to the autopilot's while the filter has none)."""
+        ap = self.autopilot_estimate()
+        if self.est_source != "onboard_kf":
+            return ap
+        k = self._kf_est
+        if k is None:
+            return ap
+        return Estimate(self.clock(), k.pos_map_m, k.vel_map_m_s, ap.yaw_rad if ap is not None else 0.0,
+                        k.t_boot_s, "onboard_kf", k.pos_cov_m2)
+
+    def _run_kf(self) -> None:
+        """Run the queued telemetry through the onboard filter (main loop only: the filter's one owner)."""
+        if self.kf is None:
+            return
+        on_ground = self.lifecycle.state in _GROUND or not bool(self.bridge.armed)
+        self._ap_est = self.autopilot_estimate()
+        if not on_ground and not self.kf.filter.initialized and self._ap_est is not None:
+            self.kf.start_from(self._ap_est.pos_map_m)  # e.g. the daemon restarted in the air
+        self._kf_est = self.kf.process(on_ground)
+
+    def _kf_correction(self, count: bool = True) -> tuple[float, float, float] | None:
+        """onboard_kf: autopilot minus filter position (map). The autopilot flies its own estimate, so a
+        setpoint moved by this makes the vehicle reach the map setpoint as the filter sees it. Clamped to
+        estimation.max_correction_m (counted)."""
+        if self.est_source != "onboard_kf" or self._kf_est is None or self._ap_est is None:
+            return None
+        d = np.subtract(self._ap_est.pos_map_m, self._kf_est.pos_map_m)
+        n = float(np.linalg.norm(d))
+        lim = self.cfg.estimation.max_correction_m
+        if not math.isfinite(n):
+            return None
+        if n > lim:
+            if count:
+                self.counters["kf_correction_clamped"] += 1
+            d = d * (lim / n) if n > 0 else d
+        return _t3(d)
 
     # main loop -----------------------------------------------------------------------------------
     def tick(self) -> None:
@@ -459,6 +510,11 @@ class VehicleDaemon:
         if self._stop_reason is not None:
             self._handle_stop()
         self._check_link()
+        try:
+            self._run_kf()
+        except Exception:  # the filter must never stop the setpoint stream: fall back to the autopilot's
+            self.counters["kf_error"] += 1
+            self._kf_est = None
         est = self.estimate()
         out = self._control(est, now)
         self.last_output = out
@@ -550,7 +606,11 @@ class VehicleDaemon:
     def _send(self, sp: Setpoint) -> None:
         from firmware_bridge import MapSetpoint
 
-        self.bridge.set_setpoint(MapSetpoint(sp.pos_map_m, sp.yaw_rad, sp.vel_map_m_s, sp.acc_map_m_s2))
+        pos = sp.pos_map_m
+        corr = self._kf_correction()
+        if corr is not None:
+            pos = (pos[0] + corr[0], pos[1] + corr[1], pos[2] + corr[2])
+        self.bridge.set_setpoint(MapSetpoint(pos, sp.yaw_rad, sp.vel_map_m_s, sp.acc_map_m_s2))
 
     # outputs -------------------------------------------------------------------------------------
     def _publish_state(self, est: Estimate | None, out: FollowerOutput | None) -> None:
@@ -562,6 +622,9 @@ class VehicleDaemon:
             pos, vel, yaw, cov = tuple(self.cfg.frame.origin_map_m), (0.0, 0.0, 0.0), 0.0, 1.0e4
         else:
             pos, vel, yaw, cov = est.pos_map_m, est.vel_map_m_s, est.yaw_rad, EST_COV_M2
+        pos_cov = ((cov, 0.0, 0.0), (0.0, cov, 0.0), (0.0, 0.0, cov))
+        if est is not None and est.pos_cov_m2 is not None:
+            pos_cov = tuple(_t3(r) for r in est.pos_cov_m2)
         try:
             stalled = bool(self.bridge.streamer.stalled)
         except AttributeError:
@@ -575,7 +638,7 @@ class VehicleDaemon:
         try:
             msg = VehicleState(
                 id=self.vid, t_s=self.clock(), pos_map_m=_t3(pos), vel_map_m_s=_t3(vel), yaw_rad=float(yaw),
-                pos_cov_m2=((cov, 0.0, 0.0), (0.0, cov, 0.0), (0.0, 0.0, cov)),
+                pos_cov_m2=pos_cov,
                 lifecycle=WIRE_NAME[self.lifecycle.state], mode=(self.bridge.mode or "")[:32],
                 armed=bool(self.bridge.armed), battery_v=bv,
                 battery_frac=min(max(bf, 0.0), 1.0) if bf is not None else None,
@@ -593,7 +656,13 @@ class VehicleDaemon:
         self.flightlog.write(
             "tick", t_s=t_eval, lifecycle=self.lifecycle.state.value,
             est=None if est is None else {"pos_map_m": est.pos_map_m, "vel_map_m_s": est.vel_map_m_s,
-                                          "yaw_rad": est.yaw_rad, "autopilot_t_s": est.autopilot_t_s},
+                                          "yaw_rad": est.yaw_rad, "autopilot_t_s": est.autopilot_t_s,
+                                          "source": est.source, "pos_cov_m2": est.pos_cov_m2},
+            kf=self._kf_est.as_dict() if self._kf_est is not None else None,
+            ap=None if self.kf is None or self._ap_est is None else {
+                "pos_map_m": self._ap_est.pos_map_m, "vel_map_m_s": self._ap_est.vel_map_m_s,
+                "autopilot_t_s": self._ap_est.autopilot_t_s},
+            kf_correction_m=self._kf_correction(count=False),
             desired=out.desired.as_dict() if out is not None and out.desired is not None else None,
             cmd=out.cmd.as_dict() if out is not None and out.cmd is not None else None,
             leader=None if out is None or out.leader_pos_map_m is None else {
