@@ -173,9 +173,9 @@ def build(lay: Layout, beta: float, solver: str = "ipopt", opts: dict | None = N
         pos, phi, A = prev_state[0:3], prev_state[3], prev_state[4]
         pos_t, phi_t = turn(pos, phi, al, r_mig)
         A_t = A + al
-        for s in np.nonzero(step_ids == k)[0]:
-            if fracs[s] < 1.0:
-                sp, sphi = arc(pos_t, phi_t, vh, vv, om, taus[k] * float(fracs[s]))
+        for si in np.nonzero(step_ids == k)[0]:
+            if fracs[si] < 1.0:
+                sp, sphi = arc(pos_t, phi_t, vh, vv, om, taus[k] * float(fracs[si]))
                 samples.append((sp, sphi, A_t))
             else:
                 samples.append((X[k][0:3], X[k][3], X[k][4]))  # the step's end state

@@ -80,14 +80,15 @@ def _arc_separation(shape: FormationShape, radius_m: float) -> float:
 def _separation_r_min(shape: FormationShape, r0_m: float) -> float:
     """r0_m, or the smallest larger radius (within 1 cm) at which steady arcs keep the shape's
     minimum separation (paper-10 at R = 1.0 m brings followers 5 and 7 to 0.297 m < 0.30 m)."""
-    if shape.n < 2 or _arc_separation(shape, r0_m) >= shape.min_separation_m - 1e-9:
+    sep = float(shape.min_separation_m or 0.0)
+    if shape.n < 2 or _arc_separation(shape, r0_m) >= sep - 1e-9:
         return r0_m
     lo, hi = r0_m, 2.0 * r0_m
-    while _arc_separation(shape, hi) < shape.min_separation_m and hi < 100.0 * r0_m:
+    while _arc_separation(shape, hi) < sep and hi < 100.0 * r0_m:
         hi *= 2.0
     while hi - lo > 0.01:
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if _arc_separation(shape, mid) < shape.min_separation_m else (lo, mid)
+        lo, hi = (mid, hi) if _arc_separation(shape, mid) < sep else (lo, mid)
     return hi
 
 
@@ -101,7 +102,7 @@ def _min_lambda(shape: FormationShape) -> float:
         s = pts * np.array([1.0, lam, 1.0])
         d = np.linalg.norm(s[:, None] - s[None], axis=-1)
         d[np.diag_indices(len(s))] = np.inf
-        return bool(d.min() >= shape.min_separation_m - 1e-9)
+        return bool(d.min() >= float(shape.min_separation_m or 0.0) - 1e-9)
 
     if ok(0.0):
         return 0.0
@@ -270,7 +271,8 @@ class Planner:
         obs = tuple((tuple(np.round(o.aabb_min_m, 4)), tuple(np.round(o.aabb_max_m, 4)), len(o.offsets))
                     for o in obstacles)
         key = (obs, tuple(np.round(target, 4)), round(float(r_target), 4),
-               tuple(np.round(self.shape.slots_leader_frame_m().reshape(-1), 4)), self.params.model_dump_json())
+               tuple(np.round(self.shape.slots_leader_frame_m().reshape(-1), 4)),
+               self.params.model_dump_json())
         return format(hash(key) & 0xFFFFFFFFFFFF, "012x")
 
     def _reuse(self, warm: Plan, now_s, leader, obstacles, target, r_target, info, fingerprint
@@ -420,25 +422,6 @@ class Planner:
         pts = sp[:, None, :] + q[:, :, None] * left[:, None, :]
         pts[:, :, 2] += info.h[None, :]
         return pts
-
-    def _activity(self, lay, ends, taus, flags, sp, sA, info) -> np.ndarray:
-        """(S, n) 1 where follower i will pass sample s, 0 on the last p_i before a turn or the end."""
-        step_ids, fracs = lay.sample_steps()
-        arc = np.zeros(lay.n_steps + 1)
-        for k in range(lay.n_steps):
-            arc[k + 1] = arc[k] + np.linalg.norm(ends[:2, k + 1] - ends[:2, k]) * (0.0 if flags[k] else 1.0)
-        # arc at each sample (linear within the step is enough for the exclusion)
-        s_arc = arc[step_ids] + fracs * (arc[step_ids + 1] - arc[step_ids])
-        # end of the leg each sample belongs to: next turn step or the end
-        leg_end = np.empty(lay.n_steps)
-        nxt = arc[-1]
-        for k in range(lay.n_steps - 1, -1, -1):
-            if flags[k]:
-                nxt = arc[k]
-            leg_end[k] = nxt
-        p_i = info.p_of(sA)
-        act = (s_arc[:, None] <= leg_end[step_ids][:, None] - p_i + 0.05).astype(float)
-        return act
 
     def _solve_candidate(self, nlp: nlpmod.Nlp, now_s, leader, steps, obstacles, target, r_target,
                          info: _ShapeInfo):
