@@ -300,7 +300,9 @@ class Planner:
         clear = self._check_clearance(rest, obstacles + self._slabs, info, warm.lambda_lateral)
         if clear < prm.r_a_m - prm.check_tol_m:
             return None
-        if warm.lambda_lateral < 0.99 and self._lateral_ceiling(
+        # a shape compressed to its limit (for a door) widens again once the door is behind; a
+        # lambda the NLP chose by cost alone would come back the same, so it is kept
+        if warm.lambda_lateral <= info.lam_lb + 0.02 and self._lateral_ceiling(
                 self._fol_now, leader, obstacles + self._slabs, info, None) >= 1.0 \
                 and self._check_clearance(rest, obstacles + self._slabs, info, 1.0) >= prm.r_a_m:
             return None  # the narrow part is behind: re-solve so that the shape widens again
