@@ -53,6 +53,11 @@ class FilterParams:
     accel_bias_sigma0_m_s2: float = 0.1  # initial bias uncertainty
     flow_scale_sigma0: float = 0.03  # initial uncertainty of the flow scale error (relative)
     flow_scale_walk_per_sqrt_s: float = 0.0003
+    # False: in Kalman updates the scale is a consider state (Schmidt): its uncertainty enters the covariance
+    # but its mean is not updated. Flow-only flight observes it weakly, through IMU-vs-flow speed changes
+    # that accel bias and attitude errors also explain, and learning it there made the drift worse.
+    # Neighbour (CI) updates still move it through its correlation with position.
+    flow_scale_learn: bool = False
     flow_rate_sigma_rad_s: float = 0.075  # compensated flow rate noise per sample (sensor + gyro)
     flow_distance_rel_sigma: float = 0.03  # relative error of the ground distance that scales the flow
     flow_min_quality: int = 50
@@ -307,6 +312,8 @@ class VehicleFilter:
             self._reject(kind, "gate")
             return False
         K = P0 @ H.T @ S_inv
+        if not self.params.flow_scale_learn:
+            K[S_] = 0.0  # consider state: Joseph form below stays exact for this suboptimal gain
         self.x = self.x + K @ y
         A = I9 - K @ H
         self.P = A @ P0 @ A.T + K @ R @ K.T
