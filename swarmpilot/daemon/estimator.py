@@ -1,4 +1,4 @@
-"""The daemon's onboard estimator: firmware_bridge telemetry -> swarmpilot.estimation's filter -> map estimate.
+"""The daemon's onboard estimator: bridge telemetry -> swarmpilot.estimation's filter -> map estimate.
 
 Threads: the bridge's receive thread only queues samples (telemetry callbacks); the daemon's main loop
 calls process() every tick, which converts them and runs the filter, so the filter has one owner.
@@ -279,7 +279,7 @@ class OnboardEstimator:
         return self._last
 
     def all_counters(self) -> dict[str, int]:
-        """The adapter's own counters plus the filter's accepted/rejected counts (kf_rejected_<kind>_<why>)."""
+        """Own counters plus the filter's accepted/rejected counts (kf_rejected_<kind>_<reason>)."""
         c: dict[str, int] = {k: v for k, v in self.counters.items() if v}
         st = self.filter.stats
         for kind, n in st.accepted.items():
