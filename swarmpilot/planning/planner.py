@@ -166,8 +166,10 @@ class Planner:
         """Plan from `leader` at absolute time now_s into the target sphere.
 
         obstacles: the known map, geometry.ConvexPolytope each.
-        warm: the previous plan (its solution, shifted to now_s, seeds the solver and its turn
-            pattern is solved first); None for a cold start (global path, all turn patterns).
+        warm: the previous plan. If nothing changed since it was made (map, target, shape, parameters;
+            the leader within reuse_tol_m of it; no turn passed) its re-checked rest is returned without
+            solving (diagnostics["reused"]); otherwise its solution shifted to now_s seeds the solver
+            (its turn pattern first). None for a cold start (global path, turn patterns by estimate).
         shape: the formation shape now if it changed since construction (after a migration).
             Pass the unscaled shape: the plan chooses its own lateral scale (plan.lambda_lateral).
         follower_pos_map_m: (n, 3) followers' current positions, for the start check
