@@ -143,10 +143,13 @@ def build_tables(
     end_status: str | None,
     notes: dict[str, Any] | None = None,
     t_end_wall_s: float | None = None,
+    t_start_wall_s: float | None = None,
 ) -> tuple[Trajectories, Trajectories | None, RunEvents]:
     """instance_of: vehicle id -> sitl instance; desired: vehicle id -> (wall t (T,), slot pos (T, 3));
     t_end_wall_s: end of the evaluated flight (sim run: when the first vehicle began to land, so a
-    landing's last centimetres above the floor are not taken for a collision with the bounds)."""
+    landing's last centimetres above the floor are not taken for a collision with the bounds);
+    t_start_wall_s: where the table starts if the leader never moved (sim run: the mission start, so
+    the takeoff is not evaluated either)."""
     if len(gt) < 2:
         raise InputError("sim run: fewer than 2 ground-truth samples (did the simulator run?)")
     wall = sim_to_wall(gt)
@@ -158,8 +161,13 @@ def build_tables(
     lpos, lyaw = leader_on_grid(grid, received, mission.start_pos_m, mission.start_yaw_rad)
     moved = np.linalg.norm(lpos - lpos[0], axis=1) > MOVE_EPS_M
     moved |= np.abs(np.unwrap(lyaw) - lyaw[0]) > MOVE_EPS_M
-    k0 = int(np.argmax(moved)) if moved.any() else 0
-    if k0 > 0:
+    if moved.any():
+        k0 = int(np.argmax(moved))
+    elif t_start_wall_s is not None:
+        k0 = min(int(np.searchsorted(grid, t_start_wall_s)), grid.shape[0] - 2)
+    else:
+        k0 = 0
+    if k0 > 0 and moved.any():
         k0 -= 1  # keep the last sample at rest: t_s = 0 is the leader's first move
     grid, lpos, lyaw = grid[k0:], lpos[k0:], lyaw[k0:]
     t_first_move = float(grid[0])

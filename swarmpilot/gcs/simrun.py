@@ -260,6 +260,7 @@ class SimRun:
         self.tail: GroundTruthTail | None = None
         self._rtf_warned = False
         self.landing_wall_s: float | None = None  # first vehicle to land after the start
+        self.start_wall_s: float | None = None  # every vehicle flying the mission
 
     # configuration ---------------------------------------------------------------------------
     def _ports(self) -> dict[str, int]:
@@ -438,6 +439,7 @@ class SimRun:
                 self.notes["start_failure"] = str(exc)
             if self.end_status is None:
                 self.flying = True
+                self.start_wall_s = time.time()
                 self._fly(board, starter, session)
         except KeyboardInterrupt:
             self.say("interrupted: landing every vehicle")
@@ -599,6 +601,7 @@ class SimRun:
             self.end_status,
             self.notes,
             t_end_wall_s=self.landing_wall_s,
+            t_start_wall_s=self.start_wall_s,
         )
         rtf = None
         if len(gt_lines) >= 2:
