@@ -140,10 +140,13 @@ def test_without_any_leader_motion_the_table_starts_at_the_mission_start_not_at_
     mission = load_mission("config/missions/corridor.yaml")
     ids = [f.id for f in mission.formation.followers]
     inst = {vid: 30 + k for k, vid in enumerate(ids)}
-    gt = [_line(0.05 * k, W0 + 0.05 * k, {30 + j: (float(j), 0.0, min(1.2, 0.1 * 0.05 * k)) for j in range(4)})
-          for k in range(400)]
-    traj, _, events = build_tables(mission, inst, gt, [], {}, [], "timeout", t_start_wall_s=W0 + 12.0,
-                                   t_end_wall_s=W0 + 15.0)
+    gt = [
+        _line(0.05 * k, W0 + 0.05 * k, {30 + j: (float(j), 0.0, min(1.2, 0.1 * 0.05 * k)) for j in range(4)})
+        for k in range(400)
+    ]
+    traj, _, events = build_tables(
+        mission, inst, gt, [], {}, [], "timeout", t_start_wall_s=W0 + 12.0, t_end_wall_s=W0 + 15.0
+    )
     assert events.notes["t_first_move_wall_s"] == pytest.approx(W0 + 12.0, abs=0.051)
     assert traj.t_s[-1] == pytest.approx(3.0, abs=0.11)  # within two 20 Hz samples
     assert traj.positions(ids[0])[0, 2] == pytest.approx(1.2)  # already at altitude: no takeoff in the table
