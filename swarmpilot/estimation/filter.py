@@ -138,7 +138,7 @@ class VehicleFilter:
         self._gates = {k: float(chi2.ppf(self.params.gate_probability, k)) for k in (1, 2, 3)}
         self._handlers: dict[str, Callable[[Any], bool]] = {
             "imu": self._on_imu, "flow": self._update_flow, "range": self._update_range,
-            "fix": self._update_fix, "neighbour": self._update_neighbour,
+            "fix": self._update_fix,
         }
 
     # --- lifecycle ----------------------------------------------------------------------------------
@@ -200,7 +200,9 @@ class VehicleFilter:
         ev = _Event(t, kind, (sample, neighbour))
         if self._events and t < self._events[-1].t_s:
             i = bisect.bisect_right([e.t_s for e in self._events], t)
-            self._restore(self._events[i].before)
+            before = self._events[i].before
+            assert before is not None  # every event that ran has its snapshot
+            self._restore(before)
             self._events.insert(i, ev)
             self.stats.replays += 1
             ok = self._run(ev)

@@ -212,8 +212,9 @@ def run_formation(kind: str = "hover", duration_s: float = 60.0, seed: int = 0, 
             p, v, a = states[i]
             r_true = attitude_from_acc(a)
             omega = np.zeros(3)
-            if r_prev[i] is not None:
-                dr = r_prev[i].T @ r_true
+            prev = r_prev[i]
+            if prev is not None:
+                dr = prev.T @ r_true
                 omega = np.array([dr[2, 1] - dr[1, 2], dr[0, 2] - dr[2, 0], dr[1, 0] - dr[0, 1]])
                 omega /= 2 * dt_imu
             r_prev[i] = r_true

@@ -111,7 +111,7 @@ def _to_gray(image: NDArray) -> NDArray[np.uint8]:
             raise InputError(f"image: unsupported channel count {image.shape[2]}")
     if image.dtype != np.uint8:
         if image.dtype == np.uint16:
-            image = (image >> 8).astype(np.uint8)
+            image = np.right_shift(image, 8).astype(np.uint8)
         else:
             raise InputError(f"image: expected 8-bit pixels, got {image.dtype}")
     return np.ascontiguousarray(image)
@@ -147,7 +147,7 @@ def _axes(cov_true: NDArray[np.float64]) -> tuple[float, float, float] | None:
     return 2 * math.sqrt(l1), 2 * math.sqrt(l2), ang
 
 
-def _fit_levels(roi_f: NDArray[np.float64], sel: NDArray[np.bool_], cu: float, cv: float,
+def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, cv: float,
                 cov: NDArray[np.float64], sigma_px: float) -> tuple[float, float] | None:
     """Least-squares white and black levels for the ring model with this geometry (window coords)."""
     try:
@@ -290,12 +290,12 @@ class PatternDetector:
         idx = np.nonzero(ok)[0]
         if len(idx) > p.max_candidates:
             idx = idx[np.argsort(-area[idx])[: p.max_candidates]]
-        out = []
+        out: list[PatternDetection] = []
         for i in idx:
             self.stats.candidates += 1
             x, y, cw, ch = (int(v) for v in st[i, :4])
             inside = x > 0 and y > 0 and x + cw < w and y + ch < h
-            if inside and not self._encloses(labels, i + 1, x, y, cw, ch):
+            if inside and not self._encloses(labels, int(i) + 1, x, y, cw, ch):
                 self.stats.reject("no_hole")
                 continue
             mx, my = cw // 3 + 3, ch // 3 + 3
@@ -479,7 +479,7 @@ class PatternDetector:
                           and round_o <= p.roundness_tolerance and a_o / b_o <= p.max_aspect)
         from_inner = False
         if consistent:
-            a, b, ang = ax_o
+            a, b, ang = ax_o  # type: ignore[misc]  # consistent implies ax_o is not None
             c_out = (mo[1], mo[2])
             s_out = mo[3] - corr
             res = 0.0 if tracked else _model_residual(
