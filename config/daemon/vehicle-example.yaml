@@ -20,5 +20,8 @@ follower:
   stale_after_s: 1.0
 perception:
   source: none
+estimation:
+  source: autopilot   # or onboard_kf: the daemon's Kalman filter (IMU, optical flow, range), docs/daemon.md
+  log_kf: true        # run the filter alongside and log it for comparison
 log:
   dir: /var/log/swarmpilot

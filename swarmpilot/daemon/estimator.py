@@ -28,7 +28,6 @@ from swarmpilot.estimation import (
     RangeSample,
     VehicleFilter,
 )
-from swarmpilot.geometry import frames as geo
 
 DOWNWARD = 25  # MAV_SENSOR_ROTATION_PITCH_270
 MAX_ATTITUDE_AGE_S = 0.1  # an IMU sample needs an attitude this fresh (ATTITUDE streams at 50-100 Hz)
@@ -57,6 +56,18 @@ class KfEstimate:
                 "flow_scale_error": self.flow_scale_error, "t_boot_s": self.t_boot_s}
 
 
+def q_map_flu_from_ned_euler(roll_rad: float, pitch_rad: float, yaw_ned_rad: float,
+                             local_yaw_in_map_rad: float = 0.0) -> tuple[float, float, float, float]:
+    """The autopilot's NED/FRD Euler attitude as q(body FLU -> map), scalar math (50 Hz in the loop; the
+    array helpers of geometry.frames cost several times more). NED/FRD -> ENU/FLU keeps the roll, negates
+    the pitch and turns the yaw into pi/2 - yaw (= geometry.frames.quat_enu_flu_from_ned_frd, tested)."""
+    r, p = 0.5 * roll_rad, -0.5 * pitch_rad
+    y = 0.5 * (math.pi / 2 - yaw_ned_rad + local_yaw_in_map_rad)
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)
+
+
 def _t3(v: Any) -> Vec3:
     return (float(v[0]), float(v[1]), float(v[2]))
 
@@ -76,7 +87,7 @@ class OnboardEstimator:
     clock (wall); rest_pos_map_m: where the vehicle stands before the first flight (its spawn point)."""
 
     def __init__(self, frame: Any, *, clock: Callable[[], float], rest_pos_map_m: Any = None,
-                 params: FilterParams | None = None, max_queue: int = 2048,
+                 params: FilterParams | None = None, max_queue: int = 2048, max_per_call: int = 60,
                  init_sigma_m: float = 0.05) -> None:
         self.frame = frame
         self.clock = clock
@@ -86,10 +97,10 @@ class OnboardEstimator:
         self.floor_z_m = float(rest[2])
         self._rest_xy = (float(rest[0]), float(rest[1]))
         self._init_sigma_m = init_sigma_m
-        yaw = float(frame.local_yaw_in_map_rad)
-        self._q_map_from_enu = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+        self._local_yaw = float(frame.local_yaw_in_map_rad)
         self._q: deque[tuple[str, Any, Any]] = deque()
         self._max_queue = max_queue
+        self._max_per_call = max_per_call  # samples per process(): ~0.7 s of telemetry
         self._lock = threading.Lock()
         self._offsets: deque[float] = deque(maxlen=OFFSET_WINDOW)
         self._latest_boot_s = -math.inf
@@ -145,9 +156,11 @@ class OnboardEstimator:
         """Run every queued sample through the filter. On the ground the filter is held at the rest
         position (re-initialized each call: flow and range do not work below their minimum height, and an
         IMU-only filter would drift while the vehicle stands)."""
-        with self._lock:
-            items = list(self._q)
-            self._q.clear()
+        with self._lock:  # bounded work per call: a backlog (a stalled loop) never makes one tick long
+            n = min(len(self._q), self._max_per_call)
+            items = [self._q.popleft() for _ in range(n)]
+            if self._q:
+                self.counters["kf_deferred"] += len(self._q)
         for kind, sample, extra in items:
             try:
                 self._feed(kind, sample, extra, on_ground)
@@ -193,8 +206,7 @@ class OnboardEstimator:
                 self._latest_boot_s = float(s.time_boot_s)
             if on_ground:
                 return
-            q_ned_frd = geo.quat_wxyz_from_euler(att.roll_rad, att.pitch_rad, att.yaw_ned_rad)
-            q_map = geo.quat_multiply(self._q_map_from_enu, geo.quat_enu_flu_from_ned_frd(q_ned_frd))
+            q_map = q_map_flu_from_ned_euler(att.roll_rad, att.pitch_rad, att.yaw_ned_rad, self._local_yaw)
             self._add(ImuSample.from_frd(s.time_boot_s, s.accel_frd_m_s2, q_map), "imu")
         elif on_ground:
             return

@@ -24,6 +24,8 @@ def _parser() -> argparse.ArgumentParser:
 def summary(cfg) -> str:  # noqa: ANN001 - DaemonConfig
     if cfg.is_vehicle:
         role = f"vehicle {cfg.vehicle_id} on {cfg.mavlink.url}"
+        if cfg.estimation.source != "autopilot":
+            role += f", estimate {cfg.estimation.source}"
     else:
         role = f"planner node {cfg.node_id}"
     cand = f", planner candidate priority {cfg.planner.priority}" if cfg.planner.candidate else ""

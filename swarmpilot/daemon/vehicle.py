@@ -169,6 +169,7 @@ class VehicleDaemon:
                                        init_sigma_m=cfg.estimation.init_sigma_m)
             self.counter_sources.append(self.kf.all_counters)
         self._kf_est: Any = None
+        self._stalls_seen = 0  # bridge.stall_events already answered by re-entering offboard
         self._ap_est: Estimate | None = None
 
     # wiring --------------------------------------------------------------------------------------
@@ -510,6 +511,7 @@ class VehicleDaemon:
         if self._stop_reason is not None:
             self._handle_stop()
         self._check_link()
+        self._check_stream()
         try:
             self._run_kf()
         except Exception:  # the filter must never stop the setpoint stream: fall back to the autopilot's
@@ -532,6 +534,37 @@ class VehicleDaemon:
         ev = self._ACCEPTS[cmd.kind]
         if self._fire(ev, f"command {cmd.request_id} from {cmd.issuer}") and ev is Event.CMD_HOLD:
             self._hold_cause = "command"
+
+    def _check_stream(self) -> None:
+        """A loop stall longer than mavlink.watchdog_s made the bridge hold and ask for the autopilot's
+        hold mode; the bridge leaves re-entering offboard to us. Once setpoints flow again (the stall is
+        cleared) and the vehicle is flying the formation, resume offboard (counted offboard_resumed).
+        Without this one slow tick on a loaded machine left the vehicle loitering for the rest of the
+        mission."""
+        events = getattr(self.bridge, "stall_events", None)
+        if events is None or self._stop_reason is not None:
+            return
+        n = sum(1 for e in list(events) if e.startswith("hold mode "))
+        if n <= self._stalls_seen:
+            return
+        try:
+            stalled = bool(self.bridge.streamer.stalled)
+        except AttributeError:
+            stalled = False
+        if stalled or not self.worker.idle or self.lifecycle.state not in (State.FORMATION, State.MISSION,
+                                                                           State.HOLD):
+            return
+        self._stalls_seen = n
+        self.counters["offboard_resumed"] += 1
+        log.warning("setpoint stream stalled (autopilot in %s): re-entering offboard", self.bridge.mode)
+        self.worker.submit("resume_offboard", self._job_resume_offboard)
+
+    def _job_resume_offboard(self) -> None:
+        try:
+            self.bridge.start_offboard()
+        except Exception as exc:
+            log.error("re-entering offboard failed: %s", exc)
+            self.counters["offboard_resume_failed"] += 1
 
     def _check_link(self) -> None:
         if not self._link_up:

@@ -50,6 +50,7 @@ class FakeBridge:
         self.fail: set[str] = set()
         self.fail_once: set[str] = set()
         self.follow = True
+        self.stall_events: list[str] = []
         self._put((0.0, 0.0, 0.0))
 
     def _put(self, ned) -> None:
@@ -90,6 +91,10 @@ class FakeBridge:
         lp = self.telemetry.latest(LocalPosition)
         self._put((lp.pos_ned_m[0], lp.pos_ned_m[1], 0.0))
         self.armed = False
+
+    def start_offboard(self, initial=None):
+        self._maybe_fail("start_offboard")
+        self.mode = "OFFBOARD"
 
     def hold(self):
         self._maybe_fail("hold")

@@ -131,15 +131,17 @@ def test_nan_zero_distance_quality_zero_and_out_of_order_samples_are_rejected_an
     assert np.linalg.norm(np.subtract(est.estimate().pos_map_m, veh.p)) < 0.15
 
 
-def test_an_imu_sample_without_a_fresh_attitude_is_skipped_and_a_full_queue_drops_the_oldest():
+def test_an_imu_sample_without_a_fresh_attitude_is_skipped_and_the_queue_is_bounded():
     clk = Clock(WALL0)
     tel = TelemetryStore()
-    est = OnboardEstimator(MapLocalFrame(SPAWN), clock=clk, max_queue=3)
+    est = OnboardEstimator(MapLocalFrame(SPAWN), clock=clk, max_queue=3, max_per_call=2)
     est.attach(tel)
     tel.put(Attitude(clk(), 0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0)))
     for k in range(5):
         tel.put(Imu(clk(), 0.5 + 0.02 * k, (0.0, 0.0, -G), (0.0, 0.0, 0.0), "HIGHRES_IMU"))
     assert est.process(False) is None  # never initialized: no time line yet
+    assert est.all_counters()["kf_deferred"] == 1  # bounded work per call, the rest stays queued
+    est.process(False)
     c = est.all_counters()
     assert c["kf_queue_overflow"] == 2 and c["kf_imu_without_attitude"] == 3
 
@@ -169,6 +171,20 @@ def test_a_global_fix_and_a_neighbour_detection_pull_a_displaced_estimate_back()
         assert est.add_neighbour_observation(clk(), nb, (0.0, 1.5, 0.0), np.eye(3) * 0.02**2)
     assert abs(est.estimate().pos_map_m[1] - veh.p[1]) < 0.1
     assert est.all_counters()["kf_accepted_neighbour"] == 10
+
+
+def test_the_scalar_attitude_conversion_equals_the_geometry_helpers_for_any_attitude_and_local_yaw():
+    from swarmpilot.daemon.estimator import q_map_flu_from_ned_euler
+    from swarmpilot.geometry import frames as geo
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        r, p = rng.uniform(-0.8, 0.8, size=2)
+        y, ly = rng.uniform(-3.1, 3.1), rng.uniform(-3, 3)
+        ref = geo.quat_multiply([math.cos(ly / 2), 0.0, 0.0, math.sin(ly / 2)],
+                                geo.quat_enu_flu_from_ned_frd(geo.quat_wxyz_from_euler(r, p, y)))
+        q = np.array(q_map_flu_from_ned_euler(r, p, y, ly))
+        assert min(np.abs(q - ref).max(), np.abs(q + ref).max()) < 1e-9  # q and -q are one rotation
 
 
 def test_the_estimation_section_is_validated_with_one_line_errors():

@@ -287,3 +287,23 @@ def test_the_landing_column_check_sees_obstacles_below_but_not_beside_or_above()
     assert column_blocked([table, lamp], (2.1, 1.5, 1.2), 0.15) == "table"  # within the radius
     assert column_blocked([table, lamp], (2.3, 1.5, 1.2), 0.15) is None
     assert column_blocked([table, lamp], (5.5, 5.5, 1.2), 0.15) is None  # the lamp is above
+
+
+def test_after_a_watchdog_stall_hold_the_daemon_re_enters_offboard_once_setpoints_flow_again():
+    d, clk, bridge, _, _ = make()
+    d.session.cb["mission"](mission_msg())
+    run(d, clk, 0.1)
+    assert command(d, "takeoff").accepted
+    run(d, clk, 0.2)
+    assert d.lifecycle.state is State.FORMATION
+    bridge.streamer.stalled = True  # the loop stalled: the bridge held and asked for AUTO.LOITER
+    bridge.stall_events += ["stall: holding at NED (0, 0, -1.2)", "hold mode AUTO.LOITER"]
+    bridge.mode = "AUTO.LOITER"
+    run(d, clk, 0.2)
+    assert "start_offboard" not in bridge.calls  # not while the stream is still stalled
+    bridge.streamer.stalled = False
+    run(d, clk, 0.2)
+    assert bridge.calls.count("start_offboard") == 1 and bridge.mode == "OFFBOARD"
+    assert d.counters["offboard_resumed"] == 1
+    run(d, clk, 0.2)
+    assert bridge.calls.count("start_offboard") == 1  # once per stall
