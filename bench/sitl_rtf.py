@@ -59,30 +59,54 @@ def numpy_baseline(seconds: float = 0.5) -> float:
 
 
 class MeasurementRing:
-    """A measurement-level four-camera ring for one vehicle (sitl.camera_hook.CameraSource)."""
+    """A measurement-level four-camera ring for one vehicle (sitl.camera_hook.CameraSource).
 
-    def __init__(self, rate_hz: float = 15.0, seed: int = 0) -> None:
+    Per frame it hands sitl.cameras.measure() only the patterns in front of each camera and within
+    range, and the occluders near the vehicle; the neighbours' pattern cubes are built once per
+    snapshot and shared by all vehicles.
+    """
+
+    _cache: dict = {}
+
+    def __init__(self, rate_hz: float = 15.0, seed: int = 0, max_range_m: float = 8.0) -> None:
         from swarmpilot.vision.camera import ring_cameras
 
         self.rate_hz = rate_hz
         self.cams = ring_cameras()
         self.rng = np.random.default_rng(seed)
+        self.max_range_m = max_range_m
         self.last: list = []
         self.count = 0
 
+    @classmethod
+    def _scene(cls, snap) -> tuple[list, list, np.ndarray]:
+        from sitl.cameras import cube_occluder, vehicle_patterns
+
+        key = (id(snap), snap.t_s)
+        if cls._cache.get("key") != key:
+            pats = [vehicle_patterns(snap.pos_map_m[j], float(snap.yaw_rad[j]), j) for j in range(len(snap.pos_map_m))]
+            cubes = [cube_occluder(snap.pos_map_m[j], float(snap.yaw_rad[j])) for j in range(len(snap.pos_map_m))]
+            centres = np.array([[p.center_map_m for p in ps] for ps in pats])  # (N, 4, 3)
+            cls._cache = {"key": key, "scene": (pats, cubes, centres)}
+        return cls._cache["scene"]
+
     def update(self, i: int, snap) -> None:
-        from sitl.cameras import cube_occluder, measure, vehicle_patterns
+        from sitl.cameras import measure
         from swarmpilot.geometry.frames import rotation_matrix_from_quat_wxyz
 
-        pats, occ = [], snap.world.obstacle_polytopes
-        for j in range(len(snap.pos_map_m)):
-            if j != i:
-                pats += vehicle_patterns(snap.pos_map_m[j], float(snap.yaw_rad[j]), j)
-                occ.append(cube_occluder(snap.pos_map_m[j], float(snap.yaw_rad[j])))
+        pats, cubes, centres = self._scene(snap)
+        me = snap.pos_map_m[i]
+        near = [j for j in range(len(pats))
+                if j != i and np.linalg.norm(snap.pos_map_m[j] - me) <= self.max_range_m]
+        occ = list(snap.world.obstacle_polytopes) + [cubes[j] for j in near]
         rmb = rotation_matrix_from_quat_wxyz(snap.q_wxyz[i])
         out = []
         for cam in self.cams:
-            out += measure(cam, cam.pose_in_map(snap.pos_map_m[i], rmb), pats, occ, self.rng)
+            rot, pos = cam.pose_in_map(me, rmb)
+            axis = rot[:, 2]
+            cand = [pats[j][k] for j in near for k in range(4) if float((centres[j, k] - pos) @ axis) > 0.05]
+            if cand:
+                out += measure(cam, (rot, pos), cand, occ, self.rng)
         self.last = out
         self.count += len(out)
 

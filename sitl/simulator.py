@@ -307,7 +307,9 @@ class Simulator:
             self.stats["wall_s"] = self.clock() - wall0
             self.stats["sim_s"] = self.t - sim0
             wait = (self.t + self.dt - target) / self.speed_factor
-            if wait > 0:
+            if wait <= 0:
+                time.sleep(0)  # behind: still let in-process users (ground_truth(), pilots) take the lock
+            else:
                 if fds:
                     try:
                         select.select(fds, [], [], min(wait, 0.05))

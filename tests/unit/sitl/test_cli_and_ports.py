@@ -69,3 +69,28 @@ def test_personalities_resolve_by_name() -> None:
     assert personality_class("px4") is Px4FlightStack
     with pytest.raises(InputError):
         personality_class("../etc")
+
+
+class _StepClock:
+    """A wall clock that advances a fixed amount per reading (no dependence on the machine's speed)."""
+
+    def __init__(self, tick_s: float) -> None:
+        self.t = 100.0
+        self.tick_s = tick_s
+
+    def __call__(self) -> float:
+        self.t += self.tick_s
+        return self.t
+
+
+@pytest.mark.parametrize("speed", [0.5, 4.0])
+def test_the_shared_clock_runs_at_the_speed_factor(speed: float) -> None:
+    sim = Simulator(vehicles=[(0.0, 0.0, 0.0), (2.0, 0.0, 0.0)], transport="loopback", gcs_link=False,
+                    clock=_StepClock(0.002), speed_factor=speed)
+    sim.start()
+    try:
+        sim.wait(1.0, timeout_s=120.0)
+    finally:
+        sim.stop()
+    assert sim.t >= 1.0
+    assert sim.real_time_factor() == pytest.approx(speed, rel=0.1)
