@@ -19,8 +19,8 @@ PX4_MEASURED = {
     "5 m horizontal": {"dead_time_s": (0.22, 0.26), "rise_s": (1.8, 2.0), "overshoot": (0.075, 0.093),
                        "peak_speed_m_s": (2.5, 2.7), "peak_tilt_deg": (39.0, 41.0)},
 }
-# Not compared (known gap): the 1 m climb rises in ~1.6 s with ~3 % overshoot where PX4 shows 1.3-1.4 s
-# and 11-15 %; `sitl.steptest.position_step(-1.0, 2)` reproduces it.
+# Not compared (known gap): the 1 m climb matches PX4's dead time (0.15 s), rise (1.66 s, +19 %) and
+# peak speed, but overshoots 3 % where PX4 shows 11-15 %; `sitl.steptest.position_step(-1.0, 2)`.
 STEPS = {"2 m horizontal": (2.0, 0), "5 m horizontal": (5.0, 0)}
 TOLERANCE = 0.30
 
