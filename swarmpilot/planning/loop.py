@@ -92,8 +92,8 @@ def _shape_from_arrays(like: FormationShape, p: np.ndarray, q: np.ndarray, h: np
     return FormationShape(like.name, like.vehicle_radius_m, slots, min_separation_m)
 
 
-def _lambda_floor(shape: FormationShape) -> float:
-    """Smallest lateral scale at which every pair of slots keeps the shape's minimum separation."""
+def _lambda_floor(shape: FormationShape, min_separation_m: float) -> float:
+    """Smallest lateral scale at which every pair of slots keeps min_separation_m."""
     pts = shape.slots_leader_frame_m()
     if len(pts) < 2:
         return 0.0
@@ -102,7 +102,7 @@ def _lambda_floor(shape: FormationShape) -> float:
         s = pts * np.array([1.0, lam, 1.0])
         d = np.linalg.norm(s[:, None] - s[None], axis=-1)
         d[np.diag_indices(len(s))] = np.inf
-        return bool(d.min() >= shape.min_separation_m + 1e-6)
+        return bool(d.min() >= min_separation_m + 1e-6)
 
     if ok(0.0):
         return 0.0
@@ -179,23 +179,21 @@ class MissionPlannerLoop:
         self._force_cold = False
         # the formation file's shape at the start pose; the leader re-placed on the envelope sphere
         # The planner narrows the shape down to its minimum separation; with the file's default
-        # (two radii, the collision distance) tracking noise alone would then be a collision. The
-        # nominal shape carries a margin (used when it is valid for the shape).
+        # (two radii, the collision distance) tracking noise alone would then be a collision. So
+        # the lateral scale never goes below what keeps separation_margin_m more than that: the
+        # loop raises the planner's lambda_min to it (the shape itself keeps the file's minimum,
+        # which the planner also uses for R_min) and clamps what it executes.
         self._sep_real = float(shape.min_separation_m)
         self._sep = self._sep_real + max(float(separation_margin_m), 0.0)
+        self._base_params = params
         slots = straight_slots_map_m(shape, start, start_heading_rad)
-        try:
-            lead, nominal = migrate(slots, self._ids, float(start[2]), float(start_heading_rad), self._eps,
-                                    self._r_v, name=shape.name, min_separation_m=self._sep)
-        except FormationError:
-            self._sep = self._sep_real
-            lead, nominal = migrate(slots, self._ids, float(start[2]), float(start_heading_rad), self._eps,
-                                    self._r_v, name=shape.name, min_separation_m=self._sep)
+        lead, nominal = migrate(slots, self._ids, float(start[2]), float(start_heading_rad), self._eps,
+                                self._r_v, name=shape.name, min_separation_m=self._sep_real)
         self._nominal: FormationShape = nominal      # unscaled shape the planner plans for
         self._residual = np.zeros((3, nominal.n))    # (p, q, h) left by a migration from real positions
         self._lam = 1.0
         self._lam_goal = 1.0
-        self._lam_floor = _lambda_floor(nominal)
+        self._lam_floor = _lambda_floor(nominal, self._sep)
         self._start_pose = (lead, float(start_heading_rad))
         self._traj: LeaderTrajectory | None = None   # executed: since the last migration, to the next turn
         self._path: LeaderPath | None = None
@@ -359,7 +357,7 @@ class MissionPlannerLoop:
             nominal_new = real
         # after a turn the lateral axis is another one: the scale continues on the new shape, never
         # below what keeps its slots apart (the residual carries the real positions meanwhile)
-        self._lam_floor = _lambda_floor(nominal_new)
+        self._lam_floor = _lambda_floor(nominal_new, self._sep)
         self._lam = max(self._lam, self._lam_floor)
         self._lam_goal = max(self._lam_goal, self._lam_floor)
         try:
@@ -403,6 +401,7 @@ class MissionPlannerLoop:
         self._force_cold = False
         self._need_replan = False
         self._t_replan = now
+        self._apply_lambda_floor()
         try:
             plan = self._planner.replan(now, leader, self._obs_list, self._target, self._r_plan, warm=warm,
                                         shape=self._nominal, follower_pos_map_m=fol, **kw)
@@ -419,6 +418,15 @@ class MissionPlannerLoop:
             self._set_hold(now, _HOLD_STATUS.get(plan.status, LoopStatus.HOLDING),
                            f"{plan.status.value}: {plan.message}")
         return plan
+
+    def _apply_lambda_floor(self) -> None:
+        """The planner's lambda_min raised to the separation floor of the shape now."""
+        base = self._base_params
+        if not isinstance(getattr(self._planner, "params", None), PlannerParams):
+            return
+        want = min(max(base.lambda_min, self._lam_floor), 1.0)
+        if self._planner.params.lambda_min != want:
+            self._planner.params = base.model_copy(update={"lambda_min": want})
 
     def _adopt(self, plan: Plan, now: float) -> None:
         segs = plan.trajectory.segments

@@ -120,16 +120,20 @@ def test_the_leader_is_replaced_on_the_envelope_sphere_and_the_followers_do_not_
     np.testing.assert_allclose(s.shape.q_m, [0.4, -0.4], atol=1e-9)
 
 
-def test_the_planner_gets_the_shape_with_a_separation_margin_over_the_collision_distance():
+def test_narrowing_keeps_a_separation_margin_over_the_collision_distance():
     planner = ScriptedPlanner(_straight())
+    planner.params = PlannerParams(replan_period_s=0.5)
     loop = _loop(planner)
     loop.step(0.0, straight_slots_map_m(SHAPE, START, 0.0), np.zeros((2, 3)))
-    # two radii (0.3 m) is where the evaluation calls it a collision; narrowing stops 0.1 m above
-    assert planner.calls[0]["shape"].min_separation_m == pytest.approx(0.4)
-    tight = FormationShape.from_slots("tight", 0.15, [(1, 0.5, 0.17, 0.0), (2, 0.5, -0.17, 0.0)])
-    loop = MissionPlannerLoop(PlannerParams(), tight, BMIN, BMAX, {}, TARGET, 0.4, START, 0.0,
-                              planner=planner)
-    assert loop.nominal_shape.min_separation_m == pytest.approx(0.3)  # 0.34 m apart: no room for it
+    # two radii (0.3 m) is where the evaluation calls it a collision; the 0.8 m wide pair keeps
+    # 0.3 + 0.1 m at a scale of 0.5 (= the default lambda_min: nothing to raise)
+    assert planner.params.lambda_min == pytest.approx(0.5, abs=1e-4)
+    assert planner.calls[0]["shape"].min_separation_m == pytest.approx(0.3)  # R_min is derived from it
+    planner = ScriptedPlanner(_straight())
+    planner.params = PlannerParams(replan_period_s=0.5)
+    loop = _loop(planner, separation_margin_m=0.3)
+    loop.step(0.0, straight_slots_map_m(SHAPE, START, 0.0), np.zeros((2, 3)))
+    assert planner.params.lambda_min == pytest.approx(0.75, abs=1e-4)  # 0.8 * 0.75 = 0.6 m
 
 
 def test_it_replans_every_period_warm_started_from_the_previous_plan():
