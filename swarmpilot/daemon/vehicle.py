@@ -657,7 +657,8 @@ class VehicleDaemon:
             pos, vel, yaw, cov = est.pos_map_m, est.vel_map_m_s, est.yaw_rad, EST_COV_M2
         pos_cov = ((cov, 0.0, 0.0), (0.0, cov, 0.0), (0.0, 0.0, cov))
         if est is not None and est.pos_cov_m2 is not None:
-            pos_cov = tuple(_t3(r) for r in est.pos_cov_m2)
+            c = est.pos_cov_m2
+            pos_cov = (_t3(c[0]), _t3(c[1]), _t3(c[2]))
         try:
             stalled = bool(self.bridge.streamer.stalled)
         except AttributeError:
