@@ -1,7 +1,8 @@
 """`swarmpilot simulate` on the shipped missions: the planner loop, plant and evaluation together.
 
-Each mission run takes minutes of CPU with today's planner (cold solve plus a warm replan every
-0.5 s of simulated time), so all of these are slow tests: `scripts/test.sh --slow`.
+The corridor run is in the fast set (about 3 s of CPU, 30 s of wall time on the loaded 2-core
+machine: a cold solve, then a warm replan every 0.5 s of simulated time); the other missions are
+slow tests (`scripts/test.sh --slow`). Each distinct run happens once per module.
 """
 
 import json
@@ -15,7 +16,7 @@ from swarmpilot.gcs.cli import main
 ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = ROOT / "config" / "missions"
 
-pytestmark = [pytest.mark.system, pytest.mark.slow]
+pytestmark = pytest.mark.system
 
 
 @pytest.fixture(scope="module")
@@ -57,12 +58,14 @@ def test_corridor_is_flown_to_the_target_with_no_collision_and_writes_the_contra
         assert (out / f).stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_corridor_turns_its_corners_by_migrations(simulate):
     _, _, s = simulate("corridor", "--seed", "1")
     # three 90-degree corners in a 1.5 m corridor: the paper's Fig. 5 turns them by migrations
     assert s["maneuvers"] >= 1, "no migration: the planner bent the formation through every corner"
 
 
+@pytest.mark.slow
 def test_office_narrows_through_the_door_and_avoids_the_late_panel(simulate):
     rc, out, s = simulate("office", "--seed", "2")
     assert rc == 0
@@ -73,6 +76,7 @@ def test_office_narrows_through_the_door_and_avoids_the_late_panel(simulate):
     assert min(scales) < 1.0  # the 1.0 m door is narrower than the 0.8 m + bodies formation with margins
 
 
+@pytest.mark.slow
 def test_corridor_10_flies_the_3d_formation_to_the_target(simulate):
     rc, _, s = simulate("corridor-10", "--seed", "3")
     assert rc == 0
@@ -80,6 +84,7 @@ def test_corridor_10_flies_the_3d_formation_to_the_target(simulate):
     assert len(s["vehicles"]) == 10
 
 
+@pytest.mark.slow
 def test_classic_leader_follower_does_not_do_better_than_migration_in_the_corridor(simulate):
     _, _, mig = simulate("corridor", "--seed", "1")
     _, _, classic = simulate("corridor", "--seed", "1", "--no-migration")
@@ -89,6 +94,7 @@ def test_classic_leader_follower_does_not_do_better_than_migration_in_the_corrid
         assert classic["flight_time_s"] >= mig["flight_time_s"] - 0.5
 
 
+@pytest.mark.slow
 def test_in_the_tight_corner_only_the_migrating_leader_gets_through(simulate):
     _, _, mig = simulate("tight-corner", "--seed", "4")
     _check_clean_arrival(mig)
