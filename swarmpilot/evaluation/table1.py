@@ -35,7 +35,8 @@ RUNS_FILE = "runs.jsonl"
 CONFIG_FILE = "table1-config.json"
 SETTINGS_FILE = "table1-settings.json"
 _KEEP = ("exit_status", "reached_target", "collided", "flight_time_s", "maneuvers", "min_obstacle_distance_m",
-         "mean_curvature_1_m", "formation_error_m", "planner_solve_ms", "replans", "wall_time_s", "message")
+         "mean_curvature_1_m", "formation_error_m", "planner_solve_ms", "replans", "wall_time_s", "message",
+         "first_collision", "min_inter_vehicle_distance_m", "cpu_time_s")
 
 
 @dataclass(frozen=True)
