@@ -705,7 +705,7 @@ class CopterFlightStack(Px4FlightStack):
                 | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | M.MAV_PROTOCOL_CAPABILITY_COMPASS_CALIBRATION
-               
+
             )
             ver = (4 << 24) | (7 << 16) | (0 << 8) | M.FIRMWARE_VERSION_TYPE_DEV
             return M.MAVLink_autopilot_version_message(

@@ -252,11 +252,13 @@ def kill_flying_bridge(sitl: SitlProcess, action: str, expected_mode: str, workd
                 "mode_before": mode_before,
                 "t_kill": sitl.truth()["t_s"],
                 "aloft": sitl.truth()["pos_map_m"],
+                "est_aloft": watcher.position_map_m(),
             }
             assert watcher.telemetry.wait_for(lambda: watcher.mode == expected_mode, 60.0), watcher.mode
             out["t_switch"] = sitl.truth()["t_s"]
             sitl.wait_sim_s(5.0)
             out["later"] = sitl.truth()
+            out["est_later"] = watcher.position_map_m()
         return out
     finally:
         if child.poll() is None:

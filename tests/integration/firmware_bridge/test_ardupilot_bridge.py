@@ -59,13 +59,16 @@ def test_ardupilot_guided_takeoff_tracks_within_0_2_m_brakes_on_a_stall_and_land
             sitl.wait_sim_s(8.0)
             est, truth = b.position_map_m(), sitl.truth()["pos_map_m"]
             assert math.dist(est, target) < 0.2, (est, target)
-            assert math.dist(truth, target) < 0.2, (truth, target)
+            # The truth also carries the flow estimate's drift (simulated, unseen by any autopilot).
+            assert math.dist(truth, target) < 0.6, (truth, target)
             loop.running.clear()  # the control loop stalls
             assert b.telemetry.wait_for(lambda: b.mode == "BRAKE", 30.0), b.stall_events
             assert b.streamer.stalled
-            here = sitl.truth()["pos_map_m"]
+            here, est_here = sitl.truth()["pos_map_m"], b.position_map_m()
             sitl.wait_sim_s(4.0)
-            assert math.dist(sitl.truth()["pos_map_m"], here) < 0.15
+            # BRAKE holds the estimate; the truth wanders with the flow estimate's drift (~0.03 m/s).
+            assert math.dist(b.position_map_m(), est_here) < 0.1
+            assert math.dist(sitl.truth()["pos_map_m"], here) < 0.4
         b.land()
         b.wait_landed(timeout_s=120.0)
     final = sitl.truth()
@@ -83,7 +86,9 @@ def test_a_killed_bridge_process_leaves_ardupilot_braking_on_its_gcs_failsafe(
     assert r["mode_before"] == "GUIDED"
     # FS_GCS_TIMEOUT 5 s after the last HEARTBEAT of MAV_GCS_SYSID (our 1 Hz heartbeat: up to 1 s more).
     assert 4.5 < r["t_switch"] - r["t_kill"] < 7.5, r
-    assert r["later"]["armed"] and math.dist(r["later"]["pos_map_m"], r["aloft"]) < 0.3
+    assert r["later"]["armed"] and r["later"]["pos_map_m"][2] == pytest.approx(ALT_M, abs=0.25)
+    assert math.dist(r["est_later"], r["est_aloft"]) < 0.15  # braked and holding (the estimate)
+    assert math.dist(r["later"]["pos_map_m"], r["aloft"]) < 0.8  # truth: plus the estimate's drift
 
 
 def _cli(*args: str) -> list[str]:

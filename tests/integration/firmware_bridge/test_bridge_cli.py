@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import sys
@@ -87,13 +88,13 @@ def test_bridge_hop_arms_takes_off_holds_lands_and_disarms(sitl_factory) -> None
         "preflight: COM_OBL_RC_ACT=5",
         "mode OFFBOARD confirmed",
         "armed",
-        "at altitude 1.50 m",
         "holding for 3 s in OFFBOARD",
         "landing",
         "landed and disarmed",
         "done",
     ):
         assert step in r.stdout, (step, r.stdout)
+    assert re.search(r"at altitude 1\.(4[5-9]|5[0-5]) m", r.stdout), r.stdout  # 1.5 m above the start
     truth = sitl.truth()
     assert not truth["armed"] and not truth["crashed"]
     assert truth["pos_map_m"][2] == pytest.approx(0.0, abs=0.05)

@@ -41,7 +41,8 @@ def test_px4_takeoff_enters_offboard_tracks_a_setpoint_within_0_2_m_refuses_disa
             est = b.position_map_m()
             truth = sitl.truth()["pos_map_m"]
             assert _dist(est, target) < 0.2, (est, target)
-            assert _dist(truth, target) < 0.2, (truth, target)
+            # The truth also carries the flow estimate's drift (simulated, unseen by any autopilot).
+            assert _dist(truth, target) < 0.6, (truth, target)
             assert not b.streamer.stalled and not loop.errors
             # A command the autopilot refuses surfaces as a typed error with its MAV_RESULT.
             with pytest.raises(CommandDenied) as exc:
@@ -55,7 +56,7 @@ def test_px4_takeoff_enters_offboard_tracks_a_setpoint_within_0_2_m_refuses_disa
     final = sitl.truth()
     assert not final["armed"] and not final["crashed"]
     assert final["pos_map_m"][2] == pytest.approx(0.0, abs=0.05)
-    assert _dist(final["pos_map_m"][:2], target[:2]) < 0.3
+    assert _dist(final["pos_map_m"][:2], target[:2]) < 0.7  # landed under the target, plus estimate drift
 
 
 def test_a_stalled_control_loop_makes_the_streamer_hold_and_request_px4_hold_mode(
@@ -74,10 +75,11 @@ def test_a_stalled_control_loop_makes_the_streamer_hold_and_request_px4_hold_mod
             assert b.telemetry.wait_for(lambda: b.mode == "AUTO.LOITER", 30.0), b.stall_events
             assert b.streamer.stalled and b.streamer.stats().stalls == 1
             assert b.stall_events[0].startswith("stall: holding at NED")
-            here = sitl.truth()["pos_map_m"]
+            here, est_here = sitl.truth()["pos_map_m"], b.position_map_m()
             sitl.wait_sim_s(4.0)
-            later = sitl.truth()["pos_map_m"]
-        assert _dist(here, later) < 0.15, (here, later)  # holds, does not drift or descend
+            later, est_later = sitl.truth()["pos_map_m"], b.position_map_m()
+        assert _dist(est_here, est_later) < 0.1, (est_here, est_later)  # holds its estimate
+        assert _dist(here, later) < 0.4, (here, later)  # truth: plus the flow estimate's drift
         assert later[2] == pytest.approx(ALT_M, abs=0.2)
         assert b.armed
         b.land()
@@ -97,7 +99,8 @@ def test_a_killed_bridge_process_leaves_px4_in_its_configured_offboard_loss_acti
     assert 0.9 < t_switch - t_kill < 2.5, t_switch - t_kill
     if action == "hold":
         assert later["armed"] and later["pos_map_m"][2] == pytest.approx(ALT_M, abs=0.25)
-        assert _dist(later["pos_map_m"], aloft) < 0.3  # holding, not PX4's default drifting descent
+        assert _dist(r["est_later"], r["est_aloft"]) < 0.15  # holding, not PX4's default drifting descent
+        assert _dist(later["pos_map_m"], aloft) < 0.8  # truth: plus the flow estimate's drift
     else:
         assert later["pos_map_m"][2] < aloft[2] - 0.5  # descending in place (0.7 m/s)
         assert _dist(later["pos_map_m"][:2], aloft[:2]) < 0.3

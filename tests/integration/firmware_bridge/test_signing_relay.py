@@ -123,7 +123,7 @@ def test_signed_link_commands_the_vehicle_and_unsigned_intruders_are_rejected_bo
                     ("127.0.0.1", relay.port),
                 )
             deadline = time.monotonic() + 10
-            while b.health().signature_rejected < 5 and time.monotonic() < deadline:
+            while (b.health().signature_rejected < 5 or relay.rejected < 1) and time.monotonic() < deadline:
                 time.sleep(0.05)
             assert b.health().signature_rejected >= 5
             assert relay.rejected >= 1
