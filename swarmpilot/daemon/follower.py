@@ -19,6 +19,9 @@ from swarmpilot.formation import FormationShape, LeaderPath, advance_path, follo
 HOLD_REASONS = ("no_trajectory", "stale", "ended", "leader_lost", "not_in_shape", "command")
 # A neighbour state this uncertain (1-sigma, m) is no position: the safety filter ignores it.
 MAX_NEIGHBOUR_SIGMA_M = 5.0
+# The filter keeps at least two radii plus this (m): two radii is contact,
+# which the corridor run reached (3D 0.30 m) with the filter never stepping in.
+SAFETY_MARGIN_M = 0.1
 
 
 @dataclass(frozen=True)
@@ -135,12 +138,70 @@ class SafetyFilter:
                 moved = active = True
             if not moved:
                 break
+        if own_pos_map_m is not None:
+            pos, cut = self._clip_path(np.asarray(own_pos_map_m, dtype=float), pos, near, vel, acc)
+            active = active or cut
         dists = {nid: float(np.linalg.norm(pos - p)) for nid, p in near.items()}
         nid = min(dists, key=dists.__getitem__)
         if active:
             self.interventions += 1
             sp = Setpoint(_t3(pos), _t3(vel), _t3(acc), sp.yaw_rad)
         return sp, SafetyReport(active, nid, dists[nid])
+
+
+    def _clip_path(self, own: np.ndarray, pos: np.ndarray, near: dict[int, np.ndarray],
+                   vel: np.ndarray, acc: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Shorten the command where the straight path from the own position to it enters a
+        neighbour's ball: a command far ahead (a lagging vehicle) may lie clear of every neighbour
+        while the vehicle flies through one on its way there (the corridor run's rear follower)."""
+        d_min = self.min_separation_m
+        cut = False
+        for nid in sorted(near):
+            seg = pos - own
+            a = float(seg @ seg)
+            if a < 1e-12:
+                break
+            w = own - near[nid]
+            if float(w @ w) < d_min ** 2:
+                # already too close: no progress towards it, only sideways or away
+                u = -w / max(float(np.linalg.norm(w)), 1e-9)
+                toward = float(seg @ u)
+                if toward > 0.0:
+                    pos = pos - toward * u
+                    for v in (vel, acc):
+                        tv = float(v @ u)
+                        if tv > 0.0:
+                            v -= tv * u
+                    cut = True
+                continue
+            b = 2.0 * float(seg @ w)
+            c = float(w @ w) - d_min ** 2
+            disc = b * b - 4.0 * a * c
+            if disc <= 0.0:
+                continue
+            s_in = (-b - math.sqrt(disc)) / (2.0 * a)  # where the path enters the ball, 0..1
+            if not (0.0 <= s_in < 1.0):
+                continue
+            pos = own + seg * max(0.0, s_in - 1e-6)
+            u = (near[nid] - pos) / max(float(np.linalg.norm(near[nid] - pos)), 1e-9)
+            for v in (vel, acc):
+                toward = float(v @ u)
+                if toward > 0.0:
+                    v -= toward * u
+            cut = True
+        return pos, cut
+
+
+def leash(sp: Setpoint, own_pos_map_m, max_lead_m: float) -> tuple[Setpoint, bool]:
+    """Keep the commanded position within max_lead_m of the own position (0: off)."""
+    if max_lead_m <= 0.0 or own_pos_map_m is None:
+        return sp, False
+    own = np.asarray(own_pos_map_m, dtype=float)
+    d = np.subtract(sp.pos_map_m, own)
+    n = float(np.linalg.norm(d))
+    if n <= max_lead_m:
+        return sp, False
+    return Setpoint(_t3(own + d * (max_lead_m / n)), sp.vel_map_m_s, sp.acc_map_m_s2, sp.yaw_rad), True
 
 
 class FollowerCore:
@@ -155,7 +216,7 @@ class FollowerCore:
 
     def __init__(self, vehicle_id: int, *, stale_after_s: float = 1.0,
                  min_separation_m: float | None = None, neighbour_timeout_s: float = 1.0,
-                 max_speed_m_s: float = 2.0, blend_rate_m_s: float = 0.5,
+                 max_speed_m_s: float = 2.0, blend_rate_m_s: float = 0.5, max_lead_m: float = 0.0,
                  clock: Callable[[], float]) -> None:
         self.vehicle_id = vehicle_id
         self.stale_after_s = float(stale_after_s)
@@ -169,9 +230,11 @@ class FollowerCore:
         self._path: LeaderPath | None = None
         self._received_s: float | None = None
         self.last_cmd: Setpoint | None = None
-        self.counters: dict[str, int] = {"bad_trajectory": 0, "tick_error": 0, "holds": 0, "history_kept": 0}
+        self.counters: dict[str, int] = {"bad_trajectory": 0, "tick_error": 0, "holds": 0, "history_kept": 0,
+                                         "leashed": 0}
         self._hold: str | None = None
         self.blend_rate_m_s = float(blend_rate_m_s)
+        self.max_lead_m = float(max_lead_m)
         self._offset = np.zeros(3)  # command - slot, decaying at blend_rate_m_s
         self._following = False
         self._switched = False  # a new trajectory since the last step
@@ -218,8 +281,9 @@ class FollowerCore:
         self.traj_msg, self._traj, self._shape, self._path = msg, traj, shape, path
         self._received_s = self._clock()
         self._switched = True
-        if self._min_sep_cfg is None:
-            sep = shape.min_separation_m or 2.0 * shape.vehicle_radius_m
+        if self._min_sep_cfg is None and shape is not None:
+            # the shape's own value defaults to two radii (contact): keep a margin above that
+            sep = max(shape.min_separation_m or 0.0, 2.0 * shape.vehicle_radius_m + SAFETY_MARGIN_M)
             self.safety.min_separation_m = float(sep)
         return True
 
@@ -302,6 +366,9 @@ class FollowerCore:
         self._hold = reason
         report = SafetyReport()
         if cmd is not None:
+            if reason is None or reason == "ended":
+                cmd, leashed = leash(cmd, own, self.max_lead_m)
+                self.counters["leashed"] += int(leashed)
             cmd, report = self.safety.apply(cmd, now, own)
             self.last_cmd = cmd
         err = None

@@ -214,14 +214,58 @@ def test_the_follower_applies_the_filter_with_the_formations_separation_by_defau
     clk = Clock()
     f = FollowerCore(1, stale_after_s=10.0, clock=clk)
     f.set_trajectory(traj_msg([(10.0, 0.5, 0.0, 0.0)]))
-    assert f.safety.min_separation_m == pytest.approx(0.3)  # 2 * vehicle radius
+    assert f.safety.min_separation_m == pytest.approx(0.4)  # 2 * vehicle radius + 0.1 m margin
     clk.t = T0 + 2.0
     slot = f.step(None).desired.pos_map_m
     f.update_neighbour(state(2, (slot[0] + 0.1, slot[1], slot[2]), t=clk()))
     out = f.step(None)
     assert out.safety.active
     assert np.linalg.norm(np.subtract(out.cmd.pos_map_m, (slot[0] + 0.1, slot[1], slot[2]))) == \
-        pytest.approx(0.3)
+        pytest.approx(0.4)
+
+
+def test_a_command_far_ahead_is_cut_where_the_straight_path_to_it_would_enter_a_neighbours_ball():
+    # the corridor run: the rear follower (0.73, 0.56, 1.40) was sent 2.6 m ahead, past the front
+    # follower (1.06, 0.57, 1.20); the command point itself was clear of everyone
+    clk = Clock()
+    sf = SafetyFilter(4, 0.4, neighbour_timeout_s=1.0)
+    front = (1.06, 0.57, 1.20)
+    own = (0.63, 0.56, 1.40)  # 0.47 m from it
+    sf.update(state(2, front), clk())
+    sp = Setpoint((3.5, 0.78, 1.4), (1.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+    assert sf.apply(sp, clk())[1].active is False  # without the own position: the point is clear
+    out, rep = sf.apply(sp, clk(), own)
+    assert rep.active and rep.nearest_id == 2
+    assert np.linalg.norm(np.subtract(out.pos_map_m, front)) == pytest.approx(0.4, abs=1e-4)
+    assert out.pos_map_m[0] < front[0]  # stopped short, behind the front follower
+    u = np.subtract(front, out.pos_map_m) / np.linalg.norm(np.subtract(front, out.pos_map_m))
+    assert float(np.dot(out.vel_map_m_s, u)) == pytest.approx(0.0, abs=1e-9)  # no speed towards it
+    # already closer than the separation (they hovered 0.38 m apart after takeoff): no step towards it
+    close = (0.73, 0.56, 1.22)
+    out, rep = sf.apply(sp, clk(), close)
+    u = np.subtract(front, close) / np.linalg.norm(np.subtract(front, close))
+    assert rep.active and float(np.dot(np.subtract(out.pos_map_m, close), u)) <= 1e-9
+    assert np.linalg.norm(np.subtract(out.pos_map_m, front)) >= 0.4 - 1e-6
+    beside = Setpoint((0.73, 1.5, 1.4), (0.0, 1.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+    assert sf.apply(beside, clk(), own) == (beside, sf.apply(beside, clk(), own)[1])
+    assert not sf.apply(beside, clk(), own)[1].active  # a path away from it is untouched
+
+
+def test_the_command_is_kept_within_max_lead_m_of_the_own_position_and_the_leash_is_counted():
+    clk = Clock()
+    f = FollowerCore(1, stale_after_s=10.0, max_lead_m=1.0, clock=clk)
+    f.set_trajectory(traj_msg([(10.0, 1.0, 0.0, 0.0)]))
+    clk.t = T0 + 3.0
+    slot = f.step(None).desired.pos_map_m  # 2 m along the leg: (4.5, 1.4, 1.2)
+    back = (slot[0] - 2.5, slot[1], slot[2])  # a vehicle that lags 2.5 m
+    out = f.step(est(back, clk()))
+    assert out.desired.pos_map_m == pytest.approx(slot)  # the slot (formation error reference) is kept
+    assert np.linalg.norm(np.subtract(out.cmd.pos_map_m, back)) == pytest.approx(1.0)
+    assert out.formation_error_m == pytest.approx(2.5)
+    assert f.counters["leashed"] == 1
+    off = FollowerCore(1, stale_after_s=10.0, max_lead_m=0.0, clock=clk)
+    off.set_trajectory(traj_msg([(10.0, 1.0, 0.0, 0.0)]))
+    assert off.step(est(back, clk())).cmd.pos_map_m == pytest.approx(slot)
 
 
 def test_a_replan_that_keeps_the_history_gives_the_same_slots_as_a_rebuild_from_the_start():
