@@ -18,7 +18,7 @@ class State(enum.Enum):
     HOLD = "hold"  # commanded hold, or a stale trajectory / planner loss
     LANDING = "landing"
     LANDED = "landed"
-    FAILED = "failed"  # preflight failed or the link was lost on the ground: never arms
+    FAILED = "failed"  # preflight failed, link lost on the ground, or crashed: never arms again
 
 
 class Event(enum.Enum):
@@ -38,6 +38,7 @@ class Event(enum.Enum):
     SIGTERM = "sigterm"
     TOUCHDOWN = "touchdown"
     LINK_LOST = "link_lost"
+    CRASH = "crash"  # the autopilot reports a crash / emergency (motors off): fault, stop commanding
 
 
 AIRBORNE = frozenset({State.TAKEOFF, State.FORMATION, State.MISSION, State.HOLD, State.LANDING})
@@ -70,6 +71,9 @@ for _s in AIRBORNE - {State.LANDING}:
     _T[(_s, Event.LINK_LOST)] = State.LANDING
 for _s in (State.FORMATION, State.MISSION, State.HOLD, State.LANDING):
     _T[(_s, Event.TOUCHDOWN)] = State.LANDED
+# A crash ends the flight in any airborne state (and after a touchdown that was really a fall).
+for _s in AIRBORNE | {State.LANDED}:
+    _T[(_s, Event.CRASH)] = State.FAILED
 
 
 class TransitionRefused(ValueError):

@@ -27,6 +27,8 @@ log = logging.getLogger(__name__)
 
 COUNTERS_EVERY_S = 5.0
 EST_COV_M2 = 0.01  # LOCAL_POSITION_NED has no covariance: a nominal 0.1 m 1-sigma
+MAV_STATE_EMERGENCY = 6  # HEARTBEAT.system_status of a crashed / terminated vehicle (PX4, sitl)
+MAV_SEVERITY_CRITICAL = 2  # STATUSTEXT severities 0..2 that mention a crash count as one
 _GROUND = frozenset({State.CONFIGURED, State.LINKING, State.PREFLIGHT, State.READY, State.LANDED,
                      State.FAILED})
 
@@ -133,7 +135,7 @@ class VehicleDaemon:
                                      min_separation_m=fc.min_separation_m,
                                      neighbour_timeout_s=fc.neighbour_timeout_s,
                                      max_speed_m_s=fc.max_speed_m_s, blend_rate_m_s=fc.blend_rate_m_s,
-                                     clock=clock)
+                                     max_lead_m=fc.max_lead_m, clock=clock)
         self.counters: Counter[str] = Counter()
         self._events: queue.SimpleQueue[tuple[Event, str]] = queue.SimpleQueue()
         self._commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
@@ -171,6 +173,8 @@ class VehicleDaemon:
         self._kf_est: Any = None
         self._stalls_seen = 0  # bridge.stall_events already answered by re-entering offboard
         self._ap_est: Estimate | None = None
+        self._airborne_since: float | None = None  # clock() when takeoff began (crash texts after it)
+        self.crash_reason: str | None = None
 
     # wiring --------------------------------------------------------------------------------------
     def start(self, gate: Any = None, serve_epoch: bool = True) -> VehicleDaemon:
@@ -341,7 +345,20 @@ class VehicleDaemon:
             self.follower.reset_hold(self._slot or self._here())
         if tr.target is State.HOLD:
             self._held = Setpoint.hold(*self._hold_point())
-        if tr.target is State.FAILED:
+        if tr.target is State.TAKEOFF:
+            self._airborne_since = self.clock()
+        if tr.target is State.FAILED and tr.event is Event.CRASH:
+            # Stop commanding (no more setpoints, the streamer stops) but keep running and publishing
+            # the fault, so the ground station sees it; SIGTERM then exits (FAILED counts as ground).
+            self._health.add("crashed")
+            self.flightlog.write("fault", reason=self.crash_reason or "crash")
+            stop = getattr(getattr(self.bridge, "streamer", None), "stop", None)
+            if callable(stop):
+                try:
+                    stop()
+                except Exception as exc:
+                    log.error("stopping the setpoint stream failed: %s", exc)
+        elif tr.target is State.FAILED:
             log.error("failed on the ground (%s): exiting with status 1", tr.event.value)
             self.exit_code = 1
             self.done.set()
@@ -511,6 +528,7 @@ class VehicleDaemon:
         if self._stop_reason is not None:
             self._handle_stop()
         self._check_link()
+        self._check_crash()
         self._check_stream()
         try:
             self._run_kf()
@@ -577,6 +595,31 @@ class VehicleDaemon:
                 self._fire(Event.LINK_LOST, f"no HEARTBEAT for {age:.1f} s")
         else:
             self._health.discard("link_lost")
+
+    def _check_crash(self) -> None:
+        """The autopilot reports a crash (HEARTBEAT system_status EMERGENCY, or a critical STATUSTEXT
+        naming a crash after takeoff): the flight is over. Without this a crashed vehicle stayed in
+        'mission' for minutes and then had its landing and hold refused."""
+        if self.lifecycle.state not in AIRBORNE and self.lifecycle.state is not State.LANDED:
+            return
+        if self._airborne_since is None:
+            return
+        from firmware_bridge.telemetry import ArmedMode, StatusText
+
+        reason = None
+        am = self.bridge.telemetry.latest(ArmedMode)
+        if am is not None and am.system_status == MAV_STATE_EMERGENCY and am.t_s >= self._airborne_since:
+            reason = "autopilot state EMERGENCY"
+        st = self.bridge.telemetry.latest(StatusText)
+        if (st is not None and st.severity <= MAV_SEVERITY_CRITICAL and "crash" in st.text.lower()
+                and st.t_s >= self._airborne_since):
+            reason = f"autopilot: {st.text}"
+        if reason is None:
+            return
+        self.crash_reason = reason
+        log.error("vehicle crashed (%s): fault, no more setpoints", reason)
+        self.counters["crashes"] += 1
+        self._fire(Event.CRASH, reason)
 
     def _control(self, est: Estimate | None, now: float) -> FollowerOutput | None:
         state = self.lifecycle.state

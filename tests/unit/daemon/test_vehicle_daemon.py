@@ -307,3 +307,54 @@ def test_after_a_watchdog_stall_hold_the_daemon_re_enters_offboard_once_setpoint
     assert d.counters["offboard_resumed"] == 1
     run(d, clk, 0.2)
     assert bridge.calls.count("start_offboard") == 1  # once per stall
+
+
+class StoppableStreamer:
+    stalled = False
+    stopped = False
+
+    def stop(self):
+        self.stopped = True
+
+
+def test_a_crash_reported_by_the_autopilot_faults_the_daemon_publishes_it_and_stops_commanding(tmp_path):
+    from firmware_bridge.telemetry import ArmedMode, StatusText
+
+    d, clk, bridge, session, _ = make(tmp_path)
+    bridge.streamer = StoppableStreamer()
+    bridge.telemetry.put(StatusText(clk() - 5.0, 0, "Crash detected: an old one, before takeoff"))
+    to_mission(d, clk)
+    fly(d, clk, 1.0, traj([(30.0, 0.5, 0.0, 0.0)], t0=clk.t))
+    assert d.lifecycle.state is State.MISSION  # a crash text from before takeoff is not this flight's
+    bridge.telemetry.put(StatusText(clk(), 0, "Crash detected: vehicle 43"))
+    bridge.telemetry.put(ArmedMode(clk(), False, "OFFBOARD", 0, 0, 6, "HEARTBEAT"))
+    run(d, clk, 0.1)
+    assert d.lifecycle.state is State.FAILED and bridge.streamer.stopped
+    assert "Crash detected: vehicle 43" in d.crash_reason and d.counters["crashes"] == 1
+    n = len(bridge.setpoints)
+    fly(d, clk, 1.0, traj([(30.0, 0.5, 0.0, 0.0)], t0=clk.t))
+    assert len(bridge.setpoints) == n  # no more setpoints, trajectories or not
+    st = session.states[-1]
+    assert st.lifecycle == "fault" and "crashed" in st.health
+    assert not d.done.is_set()  # keeps publishing the fault until it is stopped
+    assert not command(d, "land").accepted
+    d.request_stop()
+    run(d, clk, 0.1)
+    assert d.done.is_set()
+    d.flightlog.close()
+    recs = [json.loads(line) for line in open(next(tmp_path.glob("*.jsonl")))]
+    assert any(r["type"] == "fault" for r in recs)
+    assert any(r["type"] == "transition" and r["event"] == "crash" for r in recs)
+
+
+def test_an_emergency_heartbeat_alone_also_counts_as_a_crash_in_the_air_but_not_on_the_ground():
+    from firmware_bridge.telemetry import ArmedMode
+
+    d, clk, bridge, _, _ = make()
+    bridge.telemetry.put(ArmedMode(clk(), False, "POSCTL", 0, 0, 6, "HEARTBEAT"))
+    run(d, clk, 0.1)
+    assert d.lifecycle.state is State.READY
+    to_mission(d, clk)
+    bridge.telemetry.put(ArmedMode(clk(), False, "OFFBOARD", 0, 0, 6, "HEARTBEAT"))
+    run(d, clk, 0.08)
+    assert d.lifecycle.state is State.FAILED and d.crash_reason == "autopilot state EMERGENCY"
