@@ -512,6 +512,18 @@ class SimRun:
                     }
                     self.say(f"killed the elected planner {p.name} (SIGKILL) at {el:.1f} s")
             self._show(board, f"flight {el:5.1f} s")
+            faulted = sorted(v for v in self.ids if lc.get(v) == "fault")
+            if faulted and not all(lc.get(v) in ("landed", "fault") for v in self.ids):
+                # a vehicle crashed (its daemon reports fault): the mission cannot complete; land the
+                # rest now instead of flying on for max_flight_s
+                self.say(f"vehicle(s) {faulted} in fault (crashed?): landing the others")
+                self.end_status = "aborted"
+                self._land_all(session)
+                try:
+                    starter.wait_lifecycle({"landed", "fault"}, 60.0, "landed")
+                except InputError as exc:
+                    self.say(str(exc))
+                return
             if all(lc.get(v) in ("landed", "fault") for v in self.ids):
                 landed_at = landed_at or time.monotonic()
                 if time.monotonic() - landed_at > 1.0:

@@ -1,0 +1,67 @@
+"""sim run's flight loop with fake board, starter and session: a crashed vehicle ends the flight."""
+
+import pytest
+
+from swarmpilot.gcs import simrun as simrun_mod
+from swarmpilot.gcs.simrun import SimRun
+
+
+class Board:
+    def __init__(self, lifecycles):
+        self.lc = lifecycles
+
+    def lifecycles(self):
+        return dict(self.lc)
+
+
+class Starter:
+    def __init__(self, board):
+        self.board = board
+        self.waited = None
+
+    def _republish(self):
+        pass
+
+    def wait_lifecycle(self, states, timeout_s, what):
+        self.waited = set(states)
+        for v in self.board.lc:
+            if self.board.lc[v] not in states:
+                self.board.lc[v] = "landed"
+
+
+class Session:
+    def __init__(self):
+        self.sent = []
+
+    def send_command(self, kind, target, timeout_s=None):
+        self.sent.append((kind, target))
+
+
+@pytest.fixture
+def run(monkeypatch):
+    monkeypatch.setattr(simrun_mod.time, "sleep", lambda s: None)
+    said = []
+    r = SimRun("config/missions/corridor.yaml", None, say=said.append)
+    r.check_processes = lambda: None
+    r._show = lambda board, phase: None
+    return r, said
+
+
+def test_a_vehicle_that_reports_fault_in_flight_ends_the_run_as_aborted_and_lands_the_others(run):
+    r, said = run
+    board = Board({1: "mission", 2: "fault", 3: "mission", 4: "fault"})
+    starter, session = Starter(board), Session()
+    r._fly(board, starter, session)
+    assert r.end_status == "aborted"
+    assert session.sent == [("land", "all")]
+    assert starter.waited == {"landed", "fault"}
+    assert any("[2, 4] in fault" in m for m in said)
+
+
+def test_a_run_where_every_vehicle_landed_ends_without_a_verdict_of_its_own(run):
+    r, said = run
+    board = Board({1: "landed", 2: "landed", 3: "landed", 4: "landed"})
+    session = Session()
+    r._fly(board, Starter(board), session)
+    assert r.end_status is None and session.sent == []
+    assert "every vehicle has landed" in said
