@@ -40,7 +40,7 @@ def test_px4_takeoff_enters_offboard_tracks_a_setpoint_within_0_2_m_refuses_disa
             sitl.wait_sim_s(8.0)
             est = b.position_map_m()
             truth = sitl.truth()["pos_map_m"]
-            assert _dist(est, target) < 0.2, (est, target)
+            assert _dist(est, target) < 0.2, (est, target, b.mode, b.stall_events, b.streamer.stats())
             # The truth also carries the flow estimate's drift (simulated, unseen by any autopilot).
             assert _dist(truth, target) < 0.6, (truth, target)
             assert not b.streamer.stalled and not loop.errors
