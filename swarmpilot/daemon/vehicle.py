@@ -173,7 +173,10 @@ class VehicleDaemon:
         self._kf_est: Any = None
         self._stalls_seen = 0  # bridge.stall_events already answered by re-entering offboard
         self._ap_est: Estimate | None = None
-        self._airborne_since: float | None = None  # clock() when takeoff began (crash texts after it)
+        # Takeoff began (crash checks on), and the STATUSTEXT that was latest then: texts are stamped
+        # with the bridge's monotonic clock, not ours, so "after takeoff" is "not that one".
+        self._airborne_since: float | None = None
+        self._text_at_takeoff: Any = None
         self.crash_reason: str | None = None
 
     # wiring --------------------------------------------------------------------------------------
@@ -346,7 +349,10 @@ class VehicleDaemon:
         if tr.target is State.HOLD:
             self._held = Setpoint.hold(*self._hold_point())
         if tr.target is State.TAKEOFF:
+            from firmware_bridge.telemetry import StatusText
+
             self._airborne_since = self.clock()
+            self._text_at_takeoff = self.bridge.telemetry.latest(StatusText)
         if tr.target is State.FAILED and tr.event is Event.CRASH:
             # Stop commanding (no more setpoints, the streamer stops) but keep running and publishing
             # the fault, so the ground station sees it; SIGTERM then exits (FAILED counts as ground).
@@ -608,11 +614,12 @@ class VehicleDaemon:
 
         reason = None
         am = self.bridge.telemetry.latest(ArmedMode)
-        if am is not None and am.system_status == MAV_STATE_EMERGENCY and am.t_s >= self._airborne_since:
+        # (an EMERGENCY vehicle does not arm, so a HEARTBEAT saying so in the air is about this flight)
+        if am is not None and am.system_status == MAV_STATE_EMERGENCY:
             reason = "autopilot state EMERGENCY"
         st = self.bridge.telemetry.latest(StatusText)
-        if (st is not None and st.severity <= MAV_SEVERITY_CRITICAL and "crash" in st.text.lower()
-                and st.t_s >= self._airborne_since):
+        if (st is not None and st is not self._text_at_takeoff and st.severity <= MAV_SEVERITY_CRITICAL
+                and "crash" in st.text.lower()):
             reason = f"autopilot: {st.text}"
         if reason is None:
             return

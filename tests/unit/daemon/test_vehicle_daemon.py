@@ -322,12 +322,13 @@ def test_a_crash_reported_by_the_autopilot_faults_the_daemon_publishes_it_and_st
 
     d, clk, bridge, session, _ = make(tmp_path)
     bridge.streamer = StoppableStreamer()
-    bridge.telemetry.put(StatusText(clk() - 5.0, 0, "Crash detected: an old one, before takeoff"))
+    # the bridge stamps telemetry with its own monotonic clock: the daemon must not compare it with its own
+    bridge.telemetry.put(StatusText(7000.0, 0, "Crash detected: an old one, before takeoff"))
     to_mission(d, clk)
     fly(d, clk, 1.0, traj([(30.0, 0.5, 0.0, 0.0)], t0=clk.t))
     assert d.lifecycle.state is State.MISSION  # a crash text from before takeoff is not this flight's
-    bridge.telemetry.put(StatusText(clk(), 0, "Crash detected: vehicle 43"))
-    bridge.telemetry.put(ArmedMode(clk(), False, "OFFBOARD", 0, 0, 6, "HEARTBEAT"))
+    bridge.telemetry.put(StatusText(7010.0, 0, "Crash detected: vehicle 43"))
+    bridge.telemetry.put(ArmedMode(7010.0, False, "OFFBOARD", 0, 0, 6, "HEARTBEAT"))
     run(d, clk, 0.1)
     assert d.lifecycle.state is State.FAILED and bridge.streamer.stopped
     assert "Crash detected: vehicle 43" in d.crash_reason and d.counters["crashes"] == 1
@@ -354,7 +355,10 @@ def test_an_emergency_heartbeat_alone_also_counts_as_a_crash_in_the_air_but_not_
     bridge.telemetry.put(ArmedMode(clk(), False, "POSCTL", 0, 0, 6, "HEARTBEAT"))
     run(d, clk, 0.1)
     assert d.lifecycle.state is State.READY
+    bridge.telemetry.put(ArmedMode(7001.0, False, "POSCTL", 0, 0, 3, "HEARTBEAT"))  # STANDBY again
     to_mission(d, clk)
-    bridge.telemetry.put(ArmedMode(clk(), False, "OFFBOARD", 0, 0, 6, "HEARTBEAT"))
+    fly(d, clk, 0.5, traj([(30.0, 0.5, 0.0, 0.0)], t0=clk.t))
+    assert d.lifecycle.state is State.MISSION
+    bridge.telemetry.put(ArmedMode(7010.0, False, "OFFBOARD", 0, 0, 6, "HEARTBEAT"))
     run(d, clk, 0.08)
     assert d.lifecycle.state is State.FAILED and d.crash_reason == "autopilot state EMERGENCY"
