@@ -42,6 +42,12 @@ def mavlink_ports(instance: int) -> tuple[int, int]:
 PERCEPTION_PORT_BASE = 17540  # sitl sends sensed obstacles of instance i to 127.0.0.1:17540+i
 
 
+# On loopback a silent autopilot means a starved simulator, not a lost radio: on a loaded machine the
+# simulator ran at 0.2-0.4x real time and its heartbeats paused > 5 s (the daemon default), so every
+# vehicle took a link-loss landing mid-mission (/tmp/srI2..4). Give it longer.
+SIM_LINK_LOST_S = 15.0
+
+
 @dataclass(frozen=True)
 class SimRunOptions:
     """first_instance: sitl instance of the first vehicle (ports per DESIGN 8); zenoh_port: first of the
@@ -304,7 +310,8 @@ class SimRun:
                 "version": 1,
                 "id": vid,
                 "swarm": self.opt.swarm,
-                "mavlink": {"url": f"udpin:127.0.0.1:{udpin}", "autopilot": "px4"},
+                "mavlink": {"url": f"udpin:127.0.0.1:{udpin}", "autopilot": "px4",
+                            "link_lost_s": SIM_LINK_LOST_S},
                 "frame": {"origin_map_m": [float(x) for x in spawn[k]]},
                 "zenoh": self._zenoh_section(name, ports),
                 "planner": {

@@ -65,3 +65,13 @@ def test_a_run_where_every_vehicle_landed_ends_without_a_verdict_of_its_own(run)
     r._fly(board, Starter(board), session)
     assert r.end_status is None and session.sent == []
     assert "every vehicle has landed" in said
+
+
+def test_the_generated_vehicle_configs_tolerate_a_simulator_that_pauses_its_heartbeats(tmp_path):
+    from swarmpilot.daemon.config import load_daemon_config
+
+    r = SimRun("config/missions/corridor.yaml", tmp_path, say=lambda m: None)
+    paths = r.write_configs()
+    cfg = load_daemon_config(paths["1"])
+    assert cfg.mavlink.link_lost_s == simrun_mod.SIM_LINK_LOST_S > 5.0
+    assert cfg.follower.max_lead_m == 1.0  # the daemon default: a lagging vehicle is not sent metres ahead
