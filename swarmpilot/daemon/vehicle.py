@@ -27,6 +27,8 @@ log = logging.getLogger(__name__)
 
 COUNTERS_EVERY_S = 5.0
 EST_COV_M2 = 0.01  # LOCAL_POSITION_NED has no covariance: a nominal 0.1 m 1-sigma
+AT_SLOT_TOL_M = 0.3  # mission done: land once within this of the final slot ...
+AT_TARGET_WAIT_S = 60.0  # ... or this long after the settle time, wherever it is
 MAV_STATE_EMERGENCY = 6  # HEARTBEAT.system_status of a crashed / terminated vehicle (PX4, sitl)
 MAV_SEVERITY_CRITICAL = 2  # STATUSTEXT severities 0..2 that mention a crash count as one
 _GROUND = frozenset({State.CONFIGURED, State.LINKING, State.PREFLIGHT, State.READY, State.LANDED,
@@ -684,6 +686,12 @@ class VehicleDaemon:
             log.info("mission %s: the leader is in the target", m.name)
         fc = self.cfg.follower
         if fc.at_target == "land" and now - self._at_target_since >= fc.at_target_settle_s:
+            # A vehicle still far from its final slot (it lagged: a simulator behind real time, a wind
+            # gust) first flies there, up to AT_TARGET_WAIT_S, instead of landing where it is.
+            err = out.formation_error_m
+            if (err is not None and err > AT_SLOT_TOL_M
+                    and now - self._at_target_since < fc.at_target_settle_s + AT_TARGET_WAIT_S):
+                return
             self._fire(Event.MISSION_DONE, "leader in the target, trajectory ended")
 
     def _send(self, sp: Setpoint) -> None:

@@ -194,6 +194,20 @@ def test_at_the_target_it_settles_then_lands_and_the_flight_log_records_it(tmp_p
     assert all(r["v"] == 1 for r in recs)
 
 
+def test_a_vehicle_that_lags_its_final_slot_flies_there_before_landing_at_the_target():
+    d, clk, bridge, _, _ = make(max_lead_m=0.3)
+    bridge.follow = False  # the vehicle does not move by itself: we move it
+    to_mission(d, clk)
+    d.mission = mission_msg(target=(3.0, 1.0, 1.2))
+    plan = traj([(2.0, 0.5, 0.0, 0.0)], t0=clk.t)
+    fly(d, clk, 4.0, plan)  # settle time over, the vehicle still at its start slot, 1 m behind
+    assert d.lifecycle.state is State.MISSION
+    assert d.last_output.formation_error_m == pytest.approx(1.0, abs=0.05)
+    bridge.move_to_map(d.last_output.desired.pos_map_m)
+    fly(d, clk, 0.2, plan)
+    assert d.lifecycle.state is State.LANDED
+
+
 def test_a_planner_that_keeps_republishing_a_standing_leader_in_the_target_also_ends_the_mission():
     d, clk, bridge, _, _ = make()
     to_mission(d, clk)
