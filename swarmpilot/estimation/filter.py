@@ -56,7 +56,7 @@ class FilterParams:
     # False: in Kalman updates the scale is a consider state (Schmidt): its uncertainty enters the covariance
     # but its mean is not updated. Flow-only flight observes it weakly, through IMU-vs-flow speed changes
     # that accel bias and attitude errors also explain, and learning it there made the drift worse.
-    # Neighbour (CI) updates still move it through its correlation with position.
+    # The same holds in neighbour (CI) updates.
     flow_scale_learn: bool = False
     flow_rate_sigma_rad_s: float = 0.075  # compensated flow rate noise per sample (sensor + gyro)
     flow_distance_rel_sigma: float = 0.03  # relative error of the ground distance that scales the flow
@@ -441,8 +441,15 @@ class VehicleFilter:
         Pf = np.linalg.inv(w * ia + (1 - w) * ib)
         pf = Pf @ (w * ia @ self.x[P_] + (1 - w) * ib @ z)
         G = self.P[:, P_] @ ia
-        self.x = self.x + G @ (pf - self.x[P_])
+        p_ss = float(self.P[S_, S_])
         self.P = self.P - G @ (Ppp - Pf) @ G.T
+        if not self.params.flow_scale_learn:
+            # consider state here too: relative positions carry no scale information, and moving the scale
+            # through its correlation with position made the whole formation drift. Keeping its variance
+            # (and the regression's cross-covariances) only adds to a PSD matrix.
+            G[S_] = 0.0
+            self.P[S_, S_] = p_ss
+        self.x = self.x + G @ (pf - self.x[P_])
         self.P = 0.5 * (self.P + self.P.T)
         self._accept("neighbour")
         if self._nis_log and self._counting:
