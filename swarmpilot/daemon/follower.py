@@ -21,7 +21,7 @@ HOLD_REASONS = ("no_trajectory", "stale", "ended", "leader_lost", "not_in_shape"
 MAX_NEIGHBOUR_SIGMA_M = 5.0
 # The filter keeps at least two radii plus this (m): two radii is contact,
 # which the corridor run reached (3D 0.30 m) with the filter never stepping in.
-SAFETY_MARGIN_M = 0.1
+SAFETY_MARGIN_M = 0.05
 
 
 @dataclass(frozen=True)

@@ -214,14 +214,14 @@ def test_the_follower_applies_the_filter_with_the_formations_separation_by_defau
     clk = Clock()
     f = FollowerCore(1, stale_after_s=10.0, clock=clk)
     f.set_trajectory(traj_msg([(10.0, 0.5, 0.0, 0.0)]))
-    assert f.safety.min_separation_m == pytest.approx(0.4)  # 2 * vehicle radius + 0.1 m margin
+    assert f.safety.min_separation_m == pytest.approx(0.35)  # 2 * vehicle radius + 0.05 m margin
     clk.t = T0 + 2.0
     slot = f.step(None).desired.pos_map_m
     f.update_neighbour(state(2, (slot[0] + 0.1, slot[1], slot[2]), t=clk()))
     out = f.step(None)
     assert out.safety.active
     assert np.linalg.norm(np.subtract(out.cmd.pos_map_m, (slot[0] + 0.1, slot[1], slot[2]))) == \
-        pytest.approx(0.4)
+        pytest.approx(0.35)
 
 
 def test_a_command_far_ahead_is_cut_where_the_straight_path_to_it_would_enter_a_neighbours_ball():
