@@ -79,7 +79,7 @@ class FollowerSection(StrictModel):
     max_speed_m_s: Float = Field(2.0, gt=0.0, le=20.0, description="velocity feed-forward clamp, m/s")
     blend_rate_m_s: Float = Field(0.5, ge=0.0, le=5.0, description="a jump of the command (replan, "
                                   "leaving a hold) is blended out at this speed, m/s; 0: off")
-    max_lead_m: Float = Field(1.0, ge=0.0, le=20.0, description="the command is kept within this "
+    max_lead_m: Float = Field(0.0, ge=0.0, le=20.0, description="the command is kept within this "
                               "distance of the own estimate (a lagging vehicle, or a simulator behind "
                               "real time, must not be sent a setpoint metres away past its "
                               "neighbours), m; 0: off")

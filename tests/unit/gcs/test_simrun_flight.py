@@ -74,4 +74,4 @@ def test_the_generated_vehicle_configs_tolerate_a_simulator_that_pauses_its_hear
     paths = r.write_configs()
     cfg = load_daemon_config(paths["1"])
     assert cfg.mavlink.link_lost_s == simrun_mod.SIM_LINK_LOST_S > 5.0
-    assert cfg.follower.max_lead_m == 1.0  # the daemon default: a lagging vehicle is not sent metres ahead
+    assert cfg.follower.max_lead_m == 0.0  # leash off by default: its chord cut a corner (/tmp/srI8)
