@@ -23,7 +23,7 @@ from swarmpilot.formation import (
 )
 from swarmpilot.formation.shape import FollowerSlot
 from swarmpilot.planning.params import PlannerParams
-from swarmpilot.planning.planner import Planner
+from swarmpilot.planning.planner import Planner, lambda_floor
 from swarmpilot.planning.types import LeaderState, Plan, PlanStatus, failed
 
 _TURN_MIN_RAD = math.radians(1.0)
@@ -90,29 +90,6 @@ def _shape_from_arrays(like: FormationShape, p: np.ndarray, q: np.ndarray, h: np
     slots = tuple(FollowerSlot(f.id, float(pi), float(qi), float(hi))
                   for f, pi, qi, hi in zip(like.followers, p, q, h, strict=True))
     return FormationShape(like.name, like.vehicle_radius_m, slots, min_separation_m)
-
-
-def _lambda_floor(shape: FormationShape, min_separation_m: float) -> float:
-    """Smallest lateral scale at which every pair of slots keeps min_separation_m."""
-    pts = shape.slots_leader_frame_m()
-    if len(pts) < 2:
-        return 0.0
-
-    def ok(lam: float) -> bool:
-        s = pts * np.array([1.0, lam, 1.0])
-        d = np.linalg.norm(s[:, None] - s[None], axis=-1)
-        d[np.diag_indices(len(s))] = np.inf
-        return bool(d.min() >= min_separation_m + 1e-6)
-
-    if ok(0.0):
-        return 0.0
-    if not ok(1.0):
-        return 1.0
-    lo, hi = 0.0, 1.0
-    for _ in range(30):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if ok(mid) else (mid, hi)
-    return hi
 
 
 def _approach(x: np.ndarray | float, goal: np.ndarray | float, step: float):
@@ -193,7 +170,7 @@ class MissionPlannerLoop:
         self._residual = np.zeros((3, nominal.n))    # (p, q, h) left by a migration from real positions
         self._lam = 1.0
         self._lam_goal = 1.0
-        self._lam_floor = _lambda_floor(nominal, self._sep)
+        self._lam_floor = lambda_floor(nominal, self._sep, 1e-6)
         self._start_pose = (lead, float(start_heading_rad))
         self._traj: LeaderTrajectory | None = None   # executed: since the last migration, to the next turn
         self._path: LeaderPath | None = None
@@ -357,7 +334,7 @@ class MissionPlannerLoop:
             nominal_new = real
         # after a turn the lateral axis is another one: the scale continues on the new shape, never
         # below what keeps its slots apart (the residual carries the real positions meanwhile)
-        self._lam_floor = _lambda_floor(nominal_new, self._sep)
+        self._lam_floor = lambda_floor(nominal_new, self._sep, 1e-6)
         self._lam = max(self._lam, self._lam_floor)
         self._lam_goal = max(self._lam_goal, self._lam_floor)
         try:

@@ -46,7 +46,7 @@ class _ShapeInfo:
         else:  # DESIGN 4's speed bound, raised until no two followers come closer on a steady arc
             self.r_min = _separation_r_min(shape, r_min_m(shape, params.rho_max))
         self.q_abs_max = float(np.max(np.abs(shape.q_m)))
-        self.lam_lb = max(params.lambda_min, _min_lambda(shape))
+        self.lam_lb = max(params.lambda_min, lambda_floor(shape, float(shape.min_separation_m or 0.0), -1e-9))
 
     def q_of(self, A: np.ndarray, lam: float) -> np.ndarray:
         """(S, n) lateral offsets after a cumulative turn A (S,) at lateral scale lam."""
@@ -92,8 +92,9 @@ def _separation_r_min(shape: FormationShape, r0_m: float) -> float:
     return hi
 
 
-def _min_lambda(shape: FormationShape) -> float:
-    """Smallest lateral scale keeping every pair of slots >= the minimum separation apart."""
+def lambda_floor(shape: FormationShape, min_separation_m: float, tol_m: float = 0.0) -> float:
+    """Smallest lateral scale at which every pair of slots is >= min_separation_m + tol_m apart
+    (1.0 when even the full shape is not)."""
     pts = shape.slots_leader_frame_m()
     if len(pts) < 2:
         return 0.0
@@ -102,10 +103,12 @@ def _min_lambda(shape: FormationShape) -> float:
         s = pts * np.array([1.0, lam, 1.0])
         d = np.linalg.norm(s[:, None] - s[None], axis=-1)
         d[np.diag_indices(len(s))] = np.inf
-        return bool(d.min() >= float(shape.min_separation_m or 0.0) - 1e-9)
+        return bool(d.min() >= min_separation_m + tol_m)
 
     if ok(0.0):
         return 0.0
+    if not ok(1.0):
+        return 1.0
     lo, hi = 0.0, 1.0
     for _ in range(30):
         mid = 0.5 * (lo + hi)
