@@ -525,11 +525,7 @@ class SimRun:
                 # rest now instead of flying on for max_flight_s
                 self.say(f"vehicle(s) {faulted} in fault (crashed?): landing the others")
                 self.end_status = "aborted"
-                self._land_all(session)
-                try:
-                    starter.wait_lifecycle({"landed", "fault"}, 60.0, "landed")
-                except InputError as exc:
-                    self.say(str(exc))
+                self._land_and_wait(session, starter)
                 return
             if all(lc.get(v) in ("landed", "fault") for v in self.ids):
                 landed_at = landed_at or time.monotonic()
@@ -539,12 +535,16 @@ class SimRun:
             if el > self.opt.max_flight_s:
                 self.say(f"flight time limit {self.opt.max_flight_s:g} s: landing")
                 self.end_status = "timeout"
-                self._land_all(session)
-                try:
-                    starter.wait_lifecycle({"landed", "fault"}, 60.0, "landed")
-                except InputError as exc:
-                    self.say(str(exc))
+                self._land_and_wait(session, starter)
                 return
+
+    def _land_and_wait(self, session: Any, starter: Any) -> None:
+        """Command every vehicle to land and wait (60 s) until each has landed or is in fault."""
+        self._land_all(session)
+        try:
+            starter.wait_lifecycle({"landed", "fault"}, 60.0, "landed")
+        except InputError as exc:
+            self.say(str(exc))
 
     def _show(self, board: Any, phase: str) -> None:
         rtf = self.tail.recent_rtf() if self.tail is not None else None
