@@ -9,7 +9,7 @@ from firmware_bridge.errors import BridgeInputError
 from firmware_bridge.frames import MapLocalFrame
 from firmware_bridge.url import LinkUrl, parse_url
 
-# Telemetry the bridge asks for with SET_MESSAGE_INTERVAL (message name -> Hz).
+# Telemetry the bridge asks for with SET_MESSAGE_INTERVAL (message name -> Hz; 0 turns a stream off).
 DEFAULT_RATES_HZ: tuple[tuple[str, float], ...] = (
     ("HIGHRES_IMU", 50.0),
     ("RAW_IMU", 50.0),  # ArduPilot's IMU message; PX4 answers UNSUPPORTED, which is fine
@@ -20,6 +20,13 @@ DEFAULT_RATES_HZ: tuple[tuple[str, float], ...] = (
     ("EXTENDED_SYS_STATE", 5.0),
     ("SYS_STATUS", 2.0),
     ("CURRENT_MODE", 2.0),
+    # Streams PX4's onboard profile sends that the bridge never reads: off (0 = interval -1), which
+    # halves the packets both ends pack and parse (PX4's companion link: ~360 msg/s per vehicle).
+    ("ATTITUDE_QUATERNION", 0.0),
+    ("ODOMETRY", 0.0),
+    ("ATTITUDE_TARGET", 0.0),
+    ("POSITION_TARGET_LOCAL_NED", 0.0),
+    ("ALTITUDE", 0.0),
 )
 
 

@@ -8,6 +8,7 @@ the followers are holding, so that nobody jumps.
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import threading
@@ -24,6 +25,38 @@ log = logging.getLogger(__name__)
 
 FLYING_STATES = frozenset({"mission", "hold"})  # the followers' lifecycle once `start` was accepted
 REPUBLISH_S = 0.3  # publish at least this often while leading (the followers' freshness)
+FULL_GC_S = 10.0  # the planner thread's full garbage collection period (see _CasadiThreadGC)
+
+
+class _CasadiThreadGC:
+    """While a planner thread runs, Python's cyclic garbage collector runs only there.
+
+    CasADi releases the GIL inside its C++ calls and its reference counts are not atomic, so its
+    objects must be made, used and freed by one thread. A collection triggered by any other thread
+    (a Zenoh callback allocating) could free planner objects in the middle of a solve: the planner
+    process died with "pure virtual method called" during a solver build (/tmp/sr2, /tmp/srJ2). So
+    every CasADi object lives in the planner thread (warm-up included), automatic collection is off
+    while one runs, and that thread collects between its steps. Counted, for several services in one
+    process (tests)."""
+
+    _lock = threading.Lock()
+    _users = 0
+    _was_enabled = True
+
+    @classmethod
+    def acquire(cls) -> None:
+        with cls._lock:
+            if cls._users == 0:
+                cls._was_enabled = gc.isenabled()
+                gc.disable()
+            cls._users += 1
+
+    @classmethod
+    def release(cls) -> None:
+        with cls._lock:
+            cls._users -= 1
+            if cls._users == 0 and cls._was_enabled:
+                gc.enable()
 
 
 def planner_params_from_msg(mission: Mission) -> Any:
@@ -141,6 +174,8 @@ class PlannerService:
         self._busy = busy  # while it returns True the warm-up waits (a vehicle taking off, landing)
         self._warm: dict[int, Any] = {}  # id(mission) -> warmed Planner
         self._warming: dict[int, threading.Event] = {}  # id(mission) -> set when the warm-up ended
+        self._to_warm: Mission | None = None  # the mission whose solver the planner thread builds next
+        self._term_ended = False
         self.republished = 0
         self._standing: tuple[np.ndarray, float, Any] = (np.zeros(3), 0.0, None)
         self.max_lookahead_s = max_lookahead_s
@@ -170,9 +205,9 @@ class PlannerService:
 
     def stop(self) -> None:
         self._stop.set()
-        for th in (self._thread, self._beat):
+        for th, wait_s in ((self._thread, 30.0), (self._beat, 5.0)):  # a solver build is not interruptible
             if th is not None:
-                th.join(timeout=5.0)
+                th.join(timeout=wait_s)
         self._thread = self._beat = None
         if self.node is not None:
             self.node.stop()
@@ -188,13 +223,18 @@ class PlannerService:
         log.info("planner: mission %s from %s", m.name, m.issuer)
         if self.warm and self.loop_factory is default_loop_factory:
             self._warming[id(m)] = threading.Event()
-            threading.Thread(target=self._warm_up, args=(m,), name="planner-warm", daemon=True).start()
+            self._to_warm = m  # built by the planner thread, see _CasadiThreadGC
+
+    def _warm_pending(self) -> None:
+        # Building a solver takes seconds of CPU: not during the host vehicle's link, preflight,
+        # takeoff or landing sequences (the planner thread tries again at its next step).
+        m = self._to_warm
+        if m is None or (self._busy is not None and self._busy()):
+            return
+        self._to_warm = None
+        self._warm_up(m)
 
     def _warm_up(self, m: Mission) -> None:
-        # Building a solver takes seconds of CPU (partly holding the GIL): not during the host
-        # vehicle's link, preflight, takeoff or landing sequences.
-        while self._busy is not None and self._busy() and not self._stop.wait(0.5):
-            pass
         t = time.monotonic()
         try:
             self._warm[id(m)] = warm_planner(m)
@@ -217,19 +257,36 @@ class PlannerService:
         self.flightlog.write("election", leader=view.leader.id if view.leader else None, epoch=view.epoch,
                              is_self=view.is_self)
         if not view.is_self:
-            self._loop = None  # a later term starts from the then last trajectory
+            self._term_ended = True  # a later term starts from the then last trajectory (step_once)
             self._last_msg = None
 
     # loop ----------------------------------------------------------------------------------------
     def _run(self) -> None:
+        _CasadiThreadGC.acquire()
+        try:
+            self._run_steps()
+        finally:
+            self._loop = None
+            self._warm.clear()
+            gc.collect()
+            _CasadiThreadGC.release()
+
+    def _run_steps(self) -> None:
         next_t = time.monotonic()
+        next_full_gc = next_t + FULL_GC_S
         while not self._stop.is_set():
             try:
+                self._warm_pending()
                 self.step_once(self.clock())
             except Exception:
                 self.counters["step_error"] += 1
                 if self.counters["step_error"] <= 5:
                     log.exception("planner step failed (counted)")
+            if time.monotonic() >= next_full_gc:
+                gc.collect()
+                next_full_gc = time.monotonic() + FULL_GC_S
+            else:
+                gc.collect(0)
             next_t += self.period_s
             delay = next_t - time.monotonic()
             if delay < 0:
@@ -292,6 +349,9 @@ class PlannerService:
 
     def step_once(self, now: float) -> LeaderTrajectory | None:
         node = self.node
+        if self._term_ended:
+            self._term_ended = False
+            self._loop = None
         if node is None or not node.is_leader:
             self._loop = None
             self._last_msg = None

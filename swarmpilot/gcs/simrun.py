@@ -81,10 +81,36 @@ class SimRunOptions:
 
 
 # ---------------------------------------------------------------------------------------------
-class Supervised:
-    """A child process with its log file; stopped by SIGTERM then SIGKILL."""
+# CPU priority of the children (nice values). The simulator is the vehicles' physics and autopilots:
+# when it starves, every vehicle lags its commands at once (in /tmp/srJ1 the planner's 2.3 s first solve
+# and the daemons left it 0.33x real time for the first seconds of the mission, the slots ran 2 m ahead
+# and the fleet overshot into a wall). A real autopilot has its own CPU; here it gets the priority.
+# Negative values need CAP_SYS_NICE and fall back to 0. (Planner nodes at +5 took 20 s instead of 2 s
+# to build their solver while the fleet took off, /tmp/srJ3: they keep the default.)
+SITL_NICE = -5
 
-    def __init__(self, name: str, argv: Sequence[str], log_path: Path, env: dict[str, str]) -> None:
+
+def _renice(pid: int, nice: int) -> int:
+    """Set a child's nice value; returns the one it got (0 when lowering is not permitted)."""
+    if nice == 0:
+        return 0
+    try:
+        os.setpriority(os.PRIO_PROCESS, pid, nice)
+        return nice
+    except (OSError, AttributeError):
+        return 0
+
+
+class Supervised:
+    """A child process with its log file; stopped by SIGTERM then SIGKILL.
+
+    Each child gets a process group of its own (the terminal's Ctrl-C reaches only the ground station,
+    which then stops the children in order), but not a session of its own: with the kernel's autogroup
+    scheduling every new session is a separate CPU group of equal weight, so seven children had seven
+    equal shares and nice values could not give the simulator priority."""
+
+    def __init__(self, name: str, argv: Sequence[str], log_path: Path, env: dict[str, str],
+                 nice: int = 0) -> None:
         self.name = name
         self.argv = list(argv)
         self.log_path = log_path
@@ -96,8 +122,9 @@ class Supervised:
             stdin=subprocess.DEVNULL,
             env=env,
             cwd=str(ROOT),
-            start_new_session=True,
+            process_group=0,
         )
+        self.nice = _renice(self.popen.pid, nice)
         self.expected_exit = False
         self.killed_by_test = False
         self.terminated = False  # SIGTERM sent once: a second one could hit the child's interpreter
@@ -331,10 +358,10 @@ class SimRun:
         env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         return env
 
-    def _spawn(self, name: str, argv: Sequence[str]) -> Supervised:
+    def _spawn(self, name: str, argv: Sequence[str], nice: int = 0) -> Supervised:
         logs = self.out / "logs"
         logs.mkdir(parents=True, exist_ok=True)
-        p = Supervised(name, argv, logs / f"{name}.log", self._env())
+        p = Supervised(name, argv, logs / f"{name}.log", self._env(), nice)
         self.procs[name] = p
         return p
 
@@ -354,6 +381,7 @@ class SimRun:
                 "--no-gcs-link",
                 *self.opt.sitl_args,
             ],
+            SITL_NICE,
         )
         daemon = list(self.opt.daemon_cmd or (sys.executable, "-m", "swarmpilot.daemon.main"))
         for c in self.gcs_candidates:
@@ -362,7 +390,7 @@ class SimRun:
             self._spawn(f"vehicle-{vid}", [*daemon, "--config", str(cfgs[str(vid)].resolve())])
         self.say(
             f"started {len(self.procs)} processes: "
-            + ", ".join(f"{n} (pid {p.pid})" for n, p in self.procs.items())
+            + ", ".join(f"{n} (pid {p.pid}{f', nice {p.nice:+d}' if p.nice else ''})" for n, p in self.procs.items())
         )
 
     def check_processes(self) -> None:
