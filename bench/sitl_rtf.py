@@ -13,11 +13,16 @@ directly, so no client's cost is counted). For each fleet size:
 Baseline in the same run: a fixed numpy micro-workload (`numpy ops/s`), so numbers from different or
 differently loaded machines can be compared; and the 1-vehicle row. Sockets: real UDP sockets on PX4's
 ports for instances --first-instance.. (default 0; 10 and more vehicles use 15540+i / 15580+i); with
---no-sockets messages are encoded but not sent. --cameras measurement adds a measurement-level camera
-ring per vehicle (sitl.cameras.measure, 4 cameras at 15 Hz, neighbours' patterns, occlusion).
+--no-sockets messages are encoded but not sent. --cameras adds a measurement-level camera ring per
+vehicle (4 cameras at 15 Hz, the neighbours' patterns within 8 m, occlusion by obstacles and the other
+vehicles' cubes), attached after take-off in the free runs: `measurement` is sitl.cameras.MeasurementFleet
+(batched over vehicles, cameras and patterns), `measurement-reference` the original per-pattern path
+(sitl.cameras._measure_reference, one call per camera and vehicle) as the baseline. Several modes give
+one row each, in the same run.
 
   nice -n 10 .venv/bin/python bench/sitl_rtf.py                      # 1, 4, 10, 20 vehicles
-  nice -n 10 .venv/bin/python bench/sitl_rtf.py --vehicles 10 --cameras measurement --paced-s 20
+  nice -n 10 .venv/bin/python bench/sitl_rtf.py --vehicles 10 --no-sockets \
+      --cameras none measurement measurement-reference --paced-s 15 --paced-cameras measurement
 """
 
 from __future__ import annotations
@@ -58,15 +63,9 @@ def numpy_baseline(seconds: float = 0.5) -> float:
     return n / (time.perf_counter() - t0)
 
 
-class MeasurementRing:
-    """A measurement-level four-camera ring for one vehicle (sitl.camera_hook.CameraSource).
-
-    Per frame it hands sitl.cameras.measure() only the patterns in front of each camera and within
-    range, and the occluders near the vehicle; the neighbours' pattern cubes are built once per
-    snapshot and shared by all vehicles.
-    """
-
-    _cache: dict = {}
+class ReferenceRing:
+    """The original per-vehicle measurement-level ring (baseline): one per-pattern
+    sitl.cameras._measure_reference() call per camera, the neighbours' cubes built per frame."""
 
     def __init__(self, rate_hz: float = 15.0, seed: int = 0, max_range_m: float = 8.0) -> None:
         from swarmpilot.vision.camera import ring_cameras
@@ -75,43 +74,30 @@ class MeasurementRing:
         self.cams = ring_cameras()
         self.rng = np.random.default_rng(seed)
         self.max_range_m = max_range_m
-        self.last: list = []
         self.count = 0
 
-    @classmethod
-    def _scene(cls, snap) -> tuple[list, list, np.ndarray]:
-        from sitl.cameras import cube_occluder, vehicle_patterns
-
-        key = (id(snap), snap.t_s)
-        if cls._cache.get("key") != key:
-            pats = [vehicle_patterns(snap.pos_map_m[j], float(snap.yaw_rad[j]), j) for j in range(len(snap.pos_map_m))]
-            cubes = [cube_occluder(snap.pos_map_m[j], float(snap.yaw_rad[j])) for j in range(len(snap.pos_map_m))]
-            centres = np.array([[p.center_map_m for p in ps] for ps in pats])  # (N, 4, 3)
-            cls._cache = {"key": key, "scene": (pats, cubes, centres)}
-        return cls._cache["scene"]
-
     def update(self, i: int, snap) -> None:
-        from sitl.cameras import measure
-        from swarmpilot.geometry.frames import rotation_matrix_from_quat_wxyz
+        from sitl.cameras import _reference_ring_measure
 
-        pats, cubes, centres = self._scene(snap)
-        me = snap.pos_map_m[i]
-        near = [j for j in range(len(pats))
-                if j != i and np.linalg.norm(snap.pos_map_m[j] - me) <= self.max_range_m]
-        occ = list(snap.world.obstacle_polytopes) + [cubes[j] for j in near]
-        rmb = rotation_matrix_from_quat_wxyz(snap.q_wxyz[i])
-        out = []
-        for cam in self.cams:
-            rot, pos = cam.pose_in_map(me, rmb)
-            axis = rot[:, 2]
-            cand = [pats[j][k] for j in near for k in range(4) if float((centres[j, k] - pos) @ axis) > 0.05]
-            if cand:
-                out += measure(cam, (rot, pos), cand, occ, self.rng)
-        self.last = out
-        self.count += len(out)
+        self.last = _reference_ring_measure(self.cams, snap, i, self.rng, self.max_range_m)
+        self.count += sum(len(x) for x in self.last)
 
     def close(self) -> None:
         pass
+
+
+CAMERA_MODES = ("none", "measurement", "measurement-reference")
+
+
+def camera_factory(mode: str):
+    """CameraSourceFactory for --cameras MODE (None for 'none'); 4 cameras at 15 Hz per vehicle."""
+    if mode == "measurement":
+        from sitl.cameras import MeasurementFleet
+
+        return MeasurementFleet(rate_hz=15.0).source
+    if mode == "measurement-reference":
+        return lambda i: ReferenceRing(seed=i)
+    return None
 
 
 def _spawns(n: int) -> list[SpawnPose]:
@@ -155,47 +141,51 @@ class Fleet:
         self.run(4.0)
 
 
-def _make(n: int, args: argparse.Namespace) -> Simulator:
-    factory = None
-    if args.cameras == "measurement":
-        def factory(i: int) -> MeasurementRing:
-            return MeasurementRing(seed=i)
-    sim = Simulator(vehicles=_spawns(n), first_instance=args.first_instance, camera_factory=factory,
-                    seed=1)
+def _make(n: int, args: argparse.Namespace, mode: str = "none", paced: bool = False) -> Simulator:
+    """Paced runs get the cameras from the start (Simulator.open); free runs attach them after take-off."""
+    sim = Simulator(vehicles=_spawns(n), first_instance=args.first_instance,
+                    camera_factory=camera_factory(mode) if paced else None, seed=1)
     if args.sockets:
         sim.open()
-    elif factory is not None:
-        sim.cameras = [factory(i) for i in range(n)]
-        sim._cam_next = [0.0] * n
     return sim
 
 
-def free_run(n: int, args: argparse.Namespace) -> dict:
-    rtf, cpu, rates = [], [], []
+def _attach_cameras(sim: Simulator, mode: str) -> None:
+    factory = camera_factory(mode)
+    if factory is not None:
+        sim.cameras = [factory(i) for i in range(sim.n)]
+        sim._cam_next = [sim.t] * sim.n
+
+
+def free_run(n: int, args: argparse.Namespace, mode: str = "none") -> dict:
+    rtf, cpu, rates, dets = [], [], [], []
     for _ in range(args.repeats):
-        sim = _make(n, args)
+        sim = _make(n, args, mode)
         try:
             fleet = Fleet(sim)
             fleet.take_off()
             z = [float(sim.ground_truth(i).pos_map_m[2]) for i in range(n)]
             if min(z) < 1.2:
                 raise RuntimeError(f"fleet of {n} did not take off: heights {z}")
+            _attach_cameras(sim, mode)
             sent0 = sum(lk.sent for d in sim.links for lk in d.values())
             w0, c0, t0 = time.perf_counter(), _cpu(), sim.t
             fleet.run(args.sim_s)
             w, c, s = time.perf_counter() - w0, _cpu() - c0, sim.t - t0
             sent = sum(lk.sent for d in sim.links for lk in d.values()) - sent0
+            dets.append(sum(cam.count for cam in sim.cameras) / s / n)
         finally:
             sim.close()
         rtf.append(s / w)
         cpu.append(c / s)
         rates.append(sent / s / n)
-    return {"rtf": statistics.median(rtf), "cpu": statistics.median(cpu), "rate": statistics.median(rates)}
+    return {"rtf": statistics.median(rtf), "cpu": statistics.median(cpu), "rate": statistics.median(rates),
+            "cpu_all": cpu, "dets": statistics.median(dets)}
 
 
-def paced_run(n: int, args: argparse.Namespace) -> dict:
+def paced_run(n: int, args: argparse.Namespace, mode: str = "none") -> dict:
     """Real-time loop in its thread; setpoints come from this thread every 50 ms of wall time."""
-    sim = _make(n, args)
+    sim = _make(n, args, mode, paced=True)
     sim.close()  # start() opens again
     fleet = Fleet(sim)
     sim.start()
@@ -243,19 +233,33 @@ def main(argv: list[str] | None = None) -> int:
                     help="also run the real-time loop for this many simulated seconds after take-off")
     ap.add_argument("--first-instance", type=int, default=0)
     ap.add_argument("--no-sockets", dest="sockets", action="store_false")
-    ap.add_argument("--cameras", choices=("none", "measurement"), default="none")
+    ap.add_argument("--cameras", nargs="+", choices=CAMERA_MODES, default=["none"],
+                    help="camera modes to measure, one table row per mode and fleet size "
+                         "(measurement-reference: the per-pattern baseline)")
+    ap.add_argument("--paced-cameras", nargs="+", choices=CAMERA_MODES, default=None,
+                    help="camera modes that also get the paced run (default: all of --cameras)")
+    ap.add_argument("--no-rates", dest="rates", action="store_false", help="skip the per-message rates")
     args = ap.parse_args(argv)
+    paced_modes = args.cameras if args.paced_cameras is None else args.paced_cameras
     print(f"numpy ops/s (baseline, this machine now): {numpy_baseline():.3g}")
-    print(f"sockets: {args.sockets}, cameras: {args.cameras}, {args.sim_s:g} sim s x {args.repeats} repeats")
+    print(f"sockets: {args.sockets}, cameras: {' '.join(args.cameras)}, "
+          f"{args.sim_s:g} sim s x {args.repeats} repeats (medians)")
     print()
-    print("| vehicles | free RTF (median) | cpu s per sim s | msgs/s per vehicle | paced RTF | late bursts |")
-    print("|---|---|---|---|---|---|")
+    print("| vehicles | cameras | free RTF | cpu s per sim s (repeats) | detections/s per vehicle "
+          "| msgs/s per vehicle | paced RTF | late bursts |")
+    print("|---|---|---|---|---|---|---|---|")
     for n in args.vehicles:
-        r = free_run(n, args)
-        paced = paced_run(n, args) if args.paced_s > 0 else None
-        pc = f"{paced['rtf']:.2f} ({paced['flying']}/{n} flying)" if paced else "-"
-        late = str(paced["late"]) if paced else "-"
-        print(f"| {n} | {r['rtf']:.2f} | {r['cpu']:.3f} | {r['rate']:.0f} | {pc} | {late} |", flush=True)
+        for mode in args.cameras:
+            r = free_run(n, args, mode)
+            paced = paced_run(n, args, mode) if args.paced_s > 0 and mode in paced_modes else None
+            pc = f"{paced['rtf']:.2f} ({paced['flying']}/{n} flying)" if paced else "-"
+            late = str(paced["late"]) if paced else "-"
+            reps = " ".join(f"{c:.2f}" for c in r["cpu_all"])
+            dets = f"{r['dets']:.0f}" if mode != "none" else "-"
+            print(f"| {n} | {mode} | {r['rtf']:.2f} | {r['cpu']:.3f} ({reps}) | {dets} | {r['rate']:.0f} "
+                  f"| {pc} | {late} |", flush=True)
+    if not args.rates:
+        return 0
     print()
     print("Companion-link messages of one hovering vehicle (default streams), per second:")
     print(", ".join(f"{name} {rate:.1f}" for name, rate in per_message_rates(args)))

@@ -337,10 +337,11 @@ def _segment_blocked(a: F64, b: F64, occluders: Iterable[Any]) -> bool:
     return False
 
 
-def measure(camera: CameraModel, cam_pose_map: Sequence[ArrayLike], patterns_world: Iterable[Any],
-            occluders: Iterable[Any] = (), rng: np.random.Generator | None = None,
-            noise: MeasurementNoise | None = None) -> list[MeasuredPattern]:
-    """The detections the vision pipeline would produce, without an image (see module docstring)."""
+def _measure_reference(camera: CameraModel, cam_pose_map: Sequence[ArrayLike], patterns_world: Iterable[Any],
+                       occluders: Iterable[Any] = (), rng: np.random.Generator | None = None,
+                       noise: MeasurementNoise | None = None) -> list[MeasuredPattern]:
+    """The original per-pattern measure(), kept as the reference the batched path is tested against
+    (tests/unit/sitl/test_cameras_measure.py) and as the bench's baseline."""
     from swarmpilot.vision.localization import detection_covariance
 
     cfg = noise or MeasurementNoise()
@@ -375,3 +376,345 @@ def measure(camera: CameraModel, cam_pose_map: Sequence[ArrayLike], patterns_wor
         out.append(MeasuredPattern(float(uv_m[0]), float(uv_m[1]), tuple(meas.tolist()), pl.pattern_id,
                                    tuple(tuple(row) for row in cov.tolist()), tuple(p_cam.tolist())))
     return out
+
+
+def _reference_ring_measure(cameras: Sequence[CameraModel], snap: Any, i: int,
+                            rng: np.random.Generator | None, neighbour_range_m: float = 8.0,
+                            noise: MeasurementNoise | None = None) -> list[list[MeasuredPattern]]:
+    """What the bench's original per-vehicle ring adapter produced for vehicle i (per camera): the
+    neighbours within neighbour_range_m, the patterns in front of each camera, occluders = obstacles +
+    the neighbours' cubes, one _measure_reference() call per camera. The reference of MeasurementFleet."""
+    from swarmpilot.geometry.frames import rotation_matrix_from_quat_wxyz
+
+    n = len(snap.pos_map_m)
+    pats = [vehicle_patterns(snap.pos_map_m[j], float(snap.yaw_rad[j]), j) for j in range(n)]
+    me = snap.pos_map_m[i]
+    near = [j for j in range(n) if j != i and np.linalg.norm(snap.pos_map_m[j] - me) <= neighbour_range_m]
+    occ = list(snap.world.obstacle_polytopes) + [cube_occluder(snap.pos_map_m[j], float(snap.yaw_rad[j]))
+                                                 for j in near]
+    rmb = rotation_matrix_from_quat_wxyz(snap.q_wxyz[i])
+    out = []
+    for cam in cameras:
+        rot, pos = cam.pose_in_map(me, rmb)
+        cand = [pats[j][k] for j in near for k in range(4)
+                if float((np.asarray(pats[j][k].center_map_m) - pos) @ rot[:, 2]) > 0.05]
+        out.append(_measure_reference(cam, (rot, pos), cand, occ, rng, noise) if cand else [])
+    return out
+
+
+# --- batched measurement-level mode ---------------------------------------------------------------
+# The same tests as _measure_reference, as numpy operations over (vehicles, cameras, patterns) at once:
+# range, incidence, in front, apparent size, field of view, then line of sight as one batch of
+# segment / half-space tests against every occluder whose bounding box the segment's box touches.
+
+_NEUTRAL_OFFSET = 1.0  # padding half-space 0 @ x <= 1: never entered, never left, never excludes
+
+
+def occluder_planes(occluders: Iterable[Any]) -> tuple[F64, F64, F64, F64]:
+    """Stack convex occluders (anything with normals, offsets, vertices_m) for the batched tests:
+    normals (K, M, 3) and offsets (K, M), padded to M planes with neutral half-spaces, and the
+    bounding boxes (K, 3) min and max."""
+    occ = list(occluders)
+    k = len(occ)
+    if k == 0:
+        return np.zeros((0, 1, 3)), np.zeros((0, 1)), np.zeros((0, 3)), np.zeros((0, 3))
+    ns = [np.asarray(o.normals, float).reshape(-1, 3) for o in occ]
+    m = max(len(x) for x in ns)
+    normals = np.zeros((k, m, 3))
+    offsets = np.full((k, m), _NEUTRAL_OFFSET)
+    lo = np.empty((k, 3))
+    hi = np.empty((k, 3))
+    for j, (o, nj) in enumerate(zip(occ, ns, strict=True)):
+        normals[j, :len(nj)] = nj
+        offsets[j, :len(nj)] = np.asarray(o.offsets, float).reshape(-1)
+        v = np.asarray(o.vertices_m, float).reshape(-1, 3)
+        lo[j], hi[j] = v.min(axis=0), v.max(axis=0)
+    return normals, offsets, lo, hi
+
+
+def _cube_planes(pos_map_m: F64, yaw_rad: F64, size_m: float = PATTERN_CUBE_SIZE_M
+                 ) -> tuple[F64, F64, F64, F64]:
+    """cube_occluder() of N vehicles in closed form (same half-spaces, no hull): as occluder_planes()."""
+    h = size_m / 2 * 0.98
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    z = np.zeros_like(c)
+    o = np.ones_like(c)
+    ax = np.stack([np.stack([c, s, z], -1), np.stack([-s, c, z], -1), np.stack([z, z, o], -1)], 1)  # (N,3,3)
+    normals = np.concatenate([ax, -ax], axis=1)  # (N, 6, 3)
+    offsets = np.einsum("nmj,nj->nm", normals, pos_map_m) + h
+    ext = h * (np.abs(c) + np.abs(s))
+    half = np.stack([ext, ext, np.full_like(c, h)], -1)
+    return normals, offsets, pos_map_m - half, pos_map_m + half
+
+
+def _segments_blocked(a: F64, b: F64, planes: tuple[F64, F64, F64, F64], pair_ok: NDArray[np.bool_] | None
+                      ) -> NDArray[np.bool_]:
+    """For S segments a->b: does any occluder (allowed by pair_ok (S, K)) cut it before b (1e-6 of its
+    length)? The batched _segment_blocked; pairs whose bounding boxes are apart are skipped."""
+    normals, offsets, lo, hi = planes
+    s, k = len(a), len(normals)
+    blocked = np.zeros(s, dtype=bool)
+    if s == 0 or k == 0:
+        return blocked
+    eps = 1e-9
+    smin, smax = np.minimum(a, b), np.maximum(a, b)
+    touch = ((smin[:, None, :] <= hi[None] + eps) & (smax[:, None, :] >= lo[None] - eps)).all(-1)
+    if pair_ok is not None:
+        touch &= pair_ok
+    si, ki = np.nonzero(touch)
+    if len(si) == 0:
+        return blocked
+    nrm = normals[ki]  # (Q, M, 3)
+    d = (b - a)[si]
+    denom = np.einsum("qmj,qj->qm", nrm, d)
+    num = offsets[ki] - np.einsum("qmj,qj->qm", nrm, a[si])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = num / denom
+    enter = np.where(denom < 0, t, -np.inf).max(axis=1)
+    leave = np.where(denom > 0, t, np.inf).min(axis=1)
+    parallel_out = ((denom == 0) & (num < 0)).any(axis=1)
+    hit = (enter <= leave) & (leave > 0) & ~parallel_out & (np.maximum(enter, 0.0) < 1.0 - 1e-6)
+    blocked[si[hit]] = True
+    return blocked
+
+
+def _intrinsics_key(cam: CameraModel) -> tuple:
+    return (cam.width_px, cam.height_px, cam.fx, cam.fy, cam.cx, cam.cy, cam.dist)
+
+
+def _project_rows(cams: Sequence[CameraModel], cam_idx: NDArray[np.intp], pts: F64) -> F64:
+    """Project each row of pts (camera frame) with the camera cams[cam_idx[row]], one call per
+    distinct set of intrinsics (a ring shares one)."""
+    out = np.empty((len(pts), 2))
+    groups: dict[tuple, list[int]] = {}
+    for c, cam in enumerate(cams):
+        groups.setdefault(_intrinsics_key(cam), []).append(c)
+    for members in groups.values():
+        rows = np.isin(cam_idx, members) if len(groups) > 1 else slice(None)
+        out[rows] = cams[members[0]].project(pts[rows])
+    return out
+
+
+@dataclass(frozen=True)
+class _Visible:
+    """Visible (vehicle, camera, pattern) triples of one batch, in (v, c, p) order, and their geometry."""
+
+    v: NDArray[np.intp]
+    c: NDArray[np.intp]
+    p: NDArray[np.intp]
+    p_cam: F64  # (k, 3) true pattern centre, camera frame
+    cov: F64  # (k, 3, 3) detection_covariance
+    factor: F64  # (k, 3, 3) rows sig_r u, sig_perp e1, sig_perp e2: z @ factor ~ N(0, cov)
+
+
+def _visible(cams: Sequence[CameraModel], rot: F64, pos: F64, centres: F64, normals: F64, diam_m: F64,
+             candidate: NDArray[np.bool_] | None, planes: tuple[F64, F64, F64, F64],
+             occ_ok: NDArray[np.bool_] | None, cfg: MeasurementNoise) -> _Visible:
+    """rot (V, C, 3, 3) map-from-camera, pos (V, C, 3); patterns (P, 3), (P, 3) unit normals, (P,);
+    candidate (V, C, P) patterns each camera may consider; occ_ok (V, K) occluders each vehicle's
+    cameras are tested against (None: all)."""
+    from swarmpilot.vision.localization import BEARING_SIGMA_PX, DIAMETER_SIGMA_PX, RANGE_SIGMA_REL_FLOOR
+
+    d = centres[None, None] - pos[:, :, None]  # (V, C, P, 3) camera -> pattern
+    dist = np.sqrt(np.einsum("vcpj,vcpj->vcp", d, d))
+    ok = (dist > 1e-6) & (dist <= cfg.max_range_m)
+    if candidate is not None:
+        ok &= candidate
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ok &= -np.einsum("pj,vcpj->vcp", normals, d) / dist >= math.cos(math.radians(cfg.max_incidence_deg))
+    p_all = np.einsum("vcji,vcpj->vcpi", rot, d)  # rot.T @ d
+    ok &= p_all[..., 2] > 0.05
+    v, c, p = np.nonzero(ok)
+    p_cam = p_all[v, c, p]
+    dist_k = dist[v, c, p]
+    fx = np.array([cam.fx for cam in cams])[c]
+    uv = _project_rows(cams, c, p_cam)
+    diam_px = fx * diam_m[p] / dist_k
+    wid = np.array([cam.width_px for cam in cams], float)[c]
+    hei = np.array([cam.height_px for cam in cams], float)[c]
+    half = diam_px / 2
+    keep = ((diam_px >= cfg.min_diameter_px)
+            & (uv[:, 0] >= -0.5 + half) & (uv[:, 0] <= wid - 0.5 - half)
+            & (uv[:, 1] >= -0.5 + half) & (uv[:, 1] <= hei - 0.5 - half))
+    v, c, p, p_cam = v[keep], c[keep], p[keep], p_cam[keep]
+    # line of sight to the centre, a hair in front of the face (as _measure_reference)
+    blocked = _segments_blocked(pos[v, c], centres[p] + normals[p] * 1e-3, planes,
+                                None if occ_ok is None else occ_ok[v])
+    keep = ~blocked
+    v, c, p, p_cam = v[keep], c[keep], p[keep], p_cam[keep]
+    # detection_covariance, batched: range noise along the line of sight, bearing noise across it
+    f = np.array([0.5 * (cam.fx + cam.fy) for cam in cams])[c]
+    r = np.sqrt(np.einsum("kj,kj->k", p_cam, p_cam))
+    u = p_cam / r[:, None]
+    sig_perp = r * BEARING_SIGMA_PX / f
+    sig_r = np.hypot(r * r * DIAMETER_SIGMA_PX / (f * diam_m[p]), RANGE_SIGMA_REL_FLOOR * r)
+    uu = u[:, :, None] * u[:, None, :]
+    cov = (sig_r**2)[:, None, None] * uu + (sig_perp**2)[:, None, None] * (np.eye(3) - uu)
+    # an orthonormal basis across the line of sight (helper axis: the one least aligned with u)
+    helper = np.eye(3)[np.argmin(np.abs(u), axis=1)]
+    e1 = np.cross(u, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(u, e1)
+    factor = np.stack([sig_r[:, None] * u, sig_perp[:, None] * e1, sig_perp[:, None] * e2], axis=1)
+    return _Visible(v, c, p, p_cam, cov, factor)
+
+
+def _detections(cams: Sequence[CameraModel], vis: _Visible, rows: slice, ids: Sequence[int | None],
+                rng: np.random.Generator | None, cfg: MeasurementNoise) -> list[list[MeasuredPattern]]:
+    """MeasuredPattern lists per camera for the rows of one observer, with its noise drawn from rng:
+    3 standard normals per detection in (camera, pattern) order, as _measure_reference draws them
+    (rng.multivariate_normal uses z @ sqrt(S) V^T of an SVD; here z @ factor, the same distribution)."""
+    p_cam = vis.p_cam[rows]
+    c = vis.c[rows]
+    meas = p_cam
+    if cfg.add_noise and rng is not None and len(p_cam):
+        z = rng.standard_normal((len(p_cam), 3))
+        meas = p_cam + np.einsum("ki,kij->kj", z, vis.factor[rows])
+    uv = _project_rows(cams, c, meas)
+    out: list[list[MeasuredPattern]] = [[] for _ in cams]
+    for ci, (u_px, v_px), m, pi, cv, t in zip(c.tolist(), uv.tolist(), meas.tolist(), vis.p[rows].tolist(),
+                                              vis.cov[rows].tolist(), p_cam.tolist(), strict=True):
+        out[ci].append(MeasuredPattern(u_px, v_px, tuple(m), ids[pi], tuple(tuple(x) for x in cv), tuple(t)))
+    return out
+
+
+def measure(camera: CameraModel, cam_pose_map: Sequence[ArrayLike], patterns_world: Iterable[Any],
+            occluders: Iterable[Any] = (), rng: np.random.Generator | None = None,
+            noise: MeasurementNoise | None = None) -> list[MeasuredPattern]:
+    """The detections the vision pipeline would produce, without an image (see module docstring).
+
+    Batched over the patterns; same detections, positions and covariances as _measure_reference, and
+    noise of the same distribution from the same random draws. Many vehicles: MeasurementFleet."""
+    cfg = noise or MeasurementNoise()
+    rot, pos = _pose(cam_pose_map)
+    pls = _as_placements(patterns_world)
+    if not pls:
+        return []
+    centres = np.array([pl.center_map_m for pl in pls], float)
+    normals = np.array([pl.normal_map_m for pl in pls], float)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    diam = np.array([pl.outer_diameter_m for pl in pls], float)
+    vis = _visible((camera,), rot[None, None], pos[None, None], centres, normals, diam, None,
+                   occluder_planes(occluders), None, cfg)
+    return _detections((camera,), vis, slice(None), [pl.pattern_id for pl in pls], rng, cfg)[0]
+
+
+class MeasurementFleet:
+    """Measurement-level four-camera rings for a whole fleet (DESIGN 6), one batch per snapshot.
+
+    Each vehicle sees the four patterns of every other vehicle within neighbour_range_m (its pattern
+    ids are the vehicle indices), occluded by the world's obstacles and the other vehicles' pattern
+    cubes. Geometry is computed once per snapshot for all vehicles; each vehicle's noise comes from
+    its own generator (seed + index) when its source updates. Same results as
+    _reference_ring_measure per vehicle (tests/unit/sitl/test_cameras_measure.py).
+
+        fleet = MeasurementFleet(rate_hz=15.0)
+        Simulator(..., camera_factory=fleet.source)   # fleet.source(i).last: detections per camera
+    """
+
+    def __init__(self, cameras: Sequence[CameraModel] | None = None, rate_hz: float = 15.0,
+                 noise: MeasurementNoise | None = None, seed: int = 0,
+                 neighbour_range_m: float | None = None) -> None:
+        from swarmpilot.vision.camera import ring_cameras
+
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise InputError(f"MeasurementFleet.rate_hz: must be > 0 Hz, got {rate_hz!r}")
+        self.cameras = tuple(cameras) if cameras is not None else ring_cameras()
+        if not self.cameras:
+            raise InputError("MeasurementFleet.cameras: need at least one camera")
+        self.rate_hz = float(rate_hz)
+        self.noise = noise or MeasurementNoise()
+        self.seed = int(seed)
+        self.neighbour_range_m = (self.noise.max_range_m if neighbour_range_m is None
+                                  else float(neighbour_range_m))
+        self._rot_bc = np.stack([c.rot_body_from_cam for c in self.cameras])  # (C, 3, 3)
+        self._t_bc = np.stack([c.t_body_from_cam_m for c in self.cameras])  # (C, 3)
+        self._snap_key: tuple | None = None
+        self._vis: _Visible | None = None
+        self._bounds: NDArray[np.intp] = np.zeros(0, dtype=np.intp)
+        self._world: Any = None
+        self._world_planes: tuple[F64, F64, F64, F64] | None = None
+
+    def source(self, vehicle_index: int) -> MeasurementCameraSource:
+        """The CameraSource of one vehicle (a sitl.camera_hook.CameraSourceFactory)."""
+        return MeasurementCameraSource(self, vehicle_index,
+                                       np.random.default_rng(self.seed + int(vehicle_index)))
+
+    def _obstacles(self, world: Any) -> tuple[F64, F64, F64, F64]:
+        if self._world_planes is None or world is not self._world:
+            self._world = world
+            self._world_planes = occluder_planes(world.obstacle_polytopes if world is not None else ())
+        return self._world_planes
+
+    def geometry(self, snap: Any) -> tuple[_Visible, NDArray[np.intp]]:
+        """Visible detections of all vehicles at this snapshot (cached), and the row bounds per vehicle."""
+        from swarmpilot.geometry.frames import rotation_matrix_from_quat_wxyz
+
+        key = (id(snap), snap.t_s)
+        if key == self._snap_key and self._vis is not None:
+            return self._vis, self._bounds
+        pos_v = np.asarray(snap.pos_map_m, float).reshape(-1, 3)
+        yaw = np.asarray(snap.yaw_rad, float).reshape(-1)
+        n = len(pos_v)
+        rmb = rotation_matrix_from_quat_wxyz(np.asarray(snap.q_wxyz, float).reshape(n, 4))  # (N, 3, 3)
+        rot = np.einsum("nij,cjk->ncik", rmb, self._rot_bc)
+        pos = pos_v[:, None] + np.einsum("nij,cj->nci", rmb, self._t_bc)
+        # vehicle_patterns(): faces at yaw + k 90 degrees, 0.1 m out from the centre
+        a = yaw[:, None] + np.arange(4)[None] * (math.pi / 2)
+        nrm = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], -1)  # (N, 4, 3)
+        centres = (pos_v[:, None] + nrm * (PATTERN_CUBE_SIZE_M / 2)).reshape(-1, 3)
+        owner = np.repeat(np.arange(n), 4)
+        gap = pos_v[:, None] - pos_v[None]
+        near = np.sqrt(np.einsum("ijk,ijk->ij", gap, gap)) <= self.neighbour_range_m
+        np.fill_diagonal(near, False)
+        cand = np.broadcast_to(near[:, None, owner], (n, len(self.cameras), 4 * n))
+        obs = self._obstacles(snap.world)
+        planes = _concat_planes(obs, _cube_planes(pos_v, yaw))  # occluders: obstacles, then vehicle cubes
+        occ_ok = np.concatenate([np.ones((n, len(obs[0])), dtype=bool), near], axis=1)
+        diam = np.full(4 * n, PATTERN_OUTER_DIAMETER_M)
+        vis = _visible(self.cameras, rot, pos, centres, nrm.reshape(-1, 3), diam, cand, planes, occ_ok,
+                       self.noise)
+        self._bounds = np.searchsorted(vis.v, np.arange(n + 1))
+        self._snap_key, self._vis = key, vis
+        return vis, self._bounds
+
+
+def _concat_planes(a: tuple[F64, F64, F64, F64], b: tuple[F64, F64, F64, F64]) -> tuple[F64, F64, F64, F64]:
+    """Two occluder_planes() stacks as one, the shorter padded with neutral half-spaces."""
+    m = max(a[0].shape[1], b[0].shape[1])
+
+    def pad(x: F64, value: float) -> F64:
+        extra = m - x.shape[1]
+        return x if extra == 0 else np.pad(x, [(0, 0), (0, extra)] + [(0, 0)] * (x.ndim - 2),
+                                           constant_values=value)
+
+    return (np.concatenate([pad(a[0], 0.0), pad(b[0], 0.0)]),
+            np.concatenate([pad(a[1], _NEUTRAL_OFFSET), pad(b[1], _NEUTRAL_OFFSET)]),
+            np.concatenate([a[2], b[2]]), np.concatenate([a[3], b[3]]))
+
+
+class MeasurementCameraSource:
+    """One vehicle's measurement-level camera ring (sitl.camera_hook.CameraSource) of a MeasurementFleet.
+
+    After update(): `last` holds the detections per camera (fleet.cameras order), `last_t_s` the
+    snapshot time, `count` the detections so far."""
+
+    def __init__(self, fleet: MeasurementFleet, vehicle_index: int, rng: np.random.Generator) -> None:
+        self.fleet = fleet
+        self.vehicle_index = int(vehicle_index)
+        self.rate_hz = fleet.rate_hz
+        self.rng = rng
+        self.last: list[list[MeasuredPattern]] = [[] for _ in fleet.cameras]
+        self.last_t_s = float("nan")
+        self.count = 0
+
+    def update(self, vehicle_index: int, snapshot: Any) -> None:
+        vis, bounds = self.fleet.geometry(snapshot)
+        ids = [p // 4 for p in range(4 * (len(bounds) - 1))]  # pattern index -> vehicle index
+        rows = slice(int(bounds[vehicle_index]), int(bounds[vehicle_index + 1]))
+        self.last = _detections(self.fleet.cameras, vis, rows, ids, self.rng, self.fleet.noise)
+        self.last_t_s = float(snapshot.t_s)
+        self.count += rows.stop - rows.start
+
+    def close(self) -> None:
+        pass
