@@ -3,9 +3,13 @@
     taskset -c 0 nice .venv/bin/python bench/planner.py [--missions corridor office corridor-10]
         [--cold 3] [--warm 20] [--solver ipopt]
 
-Cold: a fresh Planner from the mission start (the CasADi NLP is built once per process and reported
+Cold: a fresh Planner from the mission start (the CasADi NLPs are built once per process and reported
 separately as "build"). Warm: open-loop receding horizon, replanning every replan_period_s from the
-previous plan's state at that time, warm-started from it, until its first turn or the target.
+previous plan's state at that time, warm-started from it, until its first turn or the target, three
+ways: "reuse" (default parameters: the rest of the previous plan is kept when nothing changed),
+"re-solve" (reuse_tol_m = 0: every replan solves, restarting IPOPT at the previous solution shifted
+exactly on its own step grid, with its multipliers) and "baseline" (reuse_tol_m = 0, warm_shift off:
+the previous plan re-gridded on its knots, IPOPT started cold there; the method before the shift).
 Wall time (what a 0.5 s replan loop sees) and CPU time of this process are both printed: on a
 shared machine the wall time includes waiting for the CPU, the CPU time does not.
 """
@@ -50,12 +54,12 @@ def bench_mission(name: str, n_cold: int, n_warm: int, solver: str | None) -> di
                           min_separation_m=m.formation.min_separation_m)
     obs = [o.polytope for o in m.world.obstacles if not o.hidden]
     leader = LeaderState(np.asarray(lead, float).reshape(3), m.start_yaw_rad)
-    planner_mod._NLP_CACHE.clear()
+    planner_mod.clear_nlp_cache()
     t = time.perf_counter()
     first = Planner(prm, shape, m.world.bounds.min_m, m.world.bounds.max_m)
     plan = first.replan(0.0, leader, obs, m.target_pos_m, m.target_radius_m, follower_pos_map_m=slots)
     first_s = time.perf_counter() - t
-    build_s = sum(n.build_time_s for n in planner_mod._NLP_CACHE.values())
+    build_s = sum(n.build_time_s for n in planner_mod.cached_nlps())
     cold_w, cold_c = [], []
     for _ in range(n_cold):
         pl = Planner(prm, shape, m.world.bounds.min_m, m.world.bounds.max_m)
@@ -67,14 +71,15 @@ def bench_mission(name: str, n_cold: int, n_warm: int, solver: str | None) -> di
            "cold_wall": _pct(cold_w), "cold_cpu": _pct(cold_c), "maneuvers": plan.n_maneuvers,
            "candidates": plan.candidates, "horizon_s": plan.diagnostics.get("horizon_s", math.nan),
            "N_dt_s": prm.n_steps * prm.dt_s, "M": prm.m_steps}
-    for tag in ("warm", "solve"):
+    for tag in ("warm", "solve", "base"):
         row.update({f"{tag}_wall": _pct([]), f"{tag}_cpu": _pct([]), f"{tag}_iter": math.nan,
                     f"{tag}_fail": 0,
                     f"{tag}_n": 0})
     if not plan.ok:
         return row
     first_plan = plan
-    for tag, p_w in (("warm", prm), ("solve", prm.model_copy(update={"reuse_tol_m": 0.0}))):
+    for tag, p_w in (("warm", prm), ("solve", prm.model_copy(update={"reuse_tol_m": 0.0})),
+                     ("base", prm.model_copy(update={"reuse_tol_m": 0.0, "warm_shift": False}))):
         row.update(_warm_loop(tag, first_plan, p_w, shape, m, obs, n_warm))
     return row
 
@@ -118,9 +123,9 @@ def main() -> int:
     args = ap.parse_args()
     rows = [bench_mission(n, args.cold, args.warm, args.solver) for n in args.missions]
     print("planner replan times, ms (p50 / p95 / max); wall = elapsed, cpu = this process")
-    hdr = (f"{'mission':<12} {'n':>2} {'status':<14} {'build s':>7} {'horizon':>8} {'turns':>5} {'cand':>4} "
-           f"{'cold wall':>16} {'cold cpu':>16} {'warm wall':>14} {'warm cpu':>14} "
-           f"{'re-solve wall':>16} {'re-solve cpu':>16} {'it':>4} {'nw':>3} {'fail':>4}")
+    hdr = (f"{'mission':<12} {'n':>2} {'status':<7} {'build s':>7} {'horizon':>7} {'turns':>5} {'cand':>4} "
+           f"{'cold cpu':>14} {'reuse cpu':>12} {'re-solve wall':>14} {'re-solve cpu':>14} {'it':>3} "
+           f"{'baseline cpu':>14} {'it':>3} {'nw':>3} {'fail':>4}")
     print(hdr)
     print("-" * len(hdr))
 
@@ -134,16 +139,17 @@ def main() -> int:
 
     for r in rows:
         hz = f"{r['horizon_s']:.1f}s" if math.isfinite(r["horizon_s"]) else "-"
-        print(f"{r['mission']:<12} {r['n']:>2} {r['status']:<14} {r['build_s']:>7.1f} {hz:>8} "
-              f"{r['maneuvers']:>5} {r['candidates']:>4} {f3(r['cold_wall']):>16} {f3(r['cold_cpu']):>16} "
-              f"{f3(r['warm_wall']):>14} {f3(r['warm_cpu']):>14} {f3(r['solve_wall']):>16} "
-              f"{f3(r['solve_cpu']):>16} {r['solve_iter']:>4.0f} {r['solve_n']:>3} "
-              f"{r['warm_fail'] + r['solve_fail']:>4}")
+        print(f"{r['mission']:<12} {r['n']:>2} {r['status']:<7} {r['build_s']:>7.1f} {hz:>7} "
+              f"{r['maneuvers']:>5} {r['candidates']:>4} {f3(r['cold_cpu']):>14} {f3(r['warm_cpu']):>12} "
+              f"{f3(r['solve_wall']):>14} {f3(r['solve_cpu']):>14} {r['solve_iter']:>3.0f} "
+              f"{f3(r['base_cpu']):>14} {r['base_iter']:>3.0f} {r['solve_n']:>3} "
+              f"{r['warm_fail'] + r['solve_fail'] + r['base_fail']:>4}")
     print(f"horizon: N*dt = {rows[0]['N_dt_s']:.2f} s fixed steps + M = {rows[0]['M']} variable steps "
           "(the 'horizon' column is the planned time to the target)")
-    print("warm: default (the rest of the previous plan is kept, re-checked, when nothing changed); "
-          "re-solve: reuse_tol_m = 0, every replan solves the NLP from the shifted plan (it = IPOPT "
-          "iterations, median; nw = warm replans)")
+    print("reuse: default (the rest of the previous plan is kept, re-checked, when nothing changed); "
+          "re-solve: reuse_tol_m = 0, every replan solves, IPOPT restarted at the exactly shifted solution "
+          "and multipliers; baseline: the same with warm_shift off (re-gridded plan, IPOPT cold options); "
+          "it = IPOPT iterations per replan, median; nw = warm replans per mode")
     return 0
 
 

@@ -97,6 +97,9 @@ class Nlp:
     cost_fn: ca.Function   # (x, p) -> [total, obstacle, time, oscillation, lambda]
     solver_name: str
     build_time_s: float = 0.0
+    #: the same problem with a solver tuned for a start at a (shifted) solution and its multipliers
+    #: (IPOPT warm_start_init_point, small barrier); None for the other plugins
+    warm_solver: ca.Function | None = None
 
 
 def unpack_x(lay: Layout, x):
@@ -134,7 +137,25 @@ def solver_options(solver: str, max_iter: int, extra: dict | None = None) -> dic
     return base
 
 
-def build(lay: Layout, beta: float, solver: str = "ipopt", opts: dict | None = None) -> Nlp:
+#: Largest constraint violation a warm solve may end with (m or m^2; the executed trajectory is
+#: re-checked exactly anyway: C_inputs, C_acc and the target to 1e-3, clearance by GJK).
+WARM_VIOL_TOL = 1e-3
+#: IPOPT options of the warm solver: start at the given point and multipliers (pushed off the bounds
+#: by little) with a small barrier, so that a shifted optimum converges in a few iterations.
+WARM_IPOPT: dict[str, Any] = {
+    "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
+    "ipopt.warm_start_slack_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
+    "ipopt.mu_init": 1e-5, "ipopt.mu_strategy": "monotone", "ipopt.tol": 1e-3,
+    # stop once the objective stalls (relative change < 3e-4) at a point feasible to WARM_VIOL_TOL:
+    # the shifted problem differs a little from the last one (samples, pairs), and chasing the last
+    # 0.1-0.5 % of cost costs 10-20 iterations; the next replan continues from here
+    "ipopt.acceptable_tol": 1.0, "ipopt.acceptable_obj_change_tol": 3e-4, "ipopt.acceptable_iter": 1,
+    "ipopt.acceptable_constr_viol_tol": WARM_VIOL_TOL,
+}
+
+
+def build(lay: Layout, beta: float, solver: str = "ipopt", opts: dict | None = None,
+          warm_opts: dict | None = None) -> Nlp:
     """Build the multiple-shooting NLP for `lay` with a CasADi plugin (ipopt, sqpmethod, ...).
 
     The gap constraints X_{k+1} - F(X_k, w_k) = 0 keep every clearance term a function of one step,
@@ -244,13 +265,17 @@ def build(lay: Layout, beta: float, solver: str = "ipopt", opts: dict | None = N
     nlp = {"x": x, "p": p, "f": f, "g": ca.vertcat(*g)}
     if solver == "none":  # the symbolic problem only (size studies, tests)
         return nlp  # type: ignore[return-value]
-    slv = ca.nlpsol("mpc", solver, nlp, dict(opts or solver_options(solver, 200)))
+    base_opts = dict(opts or solver_options(solver, 200))
+    slv = ca.nlpsol("mpc", solver, nlp, base_opts)
+    warm = None
+    if solver == "ipopt":
+        warm = ca.nlpsol("mpc_warm", solver, nlp, {**base_opts, **WARM_IPOPT, **(warm_opts or {})})
     traj_fn = ca.Function("traj", [x, p], [ca.horzcat(*states), ca.horzcat(*[s[0] for s in samples]),
                                           ca.vertcat(*[s[1] for s in samples]),
                                           ca.vertcat(*[s[2] for s in samples])])
     cost_fn = ca.Function("cost", [x, p], [ca.vertcat(f, obs_cost, time_cost, osc, lam_cost)])
     return Nlp(lay, slv, np.array(lbg), np.array(ubg), traj_fn, cost_fn, solver,
-               time.perf_counter() - t_build)
+               time.perf_counter() - t_build, warm)
 
 
 def obstacle_block(normals: np.ndarray, offsets: np.ndarray, n_faces: int) -> np.ndarray:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import Field, model_validator
 
-from swarmpilot.schema import Float, Int, Str, StrictModel
+from swarmpilot.schema import Bool, Float, Int, Str, StrictModel
 
 
 class PlannerParams(StrictModel):
@@ -54,6 +54,9 @@ class PlannerParams(StrictModel):
     reuse_tol_m: Float = Field(0.02, ge=0.0, description="a warm replan keeps the rest of the previous "
                                "plan without solving when nothing changed and the leader is within this of "
                                "it, m (0: always solve)")
+    warm_shift: Bool = Field(True, description="a warm replan restarts the solver at the previous solution "
+                             "shifted exactly on its own step grid, with its multipliers (False: the "
+                             "previous plan re-gridded on its knots, the solver started cold there)")
     max_iter: Int = Field(200, ge=5, le=3000, description="iteration limit of one NLP solve")
 
     @model_validator(mode="after")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import threading
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -16,17 +17,52 @@ from swarmpilot.formation import FormationShape, r_min_m, sinc_unnormalised, str
 from swarmpilot.formation.trajectory import LeaderSegment, LeaderTrajectory
 from swarmpilot.geometry import ConvexPolytope, batch_signed_point_distances
 from swarmpilot.planning import nlp as nlpmod
+from swarmpilot.planning import shift as shiftmod
 from swarmpilot.planning.global_path import CostToGo, GridMap, merged_corners
 from swarmpilot.planning.guess import Step, chase, cold_steps, legs_from_path, warm_steps
 from swarmpilot.planning.params import PlannerParams
 from swarmpilot.planning.types import LeaderState, Plan, PlannedTurn, PlanStatus, failed
 
 _TURN_MIN_RAD = math.radians(1.0)
+#: Hysteresis of the clearance-pair selection in a warm re-solve, m.
+_PAIR_HYST_M = 0.03
 _IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
-#: Built NLPs by (layout, solver, beta, max_iter), shared by the planners of one process.
+# Built NLPs by (layout, solver, beta, max_iter), shared by every Planner of the process (the
+# simulator, Table-I workers and tests build many planners; building one takes seconds). The only
+# global mutable state of the planner; the lock makes lookups and builds safe from any thread (the
+# daemon builds and solves in one thread, as CasADi objects must not be shared across threads).
 _NLP_CACHE: dict[tuple[Any, ...], nlpmod.Nlp] = {}
+_NLP_LOCK = threading.Lock()
+
+
+def nlp_key(lay: nlpmod.Layout, params: PlannerParams) -> tuple[Any, ...]:
+    """The cache key of the NLP for a layout under params (everything its build depends on)."""
+    return (lay, params.solver, params.beta_1_m, params.max_iter)
+
+
+def cached_nlp(lay: nlpmod.Layout, params: PlannerParams) -> nlpmod.Nlp:
+    """The process-wide NLP for lay and params, built on first use (seconds of CPU)."""
+    key = nlp_key(lay, params)
+    with _NLP_LOCK:
+        nlp = _NLP_CACHE.get(key)
+        if nlp is None:
+            opts = nlpmod.solver_options(params.solver, params.max_iter)
+            nlp = _NLP_CACHE[key] = nlpmod.build(lay, params.beta_1_m, params.solver, opts)
+        return nlp
+
+
+def cached_nlps() -> list[nlpmod.Nlp]:
+    """The NLPs built so far in this process (for build-time reports)."""
+    with _NLP_LOCK:
+        return list(_NLP_CACHE.values())
+
+
+def clear_nlp_cache() -> None:
+    """Forget every built NLP (benchmarks timing a build; the next replan rebuilds)."""
+    with _NLP_LOCK:
+        _NLP_CACHE.clear()
 
 
 class _ShapeInfo:
@@ -136,7 +172,6 @@ class Planner:
             raise InputError("planner bounds: must be finite")
         if np.any(self.bounds_max_m <= self.bounds_min_m):
             raise InputError("planner bounds: max_m must exceed min_m on every axis")
-        self._nlps: dict[tuple[nlpmod.Layout, str], nlpmod.Nlp] = {}
         self._ctg_key: Any = None
         self._ctg: CostToGo | None = None
         self._refine_rounds = 3
@@ -145,6 +180,7 @@ class Planner:
         self.last_stats: dict[str, Any] = {}
         self._faces_key: Any = None
         self._faces: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 1, 3)), np.zeros((0, 1)))
+        self._obs_keys = np.zeros(0, dtype=np.int64)
         # The world box as six 1 m thick slabs outside it: the floor, the ceiling and the walls of
         # the box enter the NLP and the exact check like any obstacle (clearance r_a).
         lo, hi = self.bounds_min_m, self.bounds_max_m
@@ -222,11 +258,11 @@ class Planner:
         iters = 0
         n_cand = 0
 
-        def run(name: str, steps: list[Step]) -> None:
+        def run(name: str, steps: list[Step], start: shiftmod.Shifted | None = None) -> None:
             nonlocal iters, n_cand
             n_cand += 1
             plan, why, it = self._solve_candidate(nlp, now_s, leader, steps, obs_all, target,
-                                                  target_radius_m, info)
+                                                  target_radius_m, info, start)
             iters += it
             if plan is None:
                 outcomes.append(f"{name}: {why}")
@@ -235,8 +271,13 @@ class Planner:
 
         warm_ok = warm is not None and warm.ok and warm.trajectory is not None and cold is not True
         if warm_ok and warm is not None:
-            run("warm", warm_steps(warm.trajectory, now_s, prm.n_steps, prm.m_steps, prm.dt_s,
-                                   prm.delta_min_s))
+            start = self._shifted_start(nlp, warm, now_s, leader, info) if prm.warm_shift else None
+            if start is not None:  # the previous solution on its own grid, with its multipliers
+                run("warm-shift", [], start)
+            if not results:  # re-gridded on the plan's knots (a new shape, an edited plan, a failure)
+                run("warm", warm_steps(warm.trajectory, now_s, prm.n_steps, prm.m_steps, prm.dt_s,
+                                       prm.delta_min_s))
+        n_warm = n_cand
         corners: list[Any] = []
         if cold is True or not results:
             # --- global path (only when the warm solve did not give a plan) ---
@@ -250,7 +291,7 @@ class Planner:
             # Cold: turn patterns in order of estimated cost (c1 * turns + guessed flight time); a
             # pattern whose lower bound c1 * turns cannot beat the best solution so far is skipped.
             for name, steps, n_turns, _est in self._cold_candidates(leader, poly, target, corners, info):
-                if n_cand >= prm.max_candidates + (1 if warm_ok else 0):
+                if n_cand >= prm.max_candidates + n_warm:
                     break
                 best = min((r.cost for r in results), default=math.inf)
                 if prm.c1 * n_turns >= best:
@@ -352,15 +393,7 @@ class Planner:
         return warm.lambda_lateral if warm is not None and warm.ok else info.lam_lb
 
     def _nlp(self, lay: nlpmod.Layout) -> nlpmod.Nlp:
-        prm = self.params
-        key = (lay, prm.solver, prm.beta_1_m, prm.max_iter)
-        if key not in _NLP_CACHE:
-            # Building takes seconds (symbolic derivatives); it is shared by every Planner of the
-            # process (the simulator, the evaluation and the tests build many planners).
-            opts = nlpmod.solver_options(prm.solver, prm.max_iter)
-            _NLP_CACHE[key] = nlpmod.build(lay, prm.beta_1_m, prm.solver, opts)
-        self._nlps[(lay, prm.solver)] = _NLP_CACHE[key]
-        return _NLP_CACHE[key]
+        return cached_nlp(lay, self.params)
 
     def _cost_to_go(self, obstacles, target, z, info: _ShapeInfo) -> CostToGo | None:
         prm = self.params
@@ -430,29 +463,67 @@ class Planner:
         pts[:, :, 2] += info.h[None, :]
         return pts
 
+    def _shifted_start(self, nlp: nlpmod.Nlp, warm: Plan, now_s: float, leader: LeaderState,
+                       info: _ShapeInfo) -> shiftmod.Shifted | None:
+        """The warm plan's solver state shifted to now_s, when it belongs to this problem's NLP and
+        shape and its plan was not edited (a migration restarts from re-gridded knots instead)."""
+        st = warm.solver_state
+        if not isinstance(st, shiftmod.SolverState) or nlp.warm_solver is None:
+            return None
+        if st.key != nlp_key(nlp.layout, self.params) or abs(st.r_mig_m - info.r_mig) > 1e-9:
+            return None
+        if abs(st.end_time_s - warm.trajectory.end_time_s) > 1e-6:
+            return None
+        if any(tr.t_s < now_s - 1e-9 for tr in warm.turns):
+            return None
+        prm = self.params
+        base = np.array([*leader.pos_map_m, leader.heading_rad, 0.0])
+        return shiftmod.shift(nlp.layout, st, now_s, prm.dt_s, prm.delta_min_s, prm.delta_max_s, base,
+                              (prm.v_v_min_m_s, prm.v_v_max_m_s), prm.v_h_max_m_s)
+
     def _solve_candidate(self, nlp: nlpmod.Nlp, now_s, leader, steps, obstacles, target, r_target,
-                         info: _ShapeInfo):
+                         info: _ShapeInfo, start: shiftmod.Shifted | None = None):
         prm = self.params
         lay = nlp.layout
-        W, taus, flags, Xs = chase(steps, leader.pos_map_m, leader.heading_rad, info.r_mig,
-                                   (prm.v_v_min_m_s, prm.v_v_max_m_s), prm.v_h_max_m_s)
-        if len(W) != lay.n_steps:
-            return None, f"guess has {len(W)} steps, expected {lay.n_steps}", 0
-        x0 = nlpmod.pack_x(lay, W, Xs, np.clip(taus[lay.n_ctrl:], prm.delta_min_s, prm.delta_max_s), 1.0)
+        if start is not None:
+            W, Xs, _d, _l = nlpmod.unpack_x(lay, start.x0)
+            taus, flags = start.taus, start.flags
+            x0 = start.x0.copy()
+        else:
+            W, taus, flags, Xs = chase(steps, leader.pos_map_m, leader.heading_rad, info.r_mig,
+                                       (prm.v_v_min_m_s, prm.v_v_max_m_s), prm.v_h_max_m_s)
+            if len(W) != lay.n_steps:
+                return None, f"guess has {len(W)} steps, expected {lay.n_steps}", 0
+            x0 = nlpmod.pack_x(lay, W, Xs, np.clip(taus[lay.n_ctrl:], prm.delta_min_s, prm.delta_max_s),
+                               1.0)
         vals = self._values(leader, target, r_target, info)
         vals["seg_on"] = self._seg_on(lay, flags)
         # the guess's sample points, from the same model as the NLP (states are x0's own)
         sp, sphi, sA = self._samples_of(lay, W, Xs, taus, leader, info)
         act = self._activity(lay, Xs, flags, sp, sA, info, leader)
-        vals.update(self._pairs(lay, sp, sphi, sA, act, info, obstacles, lam=info.lam_lb))
+        prefer = start.pair_ids[start.sample_map] if start is not None else None
+        vals.update(self._pairs(lay, sp, sphi, sA, act, info, obstacles, lam=info.lam_lb, prefer=prefer))
         p = nlpmod.pack_params(lay, vals)
         lbx, ubx = self._bounds(lay, flags, info)
         x_init = np.clip(x0, lbx, ubx)
+        mult: tuple[np.ndarray, np.ndarray] | None = None
+        if start is not None:
+            if start.x0[-1] > ubx[-1] or start.x0[-1] < lbx[-1]:
+                return None, "shifted start: lateral scale outside its bounds now", 0
+            lam_g0 = shiftmod.carry_clearance(lay, start.lam_g0, start.pair_ids, vals["_ids"],
+                                              start.sample_map)
+            mult = (start.lam_x0, lam_g0)
         it_total = 0
         why = ""
         for _round in range(self._refine_rounds):
-            sol = nlp.solver(x0=x_init, p=p, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg)
-            stats = nlp.solver.stats()
+            if mult is not None and nlp.warm_solver is not None:
+                slv = nlp.warm_solver
+                sol = slv(x0=x_init, p=p, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg, lam_x0=mult[0],
+                          lam_g0=mult[1])
+            else:
+                slv = nlp.solver
+                sol = slv(x0=x_init, p=p, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+            stats = slv.stats()
             it = int(stats.get("iter_count", 0))
             it_total += it
             self.last_stats = stats
@@ -463,19 +534,28 @@ class Planner:
             x = np.asarray(sol["x"]).reshape(-1)
             g = np.asarray(sol["g"]).reshape(-1)
             viol = float(np.max(np.maximum(g - nlp.ubg, nlp.lbg - g)))
-            if not viol <= 1e-4:
+            if not viol <= (nlpmod.WARM_VIOL_TOL if slv is nlp.warm_solver else 1e-4):
                 return None, f"constraint violation {viol:.2e} after {it} iterations", it_total
             plan, why = self._make_plan(nlp, now_s, x, p, flags, obstacles, info, leader, target, r_target)
             if plan is not None:
-                return plan, "", it_total
+                state = shiftmod.SolverState(
+                    nlp_key(lay, prm), now_s, info.r_mig, x, np.asarray(sol["lam_x"]).reshape(-1),
+                    np.asarray(sol["lam_g"]).reshape(-1), flags.copy(), vals["_ids"], plan.t_end_s)
+                diag = dict(plan.diagnostics)
+                diag["warm_shift"] = start is not None
+                return _replace(plan, solver_state=state, diagnostics=diag), "", it_total
             # the solution left the region the obstacle pairs were chosen for: reselect, resolve
             Wx, Xx, delta, lam = nlpmod.unpack_x(lay, x)
             tx = np.concatenate([np.full(lay.n_ctrl, prm.dt_s), delta])
             sp, sphi, sA = self._samples_of(lay, Wx, Xx, tx, leader, info)
             act = np.maximum(act, self._activity(lay, Xx, flags, sp, sA, info, leader))
-            vals.update(self._pairs(lay, sp, sphi, sA, act, info, obstacles, lam=float(lam)))
+            old_ids = vals["_ids"]
+            vals.update(self._pairs(lay, sp, sphi, sA, act, info, obstacles, lam=float(lam), prefer=old_ids))
             p = nlpmod.pack_params(lay, vals)
             x_init = x
+            # the next round starts at this solution with its multipliers (a pair keeps its own)
+            lam_g = shiftmod.carry_clearance(lay, np.asarray(sol["lam_g"]).reshape(-1), old_ids, vals["_ids"])
+            mult = (np.asarray(sol["lam_x"]).reshape(-1), lam_g)
         return None, why, it_total
 
     def _samples_of(self, lay, W, Xs, taus, leader, info):
@@ -531,15 +611,22 @@ class Planner:
                 off[j, :len(o.offsets)] = o.offsets
             self._faces = (nrm, off)
             self._faces_key = key
+            # an obstacle's identity across replans and map updates (its box and face count)
+            self._obs_keys = np.array(
+                [hash((tuple(np.round(o.aabb_min_m, 4)), tuple(np.round(o.aabb_max_m, 4)), len(o.offsets)))
+                 & 0xFFFFFFFFFF for o in obstacles], dtype=np.int64)
         return self._faces
 
-    def _pairs(self, lay, sp, sphi, sA, act, info, obstacles, lam) -> dict[str, np.ndarray]:
+    def _pairs(self, lay, sp, sphi, sA, act, info, obstacles, lam, prefer=None) -> dict[str, np.ndarray]:
         """The k_pairs nearest obstacles of each sample, each with its nearest follower there and
-        reduced to its n_faces faces of largest slack (a max over fewer faces is still a lower bound)."""
+        reduced to its n_faces faces of largest slack (a max over fewer faces is still a lower bound).
+        prefer: (S, K) pair identities the previous solve used at each sample; they count as
+        _PAIR_HYST_M nearer, so that a warm re-solve keeps its problem unless the geometry changed."""
         S, n, K, F = lay.n_samples, lay.n_fol, lay.k_pairs, lay.n_faces
         pair_fol = np.zeros((S, K, 3))
         pair_obs = np.broadcast_to(nlpmod.far_block(F), (S, K, F, 4)).copy()
         pair_act = np.zeros((S, K))
+        ids = np.full((S, K), -1, dtype=np.int64)
         if obstacles:
             J = len(obstacles)
             p1 = self._follower_points(sp, sphi, sA, 1.0, info)
@@ -549,6 +636,11 @@ class Planner:
             # a sample also sees what its neighbours see (the solution moves between iterations)
             d = np.minimum(d, np.minimum(np.roll(d, 1, axis=0), np.roll(d, -1, axis=0)))
             d = np.where(act[:, :, None] > 0.5, d, np.inf)
+            if prefer is not None:
+                nrm, off = self._face_table(obstacles)
+                key = self._obs_keys[None, None, :] * 1024 + np.arange(n)[None, :, None]  # (1, n, J)
+                was = (key[..., None] == prefer[:, None, None, :]).any(axis=-1)           # (S, n, J)
+                d = np.where(was, d - _PAIR_HYST_M, d)
             # one pair per obstacle (its nearest follower), the K nearest obstacles: pairs spread
             # over both walls of a corridor instead of K twins of the same side
             near_f = np.argmin(d, axis=1)                                          # (S, J)
@@ -573,7 +665,8 @@ class Planner:
             pair_fol[:, :kk, 1] = info.o[fi, 1]
             pair_fol[:, :kk, 2] = info.h[fi]
             pair_act[:, :kk] = valid
-        return {"pair_fol": pair_fol, "pair_obs": pair_obs, "pair_act": pair_act}
+            ids[:, :kk] = np.where(valid, self._obs_keys[oj] * 1024 + fi, -1)
+        return {"pair_fol": pair_fol, "pair_obs": pair_obs, "pair_act": pair_act, "_ids": ids}
 
     @staticmethod
     def _seg_on(lay, flags) -> np.ndarray:

@@ -77,6 +77,8 @@ class Plan:
     inputs: (N+M, 5) array [v_v, v_h, omega, tau, alpha] of the chosen solution (the decision
         vector X with dt filled in for the control steps); the warm start of the next replan.
     t_end_s: time at which the leader reaches the target in this plan.
+    solver_state: the solver's final point and multipliers (planning.shift.SolverState), from which
+        the next replan restarts the NLP exactly shifted; None when the plan was not solved.
     """
 
     status: PlanStatus
@@ -96,6 +98,7 @@ class Plan:
     inputs: np.ndarray | None = None
     t_end_s: float = float("nan")
     diagnostics: dict[str, Any] = field(default_factory=dict)
+    solver_state: Any | None = field(default=None, repr=False, compare=False)
 
     @property
     def ok(self) -> bool:

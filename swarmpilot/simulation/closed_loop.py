@@ -83,26 +83,14 @@ def planner_params_for(mission, options: SimOptions):
         raise InputError(f"planner parameters: {str(exc).splitlines()[0]}") from None
 
 
-# Built CasADi NLPs shared by every Planner of this process with the same build settings: building
-# one takes 10-60 s, the solve a fraction of that, and a Table-I worker runs hundreds of missions.
-# (Planner caches them per instance in `_nlps`, keyed by layout and solver; the other build inputs
-# are part of this key.) Temporary until the planner shares its cache itself.
-_SHARED_NLPS: dict[tuple, dict] = {}
-
-
-def _share_nlp_cache(planner, params) -> None:
-    if isinstance(getattr(planner, "_nlps", None), dict):
-        key = (params.beta_1_m, params.solver, params.max_iter)
-        planner._nlps = _SHARED_NLPS.setdefault(key, planner._nlps)
-
-
 def default_loop_factory(mission, params):
     """A MissionPlannerLoop on the mission's known map (hidden obstacles are added when sensed)."""
     from swarmpilot.planning import MissionPlannerLoop, Planner
 
     known = {o.id: o.polytope for o in mission.world.known_obstacles}
+    # the built CasADi NLPs are shared by every Planner of the process (planning.planner.cached_nlp),
+    # so the hundreds of missions of a Table-I worker build each layout once
     planner = Planner(params, mission.formation, mission.world.bounds.min_m, mission.world.bounds.max_m)
-    _share_nlp_cache(planner, params)
     return MissionPlannerLoop(params, mission.formation, mission.world.bounds.min_m,
                               mission.world.bounds.max_m, known, mission.target_pos_m,
                               mission.target_radius_m, mission.start_pos_m, mission.start_yaw_rad,

@@ -121,6 +121,34 @@ def test_a_warm_start_from_the_plan_itself_keeps_the_optimum():
     assert warm.t_end_s == pytest.approx(cold.t_end_s, abs=0.3)
 
 
+def test_a_receding_horizon_re_solve_restarts_at_the_shifted_solution_and_keeps_its_cost():
+    """Re-solving every period (no reuse) from the exactly shifted previous solution and its
+    multipliers: every plan passes the checks, costs what the re-gridded cold-started solve costs,
+    and takes fewer IPOPT iterations in total."""
+    obs = [_box([5.0, 2.4, 0.0], [5.6, 3.4, 3.0])]
+    target = [9.0, 3.2, 1.2]
+    runs = {}
+    for shift_on in (True, False):
+        prm, shape, pl, leader, slots = _open_box_case(reuse_tol_m=0.0, warm_shift=shift_on)
+        plan = pl.replan(0.0, leader, obs, target, 0.4, follower_pos_map_m=slots)
+        assert plan.ok, plan.message
+        its, costs = [], []
+        for k in range(1, 5):
+            st = plan.trajectory.state_at(0.5 * k)
+            now = LeaderState(st.pos_map_m, st.heading_rad, st.v_h_m_s, st.v_v_m_s)
+            nxt = pl.replan(0.5 * k, now, obs, target, 0.4, warm=plan)
+            assert nxt.ok, nxt.message
+            assert bool(nxt.diagnostics.get("warm_shift")) is shift_on
+            assert check_plan(nxt, prm, shape, now, obs, target, 0.4, ([0, 0, 0], [12, 6, 3])) >= \
+                prm.r_a_m - prm.check_tol_m
+            its.append(nxt.iterations)
+            costs.append(nxt.cost)
+            plan = nxt
+        runs[shift_on] = (its, costs)
+    assert sum(runs[True][0]) < sum(runs[False][0])
+    np.testing.assert_allclose(runs[True][1], runs[False][1], rtol=0.02, atol=0.05)
+
+
 def test_an_unchanged_problem_keeps_the_rest_of_the_plan_and_a_new_obstacle_forces_a_solve():
     prm, shape, pl, leader, slots = _open_box_case()
     obs = [_box([5.0, 2.4, 0.0], [5.6, 3.4, 3.0])]
