@@ -39,6 +39,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="write ground truth as JSON lines (side channel for tests and summaries)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many sim seconds")
     p.add_argument("--no-gcs-link", action="store_true", help="do not open the ground-station link")
+    p.add_argument("--no-global-fix", action="store_true",
+                   help="with --mission: do not send the mission's global fixes (perception channel)")
     return p
 
 
@@ -67,6 +69,7 @@ def build(args: argparse.Namespace):  # -> Simulator
         except ValueError:
             raise InputError(f"--param {item!r}: expected NAME=NUMBER") from None
     wind = None
+    global_fix = None
     if args.wind:
         w = _floats(args.wind, 3, 4, "--wind")
         wind = Wind((w[0], w[1], w[2]), w[3] if len(w) > 3 else 0.0)
@@ -75,6 +78,8 @@ def build(args: argparse.Namespace):  # -> Simulator
         cfg = cfg.with_(radius_m=float(mission.formation.vehicle_radius_m))  # collisions as the summary counts them
         world = SimWorld(mission.world, mission.sensing_range_m)
         spawns = [SpawnPose(tuple(map(float, p)), mission.start_yaw_rad) for p in mission.spawn_positions_map_m()]
+        if mission.global_fix is not None and not args.no_global_fix:
+            global_fix = (float(mission.global_fix.rate_hz), float(mission.global_fix.sigma_m))
     else:
         w = load_world(args.world)
         world = SimWorld(w)
@@ -99,7 +104,7 @@ def build(args: argparse.Namespace):  # -> Simulator
     return Simulator(world=world, vehicles=spawns, vehicle_config=cfg, speed_factor=args.speed_factor,
                      first_instance=args.first_instance, seed=args.seed, wind=wind,
                      param_overrides=overrides or None, ground_truth_path=args.ground_truth,
-                     gcs_link=not args.no_gcs_link, personality=args.autopilot)
+                     gcs_link=not args.no_gcs_link, personality=args.autopilot, global_fix=global_fix)
 
 
 def _grid_spawns(world, n: int, radius_m: float):

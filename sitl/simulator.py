@@ -122,7 +122,7 @@ class Simulator:
                  param_overrides: dict[str, float] | None = None, ground_truth_path: str | None = None,
                  ground_truth_hz: float = 20.0, perception_udp: bool = True,
                  camera_factory: CameraSourceFactory | None = None,
-                 personality: str = "px4") -> None:
+                 personality: str = "px4", global_fix: tuple[float, float] | None = None) -> None:
         if not (speed_factor > 0 and math.isfinite(speed_factor)):
             raise InputError(f"speed_factor must be a positive number, got {speed_factor!r}")
         if physics_hz < 250:
@@ -142,6 +142,10 @@ class Simulator:
             configs = list(vehicle_config)
             if len(configs) != n:
                 raise InputError(f"{len(configs)} vehicle configs for {n} vehicles")
+        if global_fix is not None:
+            rate, sigma = (float(x) for x in global_fix)
+            if not (math.isfinite(rate) and 0 < rate <= 50 and math.isfinite(sigma) and sigma >= 0):
+                raise InputError(f"global_fix: rate in (0, 50] Hz and sigma >= 0 m needed, got {global_fix!r}")
         self.n = n
         self.world = world or SimWorld(None)
         self.clock = clock
@@ -196,6 +200,11 @@ class Simulator:
         self._ctrl_every = max(1, int(round(physics_hz / 50.0)))  # flight-stack logic at 50 Hz
         self._coll_every = max(1, int(round(physics_hz / 50.0)))
         self._sense_every = max(1, int(round(physics_hz / 10.0)))
+        # The mission's occasional imprecise absolute fix (UWB, total station, beacons): truth + noise
+        # per airborne vehicle, on the perception channel. Staggered so that the fleet's fixes spread.
+        self._fix = global_fix
+        self._fix_next = (np.arange(n) / n / global_fix[0]) if global_fix is not None else None
+        self.fix_log: list[dict] = []
         self._flush_every = max(1, int(round(physics_hz / 125.0)))  # UDP datagrams at <= 125 Hz per link
 
     # ---------- construction helpers ----------
@@ -362,6 +371,8 @@ class Simulator:
             self._collisions()
         if self.steps % self._sense_every == 0:
             self._perception()
+        if self._fix is not None:
+            self._global_fixes()
         for st in self.stacks:
             st.emit(self.t)
         if self.steps % self._flush_every == 0 and self.transport == "udp":
@@ -428,6 +439,29 @@ class Simulator:
                                                (HOST, PERCEPTION_PORT_BASE + self.first_instance + i))
                     except OSError:
                         pass
+
+    def _global_fixes(self) -> None:
+        due = np.nonzero(self.t >= self._fix_next)[0]
+        if not len(due):
+            return
+        rate, sigma = self._fix
+        dyn = self.plant.dyn
+        for i in due:
+            self._fix_next[i] += 1.0 / rate
+            if dyn.grounded[i] or self.stacks[i].crashed:
+                continue
+            pos = ned_to_enu(dyn.pos[i]) + self.rng.normal(size=3) * sigma
+            msg = {"schema": 1, "type": "global_fix", "instance": self.first_instance + int(i),
+                   "t_s": round(self.t, 4), "pos_map_m": [round(float(x), 4) for x in pos], "sigma_m": sigma}
+            self.fix_log.append(msg)
+            for cb in self.perception_callbacks:
+                cb(int(i), msg)
+            if self._perc_sock is not None:
+                try:
+                    self._perc_sock.sendto(json.dumps(msg).encode(),
+                                           (HOST, PERCEPTION_PORT_BASE + self.first_instance + int(i)))
+                except OSError:
+                    pass
 
     def snapshot(self) -> WorldSnapshot:
         dyn = self.plant.dyn

@@ -83,6 +83,9 @@ class FollowerSection(StrictModel):
                               "distance of the own estimate (a lagging vehicle, or a simulator behind "
                               "real time, must not be sent a setpoint metres away past its "
                               "neighbours), m; 0: off")
+    drag_ff_1_s: Float = Field(0.0, ge=0.0, le=5.0, description="acceleration feed-forward of the "
+                               "vehicle's linear drag per mass at the commanded velocity, 1/s (e.g. SIH: "
+                               "1 N/(m/s) / 1 kg = 1.0); identify it from a flight log; 0: off")
     at_target: Literal["land", "hold"] = Field("land", description="when the mission is done")
     at_target_settle_s: Float = Field(3.0, ge=0.0, le=600.0, description="hover at the slot before "
                                                                            "landing at the target, s")
@@ -101,13 +104,20 @@ class PerceptionSection(StrictModel):
 class EstimationSection(StrictModel):
     """Which estimate the follower loop, the VehicleState and the flight log use (docs/daemon.md)."""
 
-    source: Literal["autopilot", "onboard_kf"] = Field(
-        "autopilot", description="autopilot: LOCAL_POSITION_NED; onboard_kf: the daemon's Kalman filter "
-                                 "(IMU, optical flow, range; swarmpilot.estimation)")
+    source: Literal["autopilot", "autopilot_fix", "onboard_kf"] = Field(
+        "autopilot", description="autopilot: LOCAL_POSITION_NED; autopilot_fix: that minus its drift "
+                                 "observed against the mission's global fixes (low-passed, O(1) per fix); "
+                                 "onboard_kf: the daemon's Kalman filter (IMU, optical flow, range, fixes; "
+                                 "swarmpilot.estimation)")
+    fix_time_constant_s: Float = Field(1.0, gt=0.0, le=600.0, description="autopilot_fix: time constant "
+                                       "of the drift observer, s (longer: less fix noise, slower to follow "
+                                       "the autopilot's drift)")
+    fix_gate_m: Float = Field(0.5, gt=0.0, le=100.0, description="autopilot_fix: a fix this far from the "
+                              "observed drift is rejected (counted; 3 in a row restart the observer), m")
     log_kf: Bool = Field(False, description="with source autopilot: run the onboard filter alongside and "
                                             "log it (comparison); always on with onboard_kf")
-    max_correction_m: Float = Field(1.0, ge=0.0, le=10.0, description="onboard_kf: largest offset between "
-                                    "the filter's and the autopilot's position applied to setpoints, m")
+    max_correction_m: Float = Field(1.0, ge=0.0, le=10.0, description="onboard_kf, autopilot_fix: largest "
+                                    "offset between our and the autopilot's position applied to setpoints, m")
     init_sigma_m: Float = Field(0.05, gt=0.0, le=10.0, description="position 1-sigma of the filter at "
                                                                     "rest before takeoff, m")
 

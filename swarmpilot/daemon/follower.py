@@ -82,6 +82,19 @@ def _t3(a) -> tuple[float, float, float]:
     return (float(a[0]), float(a[1]), float(a[2]))
 
 
+BLEND_TAU_S = 0.5  # the command's offset from the slot decays exponentially over its last part, s
+
+
+def with_drag_feed_forward(cmd: Setpoint, drag_1_s: float) -> Setpoint:
+    """The acceleration that cancels linear drag at the commanded velocity (drag / mass, 1/s), added.
+
+    PX4's velocity loop learns drag only through its integrator (MPC_XY_VEL_I_ACC 0.4): with SIH's
+    1 N/(m/s) per kg a vehicle told to fly 1 m/s with position and velocity feed-forward flew 0.5-0.75 m
+    behind its setpoint for whole straights (/tmp/srJ9), enough to cut corners into walls."""
+    acc = np.add(cmd.acc_map_m_s2, np.multiply(cmd.vel_map_m_s, drag_1_s))
+    return Setpoint(cmd.pos_map_m, cmd.vel_map_m_s, _t3(acc), cmd.yaw_rad)
+
+
 class SafetyFilter:
     """Keeps the commanded position at least min_separation_m from every fresh neighbour: a command
     inside a neighbour's ball is pushed out radially and loses the feed-forward towards it."""
@@ -217,7 +230,7 @@ class FollowerCore:
     def __init__(self, vehicle_id: int, *, stale_after_s: float = 1.0,
                  min_separation_m: float | None = None, neighbour_timeout_s: float = 1.0,
                  max_speed_m_s: float = 2.0, blend_rate_m_s: float = 0.5, max_lead_m: float = 0.0,
-                 clock: Callable[[], float]) -> None:
+                 drag_ff_1_s: float = 0.0, clock: Callable[[], float]) -> None:
         self.vehicle_id = vehicle_id
         self.stale_after_s = float(stale_after_s)
         self.max_speed_m_s = float(max_speed_m_s)
@@ -235,6 +248,7 @@ class FollowerCore:
         self._hold: str | None = None
         self.blend_rate_m_s = float(blend_rate_m_s)
         self.max_lead_m = float(max_lead_m)
+        self.drag_ff_1_s = float(drag_ff_1_s)
         self._offset = np.zeros(3)  # command - slot, decaying at blend_rate_m_s
         self._following = False
         self._switched = False  # a new trajectory since the last step
@@ -371,6 +385,8 @@ class FollowerCore:
                 self.counters["leashed"] += int(leashed)
             cmd, report = self.safety.apply(cmd, now, own)
             self.last_cmd = cmd
+            if self.drag_ff_1_s > 0.0 and (reason is None or reason == "ended"):
+                cmd = with_drag_feed_forward(cmd, self.drag_ff_1_s)
         err = None
         if estimate is not None and desired is not None:
             err = float(np.linalg.norm(np.subtract(estimate.pos_map_m, desired.pos_map_m)))
@@ -395,13 +411,17 @@ class FollowerCore:
         norm = float(np.linalg.norm(self._offset))
         if norm <= 1e-9:
             return desired
-        step = self.blend_rate_m_s * dt
-        if step >= norm:
+        # The offset closes at blend_rate_m_s, slowing down over its last BLEND_TAU_S (an exponential
+        # tail): cut off at full rate, the command's velocity stopped dead and the vehicles overshot
+        # a 0.18 m lateral step by 0.1 m into their neighbours (/tmp/srK3).
+        speed = min(self.blend_rate_m_s, norm / BLEND_TAU_S)
+        step = speed * dt
+        if step >= norm or norm < 0.005:
             self._offset = np.zeros(3)
             return desired
         self._offset *= (norm - step) / norm
         unit = self._offset / float(np.linalg.norm(self._offset))
-        vel = np.add(desired.vel_map_m_s, -self.blend_rate_m_s * unit)
+        vel = np.add(desired.vel_map_m_s, -speed * unit)
         return Setpoint(_t3(np.add(desired.pos_map_m, self._offset)), _t3(vel), desired.acc_map_m_s2,
                         desired.yaw_rad)
 

@@ -1,12 +1,15 @@
-"""Sensed obstacles: the simulator's perception datagrams (docs/sitl.md) -> comms Obstacle messages."""
+"""The simulator's perception datagrams (docs/sitl.md): sensed obstacles -> comms Obstacle messages, and
+the mission's global fixes -> the onboard filter."""
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import socket
 import threading
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from swarmpilot.comms.messages import Obstacle
@@ -16,14 +19,53 @@ log = logging.getLogger(__name__)
 MAX_DATAGRAM = 65000
 
 
-def obstacle_from_datagram(data: bytes, origin: str, t_s: float) -> Obstacle:
-    """{"schema": 1, "type": "obstacle", "id", "vertices_m": [[x, y, z], ...]} -> Obstacle (source sensed).
-    Raises InputError (one line) for anything else."""
+@dataclass(frozen=True)
+class GlobalFixReading:
+    """One absolute position fix: map frame, m; 1-sigma, m; received at t_s (daemon clock)."""
+
+    pos_map_m: tuple[float, float, float]
+    sigma_m: float
+    t_s: float
+
+
+def _decode(data: bytes) -> dict:
     try:
         msg = json.loads(data.decode("utf-8"))
     except (UnicodeDecodeError, ValueError):
         raise InputError("perception datagram: not JSON") from None
-    if not isinstance(msg, dict) or msg.get("schema") != 1 or msg.get("type") != "obstacle":
+    if not isinstance(msg, dict) or msg.get("schema") != 1:
+        raise InputError("perception datagram: not schema 1")
+    return msg
+
+
+def parse_datagram(data: bytes, origin: str, t_s: float) -> Obstacle | GlobalFixReading:
+    """An obstacle or a global fix; raises InputError (one line) for anything else."""
+    msg = _decode(data)
+    if msg.get("type") == "global_fix":
+        return _global_fix(msg, t_s)
+    return _obstacle(msg, origin, t_s)
+
+
+def _global_fix(msg: dict, t_s: float) -> GlobalFixReading:
+    pos, sigma = msg.get("pos_map_m"), msg.get("sigma_m")
+    try:
+        p = tuple(float(v) for v in pos)  # type: ignore[union-attr]
+        sg = float(sigma)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise InputError("perception datagram: global_fix needs pos_map_m [x, y, z] and sigma_m") from None
+    if len(p) != 3 or not all(math.isfinite(v) for v in p) or not (math.isfinite(sg) and sg > 0):
+        raise InputError("perception datagram: global_fix needs a finite pos_map_m [x, y, z] and sigma_m > 0")
+    return GlobalFixReading((p[0], p[1], p[2]), sg, t_s)
+
+
+def obstacle_from_datagram(data: bytes, origin: str, t_s: float) -> Obstacle:
+    """{"schema": 1, "type": "obstacle", "id", "vertices_m": [[x, y, z], ...]} -> Obstacle (source sensed).
+    Raises InputError (one line) for anything else."""
+    return _obstacle(_decode(data), origin, t_s)
+
+
+def _obstacle(msg: dict, origin: str, t_s: float) -> Obstacle:
+    if msg.get("type") != "obstacle":
         raise InputError("perception datagram: not a schema-1 obstacle")
     oid, verts = msg.get("id"), msg.get("vertices_m")
     if not isinstance(oid, str) or not isinstance(verts, list):
@@ -38,13 +80,18 @@ def obstacle_from_datagram(data: bytes, origin: str, t_s: float) -> Obstacle:
 
 
 class UdpPerception:
-    """Listens on 127.0.0.1:port; every valid obstacle goes to on_obstacle, every bad datagram is counted."""
+    """Listens on 127.0.0.1:port; every valid obstacle goes to on_obstacle, every global fix to on_fix
+    (dropped and counted as `fixes_unused` without one), every bad datagram is counted."""
 
     def __init__(self, port: int, origin: str, on_obstacle: Callable[[Obstacle], None],
-                 clock: Callable[[], float], host: str = "127.0.0.1") -> None:
+                 clock: Callable[[], float], host: str = "127.0.0.1",
+                 on_fix: Callable[[GlobalFixReading], None] | None = None) -> None:
         self.port, self.host = port, host
         self.origin = origin
         self._on = on_obstacle
+        self._on_fix = on_fix
+        self.fixes = 0
+        self.fixes_unused = 0
         self._clock = clock
         self._sock: socket.socket | None = None
         self._thread: threading.Thread | None = None
@@ -62,13 +109,24 @@ class UdpPerception:
         self._thread.start()
         return self
 
-    def handle(self, data: bytes) -> Obstacle | None:
+    def handle(self, data: bytes) -> Obstacle | GlobalFixReading | None:
         try:
-            ob = obstacle_from_datagram(data, self.origin, self._clock())
+            ob = parse_datagram(data, self.origin, self._clock())
         except InputError as exc:
             self.bad += 1
             log.warning("%s (dropped, %d so far)", exc, self.bad)
             return None
+        if isinstance(ob, GlobalFixReading):
+            if self._on_fix is None:
+                self.fixes_unused += 1
+                return ob
+            self.fixes += 1
+            try:
+                self._on_fix(ob)
+            except Exception:
+                self.bad += 1
+                log.exception("global fix handling failed")
+            return ob
         self.received += 1
         self.seen.add(ob.id)
         try:

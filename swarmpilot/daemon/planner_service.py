@@ -25,6 +25,7 @@ log = logging.getLogger(__name__)
 
 FLYING_STATES = frozenset({"mission", "hold"})  # the followers' lifecycle once `start` was accepted
 REPUBLISH_S = 0.3  # publish at least this often while leading (the followers' freshness)
+PUBLISH_MARGIN_S = 0.05  # a late first plan starts this long after its publication (delivery)
 FULL_GC_S = 10.0  # the planner thread's full garbage collection period (see _CasadiThreadGC)
 
 
@@ -182,6 +183,8 @@ class PlannerService:
         self._lookahead_s = max_lookahead_s  # until solves were measured: the first plan starts later
         self._solve_s: list[float] = []
         self._t_loop = -math.inf
+        self._t_shift = 0.0  # wall clock minus the loop's clock (see step_once)
+        self._moved = False
 
     def start(self) -> PlannerService:
         from swarmpilot.comms.election_node import ElectionNode
@@ -369,6 +372,8 @@ class PlannerService:
             self._loop_mission = mission
             self._last_traj_obj = None
             self._t_loop = -math.inf
+            self._t_shift = 0.0
+            self._moved = False
             self._lookahead_s = max(self._lookahead_s, min(self.max_lookahead_s, 1.0))
             # The first solve of a term can take seconds: first tell the followers, under the new
             # epoch, to stand where they are (the leader at the resume pose), so failover is one message.
@@ -398,7 +403,7 @@ class PlannerService:
         # solve time), so a seconds-long solve does not leave the published leader seconds ahead of
         # where the followers are (measured: a 2.4 s first solve put the slots 2.2 m ahead). Until
         # then the followers keep flying the previous trajectory (or stand).
-        t_loop = max(now + self._lookahead_s, self._t_loop)
+        t_loop = max(now - self._t_shift + self._lookahead_s, self._t_loop)
         self._t_loop = t_loop
         wall0 = time.monotonic()
         step = loop.step(t_loop, pos, vel)
@@ -412,9 +417,23 @@ class PlannerService:
         if not fresh:
             return None
         traj = step.trajectory
+        from swarmpilot.formation import LeaderSegment
+        from swarmpilot.formation import LeaderTrajectory as FormationTrajectory
+
+        if traj.segments and not self._moved:
+            # The leader's first move of a term starts from rest, so it may start late: when the solve
+            # outlasted the lookahead (a starved CPU: 2-3 s first solves), the loop's clock is delayed by
+            # the lateness instead of publishing a leader already under way (slots 0.7 m ahead of
+            # followers that stood, /tmp/srJ5). Later plans keep this offset (one consistent time line).
+            self._moved = True
+            late = self.clock() - self._t_shift - traj.t0_s + PUBLISH_MARGIN_S
+            if late > 0.0:
+                self._t_shift += late
+                self.counters["late_start_ms"] = self.counters.get("late_start_ms", 0) + int(1000 * late)
+        if self._t_shift:
+            traj = FormationTrajectory(traj.t0_s + self._t_shift, traj.start_pos_map_m, traj.start_heading_rad,
+                                       traj.segments, traj.migration_radius_m)
         if not traj.segments:  # the leader stands (no plan yet, or holding): say so explicitly
-            from swarmpilot.formation import LeaderSegment
-            from swarmpilot.formation import LeaderTrajectory as FormationTrajectory
 
             traj = FormationTrajectory(min(now, traj.t0_s), traj.start_pos_map_m, traj.start_heading_rad,
                                        (LeaderSegment(2.0, 0.0, 0.0, 0.0),), traj.migration_radius_m)

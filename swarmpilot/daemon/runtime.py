@@ -83,10 +83,12 @@ def run_daemon(cfg: DaemonConfig) -> int:
                                         vertices_m=[list(v) for v in ob.vertices_map_m()])
                         log.info("sensed obstacle %s published", ob.id)
 
-                perception = UdpPerception(cfg.perception.port, cfg.node_id, on_obstacle, time.time).open()
+                perception = UdpPerception(cfg.perception.port, cfg.node_id, on_obstacle, time.time,
+                                           on_fix=daemon.add_global_fix).open()
                 pc = perception
                 daemon.counter_sources.append(
-                    lambda: {"bad_perception": pc.bad, "sensed_obstacles": pc.received})
+                    lambda: {"bad_perception": pc.bad, "sensed_obstacles": pc.received,
+                             "global_fixes": pc.fixes})
         if cfg.planner.candidate:
             from swarmpilot.daemon.planner_service import PlannerService
 

@@ -12,7 +12,7 @@ import math
 import queue
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from typing import Any, Literal
 
@@ -137,7 +137,7 @@ class VehicleDaemon:
                                      min_separation_m=fc.min_separation_m,
                                      neighbour_timeout_s=fc.neighbour_timeout_s,
                                      max_speed_m_s=fc.max_speed_m_s, blend_rate_m_s=fc.blend_rate_m_s,
-                                     max_lead_m=fc.max_lead_m, clock=clock)
+                                     max_lead_m=fc.max_lead_m, drag_ff_1_s=fc.drag_ff_1_s, clock=clock)
         self.counters: Counter[str] = Counter()
         self._events: queue.SimpleQueue[tuple[Event, str]] = queue.SimpleQueue()
         self._commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
@@ -173,6 +173,10 @@ class VehicleDaemon:
                                        init_sigma_m=cfg.estimation.init_sigma_m)
             self.counter_sources.append(self.kf.all_counters)
         self._kf_est: Any = None
+        self._fixes: deque = deque(maxlen=16)  # global fixes from the perception thread, for the main loop
+        self._drift: np.ndarray | None = None  # autopilot_fix: autopilot minus fix position (map), low-passed
+        self._fix_t = 0.0
+        self._fix_misses = 0
         self._stalls_seen = 0  # bridge.stall_events already answered by re-entering offboard
         self._ap_est: Estimate | None = None
         # Takeoff began (crash checks on), and the STATUSTEXT that was latest then: texts are stamped
@@ -455,6 +459,12 @@ class VehicleDaemon:
         """The estimate the follower flies on: estimation.source (the onboard filter's after the last
         tick, else the autopilot's; onboard_kf falls back to the autopilot's while the filter has none)."""
         ap = self.autopilot_estimate()
+        if self.est_source == "autopilot_fix":
+            d = self._drift
+            if ap is None or d is None:
+                return ap
+            return Estimate(ap.t_s, _t3(np.subtract(ap.pos_map_m, d)), ap.vel_map_m_s, ap.yaw_rad,
+                            ap.autopilot_t_s, "autopilot_fix", None)
         if self.est_source != "onboard_kf":
             return ap
         k = self._kf_est
@@ -462,6 +472,61 @@ class VehicleDaemon:
             return ap
         return Estimate(self.clock(), k.pos_map_m, k.vel_map_m_s, ap.yaw_rad if ap is not None else 0.0,
                         k.t_boot_s, "onboard_kf", k.pos_cov_m2)
+
+    def add_global_fix(self, reading: Any) -> None:
+        """A global fix (perception.GlobalFixReading), any thread: queued for the main loop."""
+        if self.kf is None and self.est_source != "autopilot_fix":
+            self.counters["fix_unused"] += 1
+            return
+        self._fixes.append(reading)
+
+    def _observe_drift(self) -> None:
+        """autopilot_fix: low-pass (autopilot position - global fix), the autopilot estimate's drift.
+
+        A first-order observer instead of the full filter: O(1) per fix, no replays (with four daemons and
+        a planner on two cores the onboard filter fell behind its queue, replayed 640 times in a flight and
+        stalled the setpoint stream, /tmp/srK2). The autopilot's estimate at the fix's arrival is
+        extrapolated by its velocity from its own stamp, so transport and stream phase do not bias it."""
+        if self.est_source != "autopilot_fix":
+            return
+        ec = self.cfg.estimation
+        while self._fixes:
+            f = self._fixes.popleft()
+            ap = self.autopilot_estimate()
+            if ap is None or self.lifecycle.state in _GROUND:
+                self.counters["fix_rejected_no_estimate"] += 1
+                continue
+            # from the sample's arrival to the fix's: each on its own clock, as an age now
+            lead = min(max(self._ap_age_s() - max(self.clock() - float(f.t_s), 0.0), 0.0), 0.2)
+            d = np.subtract(np.add(ap.pos_map_m, np.multiply(ap.vel_map_m_s, lead)), f.pos_map_m)
+            if self._drift is None:
+                self._drift, self._fix_t = d, float(f.t_s)
+                self.counters["fix_fused"] += 1
+                continue
+            if float(np.linalg.norm(d - self._drift)) > ec.fix_gate_m:
+                self._fix_misses += 1
+                self.counters["fix_rejected_gate"] += 1
+                if self._fix_misses >= 3:  # the fixes agree with each other, not with us: restart
+                    self._drift, self._fix_misses = d, 0
+                    self.counters["fix_observer_restarts"] += 1
+                continue
+            self._fix_misses = 0
+            dt = min(max(float(f.t_s) - self._fix_t, 0.0), 10.0)
+            self._fix_t = float(f.t_s)
+            g = 1.0 - math.exp(-dt / ec.fix_time_constant_s)
+            self._drift = self._drift + g * (d - self._drift)
+            self.counters["fix_fused"] += 1
+
+    def _ap_age_s(self) -> float:
+        """How long ago the latest LOCAL_POSITION_NED arrived (the bridge's clock), s; 0 if unknown."""
+        from firmware_bridge.telemetry import LocalPosition
+
+        lp = self.bridge.telemetry.latest(LocalPosition)
+        clock = getattr(self.bridge, "_clock", None)
+        if lp is None or clock is None:
+            return 0.0
+        age = float(clock()) - float(lp.t_s)
+        return age if math.isfinite(age) else 0.0
 
     def _run_kf(self) -> None:
         """Run the queued telemetry through the onboard filter (main loop only: the filter's one owner)."""
@@ -472,14 +537,30 @@ class VehicleDaemon:
         if not on_ground and not self.kf.filter.initialized and self._ap_est is not None:
             self.kf.start_from(self._ap_est.pos_map_m)  # e.g. the daemon restarted in the air
         self._kf_est = self.kf.process(on_ground)
+        if on_ground:
+            self._fixes.clear()  # the filter is held at rest on the ground
+            return
+        fused = False
+        while self._fixes:
+            f = self._fixes.popleft()
+            ok = self.kf.add_global_fix(f.t_s, f.pos_map_m, f.sigma_m)
+            self.counters["fixes_fused" if ok else "fixes_rejected"] += 1
+            fused = fused or ok
+        if fused:
+            self._kf_est = self.kf.process(on_ground)
 
     def _kf_correction(self, count: bool = True) -> tuple[float, float, float] | None:
         """onboard_kf: autopilot minus filter position (map). The autopilot flies its own estimate, so a
         setpoint moved by this makes the vehicle reach the map setpoint as the filter sees it. Clamped to
         estimation.max_correction_m (counted)."""
-        if self.est_source != "onboard_kf" or self._kf_est is None or self._ap_est is None:
+        if self.est_source == "autopilot_fix":
+            if self._drift is None:
+                return None
+            d = np.asarray(self._drift, dtype=float)
+        elif self.est_source != "onboard_kf" or self._kf_est is None or self._ap_est is None:
             return None
-        d = np.subtract(self._ap_est.pos_map_m, self._kf_est.pos_map_m)
+        else:
+            d = np.subtract(self._ap_est.pos_map_m, self._kf_est.pos_map_m)
         n = float(np.linalg.norm(d))
         lim = self.cfg.estimation.max_correction_m
         if not math.isfinite(n):
@@ -540,6 +621,7 @@ class VehicleDaemon:
         self._check_stream()
         try:
             self._run_kf()
+            self._observe_drift()
         except Exception:  # the filter must never stop the setpoint stream: fall back to the autopilot's
             self.counters["kf_error"] += 1
             self._kf_est = None

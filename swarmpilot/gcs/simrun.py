@@ -59,7 +59,7 @@ class SimRunOptions:
     first_instance: int = 0
     zenoh_port: int = 17300
     swarm: str = "sim"
-    candidates: tuple[str, ...] = ("gcs", "1", "2")
+    candidates: tuple[str, ...] = ("gcs", "1")
     max_flight_s: float = 300.0
     startup_timeout_s: float = 90.0
     kill_leader_after_s: float | None = None
@@ -87,7 +87,7 @@ class SimRunOptions:
 # and the fleet overshot into a wall). A real autopilot has its own CPU; here it gets the priority.
 # Negative values need CAP_SYS_NICE and fall back to 0. (Planner nodes at +5 took 20 s instead of 2 s
 # to build their solver while the fleet took off, /tmp/srJ3: they keep the default.)
-SITL_NICE = -5
+SITL_NICE = -15
 
 
 def _renice(pid: int, nice: int) -> int:
@@ -281,8 +281,13 @@ class SimRun:
         for c in vehicle_cands:
             if int(c) not in self.ids:
                 raise InputError(f"--candidates: vehicle {c} is not in the formation {self.ids}")
-        self.gcs_candidates = [c for c in self.opt.candidates if not c.isdigit()]
-        self.priority = {c: 10 * k for k, c in enumerate(self.opt.candidates)}
+        # A vehicle candidate N is a planner-only node "vN" beside vehicle N's daemon (on a drone: a second
+        # swarmpilotd unit on its companion computer), not a planner inside the vehicle daemon: there its
+        # solver build (8-26 s of CPU under load) and solves starved the 25 Hz follower loop of the GIL
+        # until PX4 left offboard (/tmp/srJ6).
+        self.planner_nodes = [f"v{c}" if c.isdigit() else c for c in self.opt.candidates]
+        self.gcs_candidates = self.planner_nodes
+        self.priority = {c: 10 * k for k, c in enumerate(self.planner_nodes)}
         self.procs: dict[str, Supervised] = {}
         self.received: list[tuple[float, Any]] = []
         self.leader_changes: list[dict[str, Any]] = []
@@ -342,15 +347,30 @@ class SimRun:
                 "frame": {"origin_map_m": [float(x) for x in spawn[k]]},
                 "zenoh": self._zenoh_section(name, ports),
                 "planner": {
-                    "candidate": name in self.opt.candidates,
-                    "priority": self.priority.get(name, 100),
+                    "candidate": False,
                 },
                 "perception": {"source": "sitl_udp", "port": PERCEPTION_PORT_BASE + inst},
                 "log": {"dir": str(flight), "level": self.opt.log_level},
             }
+            data["follower"] = {"drag_ff_1_s": self._drag_ff_1_s()}
+            if self.mission.global_fix is not None:
+                # The autopilot's flow estimate drifts (0.2-0.5 m in a flight at the sitl's defaults): the
+                # daemons fly it corrected by the drift observed against the mission's global fixes (the
+                # simulator sends them). Not onboard_kf: four filters and a planner starve two cores.
+                data["estimation"] = {"source": "autopilot_fix"}
             paths[name] = cfg_dir / f"vehicle-{vid}.yaml"
             paths[name].write_text(yaml.safe_dump(data, sort_keys=False))
         return paths
+
+    def _drag_ff_1_s(self) -> float:
+        """The simulated vehicle's drag per mass (the daemon feeds it forward; a real drone's comes from
+        its flight logs): the sitl's --vehicle if given, else its default vehicle file."""
+        from sitl.vehicle_config import load_vehicle
+
+        args = list(self.opt.sitl_args)
+        name = args[args.index("--vehicle") + 1] if "--vehicle" in args[:-1] else "sih-quadx"
+        v = load_vehicle(name)
+        return round(float(v.drag_n_per_m_s) / float(v.mass_kg), 4)
 
     # processes -------------------------------------------------------------------------------
     def _env(self) -> dict[str, str]:

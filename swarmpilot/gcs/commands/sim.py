@@ -34,10 +34,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     run.add_argument(
         "--candidates",
-        default="gcs,1,2",
+        default="gcs,1",
         metavar="LIST",
-        help="planner candidates, best first: text = a ground-station planner node, a number = that "
-        "vehicle's daemon (default gcs,1,2; priorities 0, 10, 20, ...)",
+        help="planner candidates, best first: text = a ground-station planner node, a number N = a "
+        "planner node vN beside vehicle N's daemon (its own process; default gcs,1; priorities 0, 10, ...)",
     )
     run.add_argument(
         "--first-instance",

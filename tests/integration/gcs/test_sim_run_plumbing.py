@@ -49,6 +49,7 @@ def test_sim_run_starts_every_process_stops_them_cleanly_and_writes_the_run_dire
     assert set(notes["exit_codes"]) == {
         "sitl",
         "planner-gcs",
+        "planner-v1",
         "vehicle-1",
         "vehicle-2",
         "vehicle-3",
@@ -63,7 +64,10 @@ def test_sim_run_starts_every_process_stops_them_cleanly_and_writes_the_run_dire
     v3 = load_daemon_config(out / "config" / "vehicle-3.yaml")
     assert v3.mavlink.url == "udpin:127.0.0.1:15572" and v3.perception.port == 17572
     assert v3.planner.candidate is False
-    assert load_daemon_config(out / "config" / "vehicle-1.yaml").planner.candidate is True
+    # Vehicle candidate 1 is a planner-only node v1 beside vehicle 1's daemon (its own process).
+    assert load_daemon_config(out / "config" / "vehicle-1.yaml").planner.candidate is False
+    v1p = load_daemon_config(out / "config" / "planner-v1.yaml")
+    assert v1p.planner.candidate is True and not v1p.is_vehicle and v1p.node_id == "v1"
     # trajectories.csv: header, vehicles 0..4 at the same times, >= 10 Hz, ground truth on the ground.
     rows = list(csv.DictReader((out / "trajectories.csv").open()))
     assert list(rows[0]) == ["t_s", "vehicle_id", "x_m", "y_m", "z_m", "yaw_rad"]

@@ -266,3 +266,44 @@ def test_with_the_default_source_the_autopilot_estimate_is_used_and_no_filter_ru
     d.tick()
     assert d.estimate().source == "autopilot"
     assert session.states[-1].pos_cov_m2[0][0] == pytest.approx(0.01)
+
+
+def test_with_autopilot_fix_the_daemon_flies_the_autopilot_estimate_minus_its_drift_seen_by_global_fixes():
+    from swarmpilot.daemon.perception import GlobalFixReading
+
+    from .test_vehicle_daemon import command, run
+
+    d, clk, bridge, session = _daemon("autopilot_fix")
+    d.session.cb["mission"](mission_msg())
+    run(d, clk, 0.1)
+    assert command(d, "takeoff").accepted
+    run(d, clk, 0.2)
+    assert d.lifecycle.state.value == "formation"
+    bridge.follow = False
+    slot = d._slot.pos_map_m
+    # the autopilot believes it is at the slot; the fixes (truth) put it 0.2 m west and 0.1 m south
+    bridge.move_to_map(slot)
+    truth = (slot[0] - 0.2, slot[1] - 0.1, slot[2])
+    assert d.estimate().source == "autopilot"  # no fix yet: the autopilot's own
+    rng = np.random.default_rng(3)
+    for _ in range(40):  # 4 s of 10 Hz fixes with 2 cm noise
+        clk.t += 0.1
+        d.add_global_fix(GlobalFixReading(tuple(np.add(truth, rng.normal(size=3) * 0.02)), 0.02, clk()))
+        d.tick()
+    est = d.estimate()
+    assert est.source == "autopilot_fix"
+    assert np.subtract(est.pos_map_m, truth) == pytest.approx((0.0, 0.0, 0.0), abs=0.03)
+    # the autopilot is sent slot + drift, so that it flies the truth onto the slot
+    assert np.subtract(bridge.setpoints[-1].pos_map_m, slot) == pytest.approx((0.2, 0.1, 0.0), abs=0.03)
+    # one wild fix is gated out and counted; three agreeing ones restart the observer there
+    clk.t += 0.1
+    d.add_global_fix(GlobalFixReading((truth[0] + 3.0, truth[1], truth[2]), 0.02, clk()))
+    d.tick()
+    assert d.counters["fix_rejected_gate"] == 1
+    assert np.subtract(d.estimate().pos_map_m, truth) == pytest.approx((0.0, 0.0, 0.0), abs=0.03)
+    for _ in range(3):
+        clk.t += 0.1
+        d.add_global_fix(GlobalFixReading((truth[0] + 1.0, truth[1], truth[2]), 0.02, clk()))
+        d.tick()
+    assert d.counters["fix_observer_restarts"] == 1
+    assert d.estimate().pos_map_m[0] == pytest.approx(truth[0] + 1.0, abs=0.05)

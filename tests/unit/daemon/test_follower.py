@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from swarmpilot.comms.messages import LeaderTrajectory, VehicleState
-from swarmpilot.daemon.follower import Estimate, FollowerCore, SafetyFilter, Setpoint
+from swarmpilot.daemon.follower import BLEND_TAU_S, Estimate, FollowerCore, SafetyFilter, Setpoint
 from swarmpilot.formation import FollowerSlot, FormationShape, LeaderSegment
 from swarmpilot.formation import LeaderTrajectory as FTraj
 
@@ -94,7 +94,9 @@ def test_a_stale_trajectory_holds_the_last_command_with_zero_velocity_until_a_fr
     clk.t += 0.8
     mid = f.step(None)
     assert mid.cmd.pos_map_m[0] == pytest.approx(3.4 - (1.05 - 0.4))
-    for k in range(20):  # the planner keeps republishing; 1.05 m are blended out after 2.1 s
+    # the planner keeps republishing; 1.05 m are blended out at 0.5 m/s, the last 0.25 m with an
+    # exponential tail (BLEND_TAU_S 0.5 s) down to 5 mm: ~3.6 s
+    for k in range(50):
         if k % 5 == 0:
             f.set_trajectory(traj_msg([(30.0, 0.5, 0.0, 0.0)], seq=2 + k))
         clk.t += 0.1
@@ -118,9 +120,11 @@ def test_a_replan_that_moves_the_slot_is_blended_in_and_blending_can_be_switched
             assert after.cmd == after.desired
         else:
             assert after.cmd.pos_map_m[1] == pytest.approx(before.cmd.pos_map_m[1], abs=1e-6)  # no jump
-            assert after.cmd.vel_map_m_s[1] == pytest.approx(0.5)
+            # 0.2 m close at min(rate, offset / BLEND_TAU_S) = 0.4 m/s: the tail slows down, no dead stop
+            speed = min(rate, 0.2 / BLEND_TAU_S)
+            assert after.cmd.vel_map_m_s[1] == pytest.approx(speed)
             clk.t += 0.04
-            assert f.step(None).cmd.pos_map_m[1] == pytest.approx(1.4 + 0.5 * 0.04, abs=1e-6)
+            assert f.step(None).cmd.pos_map_m[1] == pytest.approx(1.4 + speed * 0.04, abs=1e-6)
 
 
 def test_leader_loss_holds_at_once_even_with_a_fresh_trajectory():

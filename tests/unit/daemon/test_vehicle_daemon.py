@@ -145,7 +145,7 @@ def test_a_stale_trajectory_holds_and_a_fresh_one_resumes():
     # does not jump back, it blends (0.5 m/s slot speed - 0.5 m/s blend = standing for now)
     assert bridge.setpoints[-1].pos_map_m[0] == pytest.approx(held.pos_map_m[0], abs=1e-6)
     assert bridge.setpoints[-1].vel_map_m_s[0] == pytest.approx(0.0, abs=1e-6)
-    fly(d, clk, 1.5, fresh)
+    fly(d, clk, 3.5, fresh)  # 0.5 m at 0.5 m/s, the last 0.25 m with the exponential tail
     assert bridge.setpoints[-1].vel_map_m_s[0] == pytest.approx(0.5)  # blended out: following again
 
 
