@@ -525,6 +525,9 @@ def _visible(cams: Sequence[CameraModel], rot: F64, pos: F64, centres: F64, norm
     p_all = np.einsum("vcji,vcpj->vcpi", rot, d)  # rot.T @ d
     ok &= p_all[..., 2] > 0.05
     v, c, p = np.nonzero(ok)
+    if len(v) == 0:
+        e3, e33 = np.zeros((0, 3)), np.zeros((0, 3, 3))
+        return _Visible(v, c, p, e3, e33, e33)
     p_cam = p_all[v, c, p]
     dist_k = dist[v, c, p]
     fx = np.array([cam.fx for cam in cams])[c]
@@ -559,22 +562,27 @@ def _visible(cams: Sequence[CameraModel], rot: F64, pos: F64, centres: F64, norm
     return _Visible(v, c, p, p_cam, cov, factor)
 
 
-def _detections(cams: Sequence[CameraModel], vis: _Visible, rows: slice, ids: Sequence[int | None],
-                rng: np.random.Generator | None, cfg: MeasurementNoise) -> list[list[MeasuredPattern]]:
-    """MeasuredPattern lists per camera for the rows of one observer, with its noise drawn from rng:
-    3 standard normals per detection in (camera, pattern) order, as _measure_reference draws them
-    (rng.multivariate_normal uses z @ sqrt(S) V^T of an SVD; here z @ factor, the same distribution)."""
-    p_cam = vis.p_cam[rows]
-    c = vis.c[rows]
-    meas = p_cam
-    if cfg.add_noise and rng is not None and len(p_cam):
-        z = rng.standard_normal((len(p_cam), 3))
-        meas = p_cam + np.einsum("ki,kij->kj", z, vis.factor[rows])
-    uv = _project_rows(cams, c, meas)
-    out: list[list[MeasuredPattern]] = [[] for _ in cams]
-    for ci, (u_px, v_px), m, pi, cv, t in zip(c.tolist(), uv.tolist(), meas.tolist(), vis.p[rows].tolist(),
-                                              vis.cov[rows].tolist(), p_cam.tolist(), strict=True):
-        out[ci].append(MeasuredPattern(u_px, v_px, tuple(m), ids[pi], tuple(tuple(x) for x in cv), tuple(t)))
+def _detections(cams: Sequence[CameraModel], vis: _Visible, n_obs: int, ids: Sequence[int | None],
+                rngs: Sequence[np.random.Generator | None], cfg: MeasurementNoise
+                ) -> list[list[list[MeasuredPattern]]]:
+    """MeasuredPattern lists [observer][camera], observer v's noise drawn from rngs[v]: 3 standard
+    normals per detection in (camera, pattern) order, as _measure_reference draws them
+    (rng.multivariate_normal maps them by sqrt(S) V^T of an SVD; here by `factor`: same distribution)."""
+    meas = vis.p_cam
+    bounds = np.searchsorted(vis.v, np.arange(n_obs + 1)).tolist()
+    if cfg.add_noise and len(meas):
+        z = np.zeros_like(meas)
+        for v, rng in enumerate(rngs):
+            lo, hi = bounds[v], bounds[v + 1]
+            if rng is not None and hi > lo:
+                z[lo:hi] = rng.standard_normal((hi - lo, 3))
+        meas = meas + np.einsum("ki,kij->kj", z, vis.factor)
+    uv = _project_rows(cams, vis.c, meas)
+    out: list[list[list[MeasuredPattern]]] = [[[] for _ in cams] for _ in range(n_obs)]
+    for v, ci, (u_px, v_px), m, pi, cv, t in zip(vis.v.tolist(), vis.c.tolist(), uv.tolist(), meas.tolist(),
+                                                 vis.p.tolist(), vis.cov.tolist(), vis.p_cam.tolist(),
+                                                 strict=True):
+        out[v][ci].append(MeasuredPattern(u_px, v_px, tuple(m), ids[pi], tuple(map(tuple, cv)), tuple(t)))
     return out
 
 
@@ -596,7 +604,7 @@ def measure(camera: CameraModel, cam_pose_map: Sequence[ArrayLike], patterns_wor
     diam = np.array([pl.outer_diameter_m for pl in pls], float)
     vis = _visible((camera,), rot[None, None], pos[None, None], centres, normals, diam, None,
                    occluder_planes(occluders), None, cfg)
-    return _detections((camera,), vis, slice(None), [pl.pattern_id for pl in pls], rng, cfg)[0]
+    return _detections((camera,), vis, 1, [pl.pattern_id for pl in pls], [rng], cfg)[0][0]
 
 
 class MeasurementFleet:
@@ -604,9 +612,10 @@ class MeasurementFleet:
 
     Each vehicle sees the four patterns of every other vehicle within neighbour_range_m (its pattern
     ids are the vehicle indices), occluded by the world's obstacles and the other vehicles' pattern
-    cubes. Geometry is computed once per snapshot for all vehicles; each vehicle's noise comes from
-    its own generator (seed + index) when its source updates. Same results as
-    _reference_ring_measure per vehicle (tests/unit/sitl/test_cameras_measure.py).
+    cubes. The whole frame is computed once per snapshot, by the first source that updates: geometry
+    for all vehicles in one batch, each vehicle's noise from its own generator (seed + index; one
+    frame's draws per snapshot). Same results as _reference_ring_measure per vehicle
+    (tests/unit/sitl/test_cameras_measure.py). The simulator updates all sources of one rate together.
 
         fleet = MeasurementFleet(rate_hz=15.0)
         Simulator(..., camera_factory=fleet.source)   # fleet.source(i).last: detections per camera
@@ -630,15 +639,21 @@ class MeasurementFleet:
         self._rot_bc = np.stack([c.rot_body_from_cam for c in self.cameras])  # (C, 3, 3)
         self._t_bc = np.stack([c.t_body_from_cam_m for c in self.cameras])  # (C, 3)
         self._snap_key: tuple | None = None
-        self._vis: _Visible | None = None
-        self._bounds: NDArray[np.intp] = np.zeros(0, dtype=np.intp)
+        self._frame: list[list[list[MeasuredPattern]]] = []
+        self._rngs: dict[int, np.random.Generator] = {}
         self._world: Any = None
         self._world_planes: tuple[F64, F64, F64, F64] | None = None
 
+    def rng(self, vehicle_index: int) -> np.random.Generator:
+        """Vehicle i's noise generator (seed + i), shared with its source."""
+        i = int(vehicle_index)
+        if i not in self._rngs:
+            self._rngs[i] = np.random.default_rng(self.seed + i)
+        return self._rngs[i]
+
     def source(self, vehicle_index: int) -> MeasurementCameraSource:
         """The CameraSource of one vehicle (a sitl.camera_hook.CameraSourceFactory)."""
-        return MeasurementCameraSource(self, vehicle_index,
-                                       np.random.default_rng(self.seed + int(vehicle_index)))
+        return MeasurementCameraSource(self, vehicle_index)
 
     def _obstacles(self, world: Any) -> tuple[F64, F64, F64, F64]:
         if self._world_planes is None or world is not self._world:
@@ -646,13 +661,22 @@ class MeasurementFleet:
             self._world_planes = occluder_planes(world.obstacle_polytopes if world is not None else ())
         return self._world_planes
 
-    def geometry(self, snap: Any) -> tuple[_Visible, NDArray[np.intp]]:
-        """Visible detections of all vehicles at this snapshot (cached), and the row bounds per vehicle."""
+    def detections(self, snap: Any) -> list[list[list[MeasuredPattern]]]:
+        """What every vehicle's cameras report at this snapshot, [vehicle][camera] (cached per snapshot:
+        the first source to update computes the frame, drawing each vehicle's noise from its own rng)."""
+        key = (id(snap), snap.t_s)
+        if key == self._snap_key:
+            return self._frame
+        n = len(snap.pos_map_m)
+        vis = self._visible(snap)
+        ids = np.repeat(np.arange(n), 4).tolist()  # pattern index -> vehicle index
+        self._frame = _detections(self.cameras, vis, n, ids, [self.rng(i) for i in range(n)], self.noise)
+        self._snap_key = key
+        return self._frame
+
+    def _visible(self, snap: Any) -> _Visible:
         from swarmpilot.geometry.frames import rotation_matrix_from_quat_wxyz
 
-        key = (id(snap), snap.t_s)
-        if key == self._snap_key and self._vis is not None:
-            return self._vis, self._bounds
         pos_v = np.asarray(snap.pos_map_m, float).reshape(-1, 3)
         yaw = np.asarray(snap.yaw_rad, float).reshape(-1)
         n = len(pos_v)
@@ -672,11 +696,8 @@ class MeasurementFleet:
         planes = _concat_planes(obs, _cube_planes(pos_v, yaw))  # occluders: obstacles, then vehicle cubes
         occ_ok = np.concatenate([np.ones((n, len(obs[0])), dtype=bool), near], axis=1)
         diam = np.full(4 * n, PATTERN_OUTER_DIAMETER_M)
-        vis = _visible(self.cameras, rot, pos, centres, nrm.reshape(-1, 3), diam, cand, planes, occ_ok,
-                       self.noise)
-        self._bounds = np.searchsorted(vis.v, np.arange(n + 1))
-        self._snap_key, self._vis = key, vis
-        return vis, self._bounds
+        return _visible(self.cameras, rot, pos, centres, nrm.reshape(-1, 3), diam, cand, planes, occ_ok,
+                        self.noise)
 
 
 def _concat_planes(a: tuple[F64, F64, F64, F64], b: tuple[F64, F64, F64, F64]) -> tuple[F64, F64, F64, F64]:
@@ -699,22 +720,19 @@ class MeasurementCameraSource:
     After update(): `last` holds the detections per camera (fleet.cameras order), `last_t_s` the
     snapshot time, `count` the detections so far."""
 
-    def __init__(self, fleet: MeasurementFleet, vehicle_index: int, rng: np.random.Generator) -> None:
+    def __init__(self, fleet: MeasurementFleet, vehicle_index: int) -> None:
         self.fleet = fleet
         self.vehicle_index = int(vehicle_index)
         self.rate_hz = fleet.rate_hz
-        self.rng = rng
+        self.rng = fleet.rng(vehicle_index)
         self.last: list[list[MeasuredPattern]] = [[] for _ in fleet.cameras]
         self.last_t_s = float("nan")
         self.count = 0
 
     def update(self, vehicle_index: int, snapshot: Any) -> None:
-        vis, bounds = self.fleet.geometry(snapshot)
-        ids = [p // 4 for p in range(4 * (len(bounds) - 1))]  # pattern index -> vehicle index
-        rows = slice(int(bounds[vehicle_index]), int(bounds[vehicle_index + 1]))
-        self.last = _detections(self.fleet.cameras, vis, rows, ids, self.rng, self.fleet.noise)
+        self.last = self.fleet.detections(snapshot)[vehicle_index]
         self.last_t_s = float(snapshot.t_s)
-        self.count += rows.stop - rows.start
+        self.count += sum(len(x) for x in self.last)
 
     def close(self) -> None:
         pass
