@@ -38,6 +38,9 @@ from swarmpilot.planning import LeaderState, Planner  # noqa: E402
 from swarmpilot.planning import planner as planner_mod  # noqa: E402
 
 
+VERBOSE = False
+
+
 def _pct(v: list[float]) -> tuple[float, float, float]:
     if not v:
         return (math.nan, math.nan, math.nan)
@@ -110,6 +113,9 @@ def _warm_loop(tag, plan, prm, shape, m, obs, n_warm) -> dict:
             plan = nxt
         else:
             fails += 1
+        if VERBOSE:
+            print(f"  {m.name} {tag} t={t_now:.2f} s: {nxt.status.value} it {nxt.iterations} cpu "
+                  f"{warm_c[-1] * 1e3:.0f} ms {nxt.diagnostics.get('outcomes') or ''}")
     return {f"{tag}_wall": _pct(warm_w), f"{tag}_cpu": _pct(warm_c), f"{tag}_n": len(warm_w),
             f"{tag}_iter": float(np.median(its)) if its else math.nan, f"{tag}_fail": fails}
 
@@ -120,7 +126,10 @@ def main() -> int:
     ap.add_argument("--cold", type=int, default=3, help="cold replans per mission")
     ap.add_argument("--warm", type=int, default=20, help="most warm replans per mission")
     ap.add_argument("--solver", default=None, help="override the NLP plugin (ipopt, sqpmethod, ...)")
+    ap.add_argument("--verbose", action="store_true", help="print every warm replan")
     args = ap.parse_args()
+    global VERBOSE
+    VERBOSE = args.verbose
     rows = [bench_mission(n, args.cold, args.warm, args.solver) for n in args.missions]
     print("planner replan times, ms (p50 / p95 / max); wall = elapsed, cpu = this process")
     hdr = (f"{'mission':<12} {'n':>2} {'status':<7} {'build s':>7} {'horizon':>7} {'turns':>5} {'cand':>4} "

@@ -54,16 +54,20 @@ def smooth_polytope_distance(point, normals, offsets, beta):
     return m + ca.log(ca.sum1(ca.exp(beta * (slack - m)))) / beta
 
 
-def smooth_segment_distance(a, b, normals, offsets, beta):
+def smooth_segment_distance(a, b, normals, offsets, beta, ref=None):
     """Smooth lower bound of the distance from the segment [a, b] to {x: normals x <= offsets}.
 
     Each face slack is linear along the segment, so its minimum is at an end: a smooth min of the
     two end slacks per face (never above the true min), then the smooth max over faces as in
-    smooth_polytope_distance.
+    smooth_polytope_distance. The smooth min is written as sa - softplus(beta (sa - sb)) / beta,
+    exact and overflow-free while the ends' slacks differ by less than 700 / beta (14 m at the
+    default 50/m; a segment is one clearance sample long). ref: a number near the largest face
+    slack (the planner passes it per pair as a parameter) used instead of the running max to keep
+    the log-sum-exp in range; without min/max nodes the derivatives cost a third less. Exact as
+    long as the largest slack stays within 700 / beta of ref (the solver moves points by far less).
     """
     sa = ca.mtimes(normals, a) - offsets
     sb = ca.mtimes(normals, b) - offsets
-    lo = ca.fmin(sa, sb)
-    smin = lo - ca.log(ca.exp(-beta * (sa - lo)) + ca.exp(-beta * (sb - lo))) / beta
-    m = ca.mmax(smin)
+    smin = sa - ca.log1p(ca.exp(beta * (sa - sb))) / beta
+    m = ca.mmax(smin) if ref is None else ref
     return m + ca.log(ca.sum1(ca.exp(beta * (smin - m)))) / beta

@@ -72,6 +72,8 @@ def param_sizes(lay: Layout) -> list[tuple[str, int]]:
         ("pair_fol", sk * 3),                   # per pair: follower body offset (o_x, o_y) and h
         ("pair_obs", sk * lay.n_faces * 4),     # per pair: F faces [nx ny nz b]
         ("pair_act", sk), ("seg_on", lay.n_samples),
+        ("pair_ref", sk),                       # per pair: the face slack the log-sum-exp is centred on
+
     ]
 
 
@@ -151,6 +153,9 @@ WARM_IPOPT: dict[str, Any] = {
     # 0.1-0.5 % of cost costs 10-20 iterations; the next replan continues from here
     "ipopt.acceptable_tol": 1.0, "ipopt.acceptable_obj_change_tol": 3e-4, "ipopt.acceptable_iter": 1,
     "ipopt.acceptable_constr_viol_tol": WARM_VIOL_TOL,
+    # MUMPS' scaling analysis is a third of a short solve and changes nothing measurable near a
+    # solution (same iterations on the corridor)
+    "ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0,
 }
 
 
@@ -245,7 +250,7 @@ def build(lay: Layout, beta: float, solver: str = "ipopt", opts: dict | None = N
             pt_a = on * pt_a + (1 - on) * pt_b
             base = j * F * 4
             blk = ca.reshape(P["pair_obs"][base:base + 4 * F], 4, F).T  # (F, 4): nx ny nz b
-            d = smooth_segment_distance(pt_a, pt_b, blk[:, 0:3], blk[:, 3], beta)
+            d = smooth_segment_distance(pt_a, pt_b, blk[:, 0:3], blk[:, 3], beta, P["pair_ref"][j])
             act = P["pair_act"][j]
             leq(r_a - d - RELAX_M * (1 - act))
             pen = ca.fmax(r_s - d, 0) / ca.fmax(d - r_a, 0.02)

@@ -181,6 +181,8 @@ class Planner:
         self._faces_key: Any = None
         self._faces: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 1, 3)), np.zeros((0, 1)))
         self._obs_keys = np.zeros(0, dtype=np.int64)
+        self._info: tuple[FormationShape, PlannerParams, _ShapeInfo] | None = None
+        self._params_json: tuple[PlannerParams, str] | None = None
         # The world box as six 1 m thick slabs outside it: the floor, the ceiling and the walls of
         # the box enter the NLP and the exact check like any obstacle (clearance r_a).
         lo, hi = self.bounds_min_m, self.bounds_max_m
@@ -222,7 +224,7 @@ class Planner:
         prm = self.params
         if shape is not None:
             self.shape = shape
-        info = _ShapeInfo(self.shape, prm)
+        info = self._shape_info()
         target = np.asarray(target_pos_m, dtype=float).reshape(3)
         if not (np.all(np.isfinite(target)) and math.isfinite(target_radius_m) and target_radius_m > 0):
             raise InputError("replan: target must be finite with a positive radius")
@@ -303,6 +305,18 @@ class Planner:
                           "no turn pattern gave a safe solution (" + "; ".join(outcomes[:4]) + ")",
                           outcomes=outcomes, iterations=iters)
         best_plan = min(results, key=lambda r: r.cost)
+        if prm.warm_shift and not best_plan.diagnostics.get("warm_shift"):
+            # A cold-started solution was solved with the clearance pairs of its guess: re-select
+            # them at the solution and polish it (warm solver, its own multipliers), so that the
+            # next replan's shifted start meets the problem it was solved for.
+            start = self._shifted_start(nlp, best_plan, now_s, leader, info)
+            if start is not None:
+                pol, _why, it = self._solve_candidate(nlp, now_s, leader, [], obs_all, target,
+                                                      target_radius_m, info, start)
+                iters += it
+                if pol is not None and pol.cost <= best_plan.cost + 1e-3 * abs(best_plan.cost) + 1e-6:
+                    best_plan = _replace(pol, diagnostics={**pol.diagnostics, "polished": True,
+                                                           "warm_shift": False})
         diag = dict(best_plan.diagnostics)
         diag["fingerprint"] = fingerprint
         diag.update({"outcomes": outcomes, "corners": len(corners),
@@ -312,13 +326,24 @@ class Planner:
                         diagnostics=diag)
 
     # ------------------------------------------------------------------ internals
+    def _shape_info(self) -> _ShapeInfo:
+        """_ShapeInfo of the current shape and parameters (a few ms of bisections: kept while both
+        are the same objects)."""
+        if self._info is None or self._info[0] is not self.shape or self._info[1] is not self.params:
+            self._info = (self.shape, self.params, _ShapeInfo(self.shape, self.params))
+        return self._info[2]
+
+    def _params_text(self) -> str:
+        if self._params_json is None or self._params_json[0] is not self.params:
+            self._params_json = (self.params, self.params.model_dump_json())
+        return self._params_json[1]
+
     def _fingerprint(self, obstacles, target, r_target) -> str:
         """Identity of the problem a plan solved (map, target, shape, parameters), as a short hash."""
         obs = tuple((tuple(np.round(o.aabb_min_m, 4)), tuple(np.round(o.aabb_max_m, 4)), len(o.offsets))
                     for o in obstacles)
         key = (obs, tuple(np.round(target, 4)), round(float(r_target), 4),
-               tuple(np.round(self.shape.slots_leader_frame_m().reshape(-1), 4)),
-               self.params.model_dump_json())
+               tuple(np.round(self.shape.slots_leader_frame_m().reshape(-1), 4)), self._params_text())
         return format(hash(key) & 0xFFFFFFFFFFFF, "012x")
 
     def _reuse(self, warm: Plan, now_s, leader, obstacles, target, r_target, info, fingerprint
@@ -627,6 +652,7 @@ class Planner:
         pair_obs = np.broadcast_to(nlpmod.far_block(F), (S, K, F, 4)).copy()
         pair_act = np.zeros((S, K))
         ids = np.full((S, K), -1, dtype=np.int64)
+        ref = np.full((S, K), -nlpmod.FAR_OFFSET)  # the far block's one face has this slack
         if obstacles:
             J = len(obstacles)
             p1 = self._follower_points(sp, sphi, sA, 1.0, info)
@@ -666,7 +692,9 @@ class Planner:
             pair_fol[:, :kk, 2] = info.h[fi]
             pair_act[:, :kk] = valid
             ids[:, :kk] = np.where(valid, self._obs_keys[oj] * 1024 + fi, -1)
-        return {"pair_fol": pair_fol, "pair_obs": pair_obs, "pair_act": pair_act, "_ids": ids}
+            ref[:, :kk] = np.where(valid, np.max(slack, axis=2), ref[:, :kk])
+        return {"pair_fol": pair_fol, "pair_obs": pair_obs, "pair_act": pair_act, "pair_ref": ref,
+                "_ids": ids}
 
     @staticmethod
     def _seg_on(lay, flags) -> np.ndarray:
