@@ -82,6 +82,7 @@ def _t3(a) -> tuple[float, float, float]:
     return (float(a[0]), float(a[1]), float(a[2]))
 
 
+ACC_WINDOW_S = 0.25  # the leader's acceleration is differenced over this window, s
 BLEND_TAU_S = 0.5  # the command's offset from the slot decays exponentially over its last part, s
 
 
@@ -333,7 +334,14 @@ class FollowerCore:
         if self.vehicle_id not in shape.ids:
             return None
         st = self._traj.state_at(now)
-        des = follower_desired_states(shape, self._path, st.v_h_m_s, st.v_v_m_s)
+        # The leader's inputs are constant per segment, so its acceleration is the speed change across
+        # a segment boundary: central difference over ACC_WINDOW_S (feed-forward of the braking into a
+        # corner, without which the outer followers overshot outward, /tmp/srK6).
+        h = 0.5 * ACC_WINDOW_S
+        ahead, behind = self._traj.state_at(now + h), self._traj.state_at(now - h)
+        a_h = (ahead.v_h_m_s - behind.v_h_m_s) / ACC_WINDOW_S
+        a_v = (ahead.v_v_m_s - behind.v_v_m_s) / ACC_WINDOW_S
+        des = follower_desired_states(shape, self._path, st.v_h_m_s, st.v_v_m_s, a_h, a_v)
         k = shape.index_of(self.vehicle_id)
         vel = np.array(des.vel_map_m_s[k], dtype=float)
         acc = np.array(des.acc_map_m_s2[k], dtype=float)

@@ -25,6 +25,7 @@ log = logging.getLogger(__name__)
 
 FLYING_STATES = frozenset({"mission", "hold"})  # the followers' lifecycle once `start` was accepted
 REPUBLISH_S = 0.3  # publish at least this often while leading (the followers' freshness)
+REST_SPEED_M_S = 0.05  # a leader slower than this counts as standing (a late plan may then start late)
 PUBLISH_MARGIN_S = 0.05  # a late first plan starts this long after its publication (delivery)
 FULL_GC_S = 10.0  # the planner thread's full garbage collection period (see _CasadiThreadGC)
 
@@ -184,7 +185,7 @@ class PlannerService:
         self._solve_s: list[float] = []
         self._t_loop = -math.inf
         self._t_shift = 0.0  # wall clock minus the loop's clock (see step_once)
-        self._moved = False
+        self._last_wall_traj: Any = None  # the last published leader trajectory (wall clock) this term
 
     def start(self) -> PlannerService:
         from swarmpilot.comms.election_node import ElectionNode
@@ -373,7 +374,7 @@ class PlannerService:
             self._last_traj_obj = None
             self._t_loop = -math.inf
             self._t_shift = 0.0
-            self._moved = False
+            self._last_wall_traj = None
             self._lookahead_s = max(self._lookahead_s, min(self.max_lookahead_s, 1.0))
             # The first solve of a term can take seconds: first tell the followers, under the new
             # epoch, to stand where they are (the leader at the resume pose), so failover is one message.
@@ -420,12 +421,12 @@ class PlannerService:
         from swarmpilot.formation import LeaderSegment
         from swarmpilot.formation import LeaderTrajectory as FormationTrajectory
 
-        if traj.segments and not self._moved:
-            # The leader's first move of a term starts from rest, so it may start late: when the solve
-            # outlasted the lookahead (a starved CPU: 2-3 s first solves), the loop's clock is delayed by
-            # the lateness instead of publishing a leader already under way (slots 0.7 m ahead of
-            # followers that stood, /tmp/srJ5). Later plans keep this offset (one consistent time line).
-            self._moved = True
+        if traj.segments and self._from_rest(traj):
+            # A move that starts from rest (a term's first, or after a hold: an infeasible start, a
+            # failed solve) may start late: when the solve outlasted the lookahead (2-3 s solves on a
+            # starved CPU), the loop's clock is delayed by the lateness instead of publishing a leader
+            # already under way (slots 0.7-1.2 m ahead of followers that stood, /tmp/srJ5, srK4).
+            # Later plans keep the offset (one consistent time line).
             late = self.clock() - self._t_shift - traj.t0_s + PUBLISH_MARGIN_S
             if late > 0.0:
                 self._t_shift += late
@@ -447,6 +448,7 @@ class PlannerService:
         if out is None:
             return None
         self._last_traj_obj = step.trajectory
+        self._last_wall_traj = traj
         self.published += 1
         if step.plan is not None or step.migration is not None:
             plan = step.plan
@@ -458,6 +460,16 @@ class PlannerService:
                 migration=None if step.migration is None else {"alpha_rad": float(step.migration.alpha_rad)},
                 message=step.message)
         return out
+
+    def _from_rest(self, traj: Any) -> bool:
+        """True if the leader stands where `traj` (loop clock) starts, by the last published trajectory:
+        nothing published yet in this term, a standing one, or one that stopped (or ended) by then. A
+        stop followed by a 2 s solve jumped the slots 1.9 m when only ended trajectories counted (srK9)."""
+        last = self._last_wall_traj
+        if last is None:
+            return True
+        st = last.state_at(traj.t0_s + self._t_shift)  # holds at its end; stopping plans end in v = 0
+        return abs(st.v_h_m_s) < REST_SPEED_M_S and abs(st.v_v_m_s) < REST_SPEED_M_S
 
     def _publish(self, msg: LeaderTrajectory, now: float) -> LeaderTrajectory | None:
         with self._pub_lock:

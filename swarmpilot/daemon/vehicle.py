@@ -27,7 +27,7 @@ log = logging.getLogger(__name__)
 
 COUNTERS_EVERY_S = 5.0
 EST_COV_M2 = 0.01  # LOCAL_POSITION_NED has no covariance: a nominal 0.1 m 1-sigma
-AT_SLOT_TOL_M = 0.3  # mission done: land once within this of the final slot ...
+AT_SLOT_TOL_M = 0.08  # mission done: land once within this of the final slot (0.3 landed two neighbours 0.31 m apart into each other, /tmp/srK8) ...
 AT_TARGET_WAIT_S = 60.0  # ... or this long after the settle time, wherever it is
 MAV_STATE_EMERGENCY = 6  # HEARTBEAT.system_status of a crashed / terminated vehicle (PX4, sitl)
 MAV_SEVERITY_CRITICAL = 2  # STATUSTEXT severities 0..2 that mention a crash count as one
