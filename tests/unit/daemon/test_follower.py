@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from swarmpilot.comms.messages import LeaderTrajectory, VehicleState
-from swarmpilot.daemon.follower import BLEND_TAU_S, Estimate, FollowerCore, SafetyFilter, Setpoint
+from swarmpilot.daemon.follower import ACC_WINDOW_S, BLEND_TAU_S, Estimate, FollowerCore, SafetyFilter, Setpoint
 from swarmpilot.formation import FollowerSlot, FormationShape, LeaderSegment
 from swarmpilot.formation import LeaderTrajectory as FTraj
 
@@ -297,3 +297,25 @@ def test_a_replan_that_keeps_the_history_gives_the_same_slots_as_a_rebuild_from_
     # a replan that rewrites the past is rebuilt from the start
     assert kept.set_trajectory(traj_msg([(1.0, 0.3, 0.0, 0.0)] * 20, seq=2))
     assert kept.counters["history_kept"] == 2
+
+
+def test_drag_feed_forward_adds_drag_per_mass_times_the_commanded_velocity_to_the_acceleration():
+    clk = Clock()
+    f = FollowerCore(1, stale_after_s=10.0, drag_ff_1_s=1.0, clock=clk)
+    f.set_trajectory(traj_msg([(30.0, 0.5, 0.0, 0.0)]))
+    clk.t = T0 + 1.0
+    out = f.step(None)
+    assert out.cmd.acc_map_m_s2 == pytest.approx((0.5, 0.0, 0.0))  # 1/s * 0.5 m/s, on a straight
+    assert f.last_cmd.acc_map_m_s2 == pytest.approx((0.0, 0.0, 0.0))  # blending works on the plain command
+    held = FollowerCore(1, stale_after_s=10.0, drag_ff_1_s=1.0, clock=clk).step(None)
+    assert held.cmd is None or held.cmd.acc_map_m_s2 == (0.0, 0.0, 0.0)
+
+
+def test_the_slot_acceleration_feeds_forward_the_leader_braking_across_a_segment_boundary():
+    clk = Clock()
+    f = FollowerCore(1, stale_after_s=10.0, clock=clk)
+    f.set_trajectory(traj_msg([(2.0, 1.0, 0.0, 0.0), (2.0, 0.5, 0.0, 0.0)]))  # 1 -> 0.5 m/s at T0 + 2
+    clk.t = T0 + 1.0
+    assert f.step(None).desired.acc_map_m_s2[0] == pytest.approx(0.0, abs=1e-9)
+    clk.t = T0 + 2.0  # the 0.5 m/s drop over the 0.25 s difference window
+    assert f.step(None).desired.acc_map_m_s2[0] == pytest.approx(-0.5 / ACC_WINDOW_S, rel=1e-6)

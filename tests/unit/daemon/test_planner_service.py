@@ -8,7 +8,12 @@ import pytest
 
 from swarmpilot.comms.election import Candidate, ElectionView
 from swarmpilot.comms.messages import LeaderTrajectory, Obstacle, VehicleState
-from swarmpilot.daemon.planner_service import PlannerService, planner_params_from_msg, resume_pose
+from swarmpilot.daemon.planner_service import (
+    PUBLISH_MARGIN_S,
+    PlannerService,
+    planner_params_from_msg,
+    resume_pose,
+)
 from swarmpilot.formation import LeaderPath, LeaderSegment, advance_path, follower_desired_states
 from swarmpilot.formation import LeaderTrajectory as FTraj
 
@@ -204,3 +209,26 @@ def test_planner_overrides_from_the_mission_message_keep_integers_integers():
     bad = msgspec.structs.replace(mission_msg(), planner={"n_steps": 0.0})
     with pytest.raises(ValueError, match="mission m: planner: "):
         planner_params_from_msg(bad)
+
+
+def test_a_first_plan_that_arrives_after_its_start_delays_the_loop_clock_so_the_leader_starts_from_rest():
+    clk = Clock()
+
+    class SlowFirstSolve(ScriptedLoop):
+        def step(self, now, pos, vel):
+            if not self.times:
+                clk.t += 4.0  # the first solve outlasts the 3 s look-ahead by 1 s
+            return super().step(now, pos, vel)
+
+    svc, node = service(clk)
+    svc.loop_factory = SlowFirstSolve
+    flying(svc)
+    first = svc.step_once(clk())
+    # the plan is published with its start after its publication: nobody sees a leader already under way
+    assert first.t0_s >= clk() and first.to_formation().state_at(clk()).v_h_m_s == 0.0
+    assert svc.counters["late_start_ms"] == pytest.approx(1000 + 1000 * PUBLISH_MARGIN_S, abs=5)
+    # later plans keep the same time line: the loop's clock runs behind the wall clock by the lateness
+    clk.t += 0.1
+    second = svc.step_once(clk())
+    assert second.t0_s == pytest.approx(first.t0_s)
+    assert ScriptedLoop.built[0].times[-1] == pytest.approx(clk() - svc._t_shift + svc._lookahead_s)

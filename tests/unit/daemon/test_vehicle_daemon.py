@@ -376,3 +376,24 @@ def test_an_emergency_heartbeat_alone_also_counts_as_a_crash_in_the_air_but_not_
     bridge.telemetry.put(ArmedMode(7010.0, False, "OFFBOARD", 0, 0, 6, "HEARTBEAT"))
     run(d, clk, 0.08)
     assert d.lifecycle.state is State.FAILED and d.crash_reason == "autopilot state EMERGENCY"
+
+
+def test_global_fix_datagrams_go_to_the_fix_callback_and_bad_ones_are_dropped_and_counted():
+    from swarmpilot.daemon.perception import GlobalFixReading
+
+    fixes, obstacles = [], []
+    p = UdpPerception(17598, "1", obstacles.append, lambda: T0, on_fix=fixes.append)
+    for bad in ({"schema": 1, "type": "global_fix", "pos_map_m": [1.0, 2.0], "sigma_m": 0.05},
+                {"schema": 1, "type": "global_fix", "pos_map_m": [1.0, 2.0, "x"], "sigma_m": 0.05},
+                {"schema": 1, "type": "global_fix", "pos_map_m": [1.0, 2.0, float("nan")], "sigma_m": 0.05},
+                {"schema": 1, "type": "global_fix", "pos_map_m": [1.0, 2.0, 1.0], "sigma_m": 0.0},
+                {"schema": 1, "type": "teleport", "pos_map_m": [1.0, 2.0, 1.0]}):
+        assert p.handle(json.dumps(bad).encode()) is None
+    ok = p.handle(json.dumps({"schema": 1, "type": "global_fix", "instance": 0, "t_s": 9.0,
+                              "pos_map_m": [1.0, 2.0, 1.2], "sigma_m": 0.05}).encode())
+    assert ok == GlobalFixReading((1.0, 2.0, 1.2), 0.05, T0) and fixes == [ok] and obstacles == []
+    assert p.bad == 5 and p.fixes == 1 and p.received == 0
+    # without a fix consumer fixes are counted as unused, never an error
+    q = UdpPerception(17597, "1", obstacles.append, lambda: T0)
+    q.handle(json.dumps({"schema": 1, "type": "global_fix", "pos_map_m": [1, 2, 1], "sigma_m": 0.1}).encode())
+    assert q.fixes_unused == 1 and q.bad == 0

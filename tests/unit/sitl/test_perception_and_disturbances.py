@@ -99,3 +99,47 @@ def test_battery_drains_while_flying_and_reports_it() -> None:
     first = p.of_type("BATTERY_STATUS")[0][1]
     assert sum(b.voltages[:4]) < sum(first.voltages[:4])
     assert st.battery_mah == pytest.approx(b.current_consumed, abs=1)
+
+
+def test_global_fixes_come_at_the_mission_rate_only_for_airborne_vehicles_with_the_configured_noise() -> None:
+    sim = Simulator(vehicles=[(0.0, 0.0, 0.0), (3.0, 0.0, 0.0)], transport="loopback", gcs_link=False,
+                    global_fix=(10.0, 0.05), seed=4)
+    p = LoopbackPilot(sim, 0)
+    fixes: list[tuple[int, dict]] = []
+    truth: list[np.ndarray] = []  # the vehicle's true position when each fix was sent
+
+    def on_msg(i: int, m: dict) -> None:
+        if m["type"] == "global_fix":
+            fixes.append((i, m))
+            truth.append(np.asarray(sim.ground_truth(i).pos_map_m))
+
+    sim.perception_callbacks.append(on_msg)
+    p.wait_ready()
+    sim.run_for(1.0)
+    assert fixes == []  # both on the ground: no fixes
+    p.stream(2552, pos=(0.0, 0.0, -1.5))
+    p.run(1.0)
+    p.cmd(176, 1, 6)
+    p.cmd(400, 1)
+    p.run(4.0)  # vehicle 0 climbs and hovers; vehicle 1 stays on the ground
+    t_air = [m["t_s"] for i, m in fixes if i == 0]
+    assert {i for i, _ in fixes} == {0}
+    fixes.clear()
+    truth.clear()
+    p.run(10.0)
+    assert {i for i, _ in fixes} == {0}
+    assert len(fixes) == pytest.approx(100, abs=2)  # 10 Hz
+    # truth + N(0, 0.05 m) per axis (the hovering vehicle itself drifts: its estimate is flow-based)
+    err = np.array([m["pos_map_m"] for _, m in fixes]) - np.array(truth)
+    assert np.abs(err.mean(axis=0)).max() < 0.02
+    assert np.std(err, axis=0) == pytest.approx([0.05, 0.05, 0.05], abs=0.015)
+    m = fixes[0][1]
+    assert m["schema"] == 1 and m["instance"] == 0 and m["sigma_m"] == 0.05 and len(t_air) > 0
+
+
+def test_a_global_fix_rate_or_sigma_that_is_not_a_positive_finite_number_is_refused() -> None:
+    from swarmpilot.errors import InputError
+
+    for bad in ((0.0, 0.05), (10.0, -1.0), (float("nan"), 0.05), (100.0, 0.05)):
+        with pytest.raises(InputError, match="global_fix"):
+            Simulator(vehicles=[(0.0, 0.0, 0.0)], transport="loopback", gcs_link=False, global_fix=bad)
