@@ -37,7 +37,6 @@ from swarmpilot.formation import (  # noqa: E402
 from swarmpilot.planning import LeaderState, Planner  # noqa: E402
 from swarmpilot.planning import planner as planner_mod  # noqa: E402
 
-
 VERBOSE = False
 
 

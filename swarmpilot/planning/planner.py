@@ -533,8 +533,6 @@ class Planner:
         x_init = np.clip(x0, lbx, ubx)
         mult: tuple[np.ndarray, np.ndarray] | None = None
         if start is not None:
-            if start.x0[-1] > ubx[-1] or start.x0[-1] < lbx[-1]:
-                return None, "shifted start: lateral scale outside its bounds now", 0
             lam_g0 = shiftmod.carry_clearance(lay, start.lam_g0, start.pair_ids, vals["_ids"],
                                               start.sample_map)
             mult = (start.lam_x0, lam_g0)
@@ -565,7 +563,7 @@ class Planner:
             if plan is not None:
                 state = shiftmod.SolverState(
                     nlp_key(lay, prm), now_s, info.r_mig, x, np.asarray(sol["lam_x"]).reshape(-1),
-                    np.asarray(sol["lam_g"]).reshape(-1), flags.copy(), vals["_ids"], plan.t_end_s)
+                    np.asarray(sol["lam_g"]).reshape(-1), flags.copy(), vals["_ids"], plan.t_end_s, p)
                 diag = dict(plan.diagnostics)
                 diag["warm_shift"] = start is not None
                 return _replace(plan, solver_state=state, diagnostics=diag), "", it_total

@@ -46,6 +46,7 @@ class SolverState:
     flags: np.ndarray
     pair_ids: np.ndarray
     end_time_s: float
+    p: np.ndarray | None = None  # the parameter vector it was solved with (diagnostics)
 
 
 @dataclass(frozen=True)
