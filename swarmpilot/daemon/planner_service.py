@@ -421,13 +421,15 @@ class PlannerService:
         from swarmpilot.formation import LeaderSegment
         from swarmpilot.formation import LeaderTrajectory as FormationTrajectory
 
-        if traj.segments and self._from_rest(traj):
+        if traj.segments and step.plan is not None and self._from_rest(t_loop):
             # A move that starts from rest (a term's first, or after a hold: an infeasible start, a
             # failed solve) may start late: when the solve outlasted the lookahead (2-3 s solves on a
             # starved CPU), the loop's clock is delayed by the lateness instead of publishing a leader
             # already under way (slots 0.7-1.2 m ahead of followers that stood, /tmp/srJ5, srK4).
             # Later plans keep the offset (one consistent time line).
-            late = self.clock() - self._t_shift - traj.t0_s + PUBLISH_MARGIN_S
+            # lateness of the new plan's own start (t_loop), not of the trajectory's t0: after a
+            # migration or a hold the loop's trajectory carries its executed history from long before
+            late = self.clock() - self._t_shift - t_loop + PUBLISH_MARGIN_S
             if late > 0.0:
                 self._t_shift += late
                 self.counters["late_start_ms"] = self.counters.get("late_start_ms", 0) + int(1000 * late)
@@ -461,14 +463,14 @@ class PlannerService:
                 message=step.message)
         return out
 
-    def _from_rest(self, traj: Any) -> bool:
-        """True if the leader stands where `traj` (loop clock) starts, by the last published trajectory:
+    def _from_rest(self, t_loop: float) -> bool:
+        """True if the leader stands at loop time t_loop (a new plan's start), by the last published trajectory:
         nothing published yet in this term, a standing one, or one that stopped (or ended) by then. A
         stop followed by a 2 s solve jumped the slots 1.9 m when only ended trajectories counted (srK9)."""
         last = self._last_wall_traj
         if last is None:
             return True
-        st = last.state_at(traj.t0_s + self._t_shift)  # holds at its end; stopping plans end in v = 0
+        st = last.state_at(t_loop + self._t_shift)  # holds at its end; stopping plans end in v = 0
         return abs(st.v_h_m_s) < REST_SPEED_M_S and abs(st.v_v_m_s) < REST_SPEED_M_S
 
     def _publish(self, msg: LeaderTrajectory, now: float) -> LeaderTrajectory | None:
