@@ -2,13 +2,14 @@
 # world, formation, start and target as corridor.yaml, with a 10 Hz / 2 cm absolute fix (a UWB or
 # total-station system; the sitl sends it) standing in for the camera-based relative localization, which
 # does not reach the daemons yet, and a stiffer shape (w_lambda 200: the planner narrows the formation
-# only where the corridor needs it; at the default 20 the first plan squeezed it to lambda 0.55 at once).
+# only where the corridor needs it; at the default 20 the first plan squeezed it to lambda 0.55 at once)
+# and the rear pair flying 0.35 m above the front pair (paper-4-stacked: corners compress the inner pair).
 # With corridor.yaml's 1 Hz / 5 cm fix the corrected estimate is ~5.5 cm rms, too coarse for paper-4's
 # 0.15 m gaps (docs/ground_station.md).
 version: 1
 name: corridor
 world: ../worlds/corridor.yaml
-formation: ../formations/paper-4.yaml
+formation: ../formations/paper-4-stacked.yaml
 start: {position_m: [1.6, 1.0, 1.2], yaw_deg: 0}
 target: {position_m: [2.75, 8.8, 1.2], radius_m: 0.4}
 sensing_range_m: 2.0

@@ -98,7 +98,9 @@ def with_drag_feed_forward(cmd: Setpoint, drag_1_s: float) -> Setpoint:
 
 class SafetyFilter:
     """Keeps the commanded position at least min_separation_m from every fresh neighbour: a command
-    inside a neighbour's ball is pushed out radially and loses the feed-forward towards it."""
+    inside a neighbour's ball is pushed out radially and loses its velocity towards it (the
+    acceleration feed-forward, the path's curvature, stays: without it a follower flies straight on
+    out of a corner into the wall)."""
 
     def __init__(self, vehicle_id: int, min_separation_m: float, neighbour_timeout_s: float) -> None:
         if not (min_separation_m > 0 and math.isfinite(min_separation_m)):
@@ -145,10 +147,9 @@ class SafetyFilter:
                     dist = float(np.linalg.norm(d))
                 u = d / dist
                 pos = p_n + u * d_min
-                for v in (vel, acc):
-                    toward = float(v @ u)
-                    if toward < 0.0:
-                        v -= toward * u
+                toward = float(vel @ u)  # velocity towards it dropped; the acceleration (the path's
+                if toward < 0.0:          # curvature) kept, see _clip_path (/tmp/srM3)
+                    vel -= toward * u
                 moved = active = True
             if not moved:
                 break
@@ -196,12 +197,15 @@ class SafetyFilter:
             s_in = (-b - math.sqrt(disc)) / (2.0 * a)  # where the path enters the ball, 0..1
             if not (0.0 <= s_in < 1.0):
                 continue
+            # The position is shortened and the velocity towards the neighbour dropped; the
+            # acceleration feed-forward stays: dropping its part towards the neighbour removed the
+            # centripetal acceleration of an outer follower in a corner (the chord to its command
+            # passed the inner one) and it flew straight on into the wall (/tmp/srM2).
             pos = own + seg * max(0.0, s_in - 1e-6)
             u = (near[nid] - pos) / max(float(np.linalg.norm(near[nid] - pos)), 1e-9)
-            for v in (vel, acc):
-                toward = float(v @ u)
-                if toward > 0.0:
-                    v -= toward * u
+            toward = float(vel @ u)
+            if toward > 0.0:
+                vel -= toward * u
             cut = True
         return pos, cut
 

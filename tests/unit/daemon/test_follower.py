@@ -174,7 +174,7 @@ def test_a_trajectory_the_formation_model_refuses_is_counted_and_the_previous_on
     assert f.step(None).hold is None
 
 
-def test_the_safety_filter_pushes_the_command_out_of_a_neighbours_ball_and_drops_approach_velocity():
+def test_the_safety_filter_pushes_the_command_out_of_a_neighbours_ball_and_drops_approach_velocity_only():
     clk = Clock()
     sf = SafetyFilter(1, 0.3, neighbour_timeout_s=1.0)
     sf.update(state(2, (1.1, 0.0, 1.0)), clk())
@@ -183,7 +183,8 @@ def test_the_safety_filter_pushes_the_command_out_of_a_neighbours_ball_and_drops
     assert rep.active and rep.nearest_id == 2 and rep.nearest_m == pytest.approx(0.3)
     assert out.pos_map_m == pytest.approx((0.8, 0.0, 1.0))
     assert out.vel_map_m_s == pytest.approx((0.0, 0.2, 0.0))  # the +x part went towards the neighbour
-    assert out.acc_map_m_s2 == pytest.approx((0.0, 0.0, 0.0))
+    # the acceleration feed-forward (the path's curvature) is kept: dropped, a cornering follower flew on
+    assert out.acc_map_m_s2 == pytest.approx((0.3, 0.0, 0.0))
     far = Setpoint((0.5, 0.0, 1.0), (0.5, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
     same, rep = sf.apply(far, clk())
     assert same == far and not rep.active and rep.nearest_m == pytest.approx(0.6)
