@@ -202,9 +202,14 @@ def paced_run(n: int, args: argparse.Namespace, mode: str = "none") -> dict:
             time.sleep(0.02)
         stats = dict(sim.stats)
         flying = sum(1 for i in range(n) if sim.ground_truth(i).pos_map_m[2] > 1.0)
+        # why a vehicle is not flying: never armed, or an offboard-loss failsafe (setpoints starved)
+        why = {"armed": sum(st.armed for st in sim.stacks),
+               "failsafe": sum(getattr(st, "failsafe_mode", None) is not None for st in sim.stacks),
+               "armed_at_s": armed_at}
     finally:
         sim.stop()
-    return {"rtf": stats["sim_s"] / max(stats["wall_s"], 1e-9), "late": stats["late_steps"], "flying": flying}
+    return {"rtf": stats["sim_s"] / max(stats["wall_s"], 1e-9), "late": stats["late_steps"], "flying": flying,
+            **why}
 
 
 def per_message_rates(args: argparse.Namespace) -> list[tuple[str, float]]:
@@ -253,6 +258,9 @@ def main(argv: list[str] | None = None) -> int:
             r = free_run(n, args, mode)
             paced = paced_run(n, args, mode) if args.paced_s > 0 and mode in paced_modes else None
             pc = f"{paced['rtf']:.2f} ({paced['flying']}/{n} flying)" if paced else "-"
+            if paced and paced["flying"] < n:
+                pc += (f" [armed {paced['armed']}, failsafe {paced['failsafe']}, "
+                       f"arm sent at {paced['armed_at_s']}]")
             late = str(paced["late"]) if paced else "-"
             reps = " ".join(f"{c:.2f}" for c in r["cpu_all"])
             dets = f"{r['dets']:.0f}" if mode != "none" else "-"
