@@ -209,8 +209,12 @@ class Planner:
         obstacles: the known map, geometry.ConvexPolytope each.
         warm: the previous plan. If nothing changed since it was made (map, target, shape, parameters;
             the leader within reuse_tol_m of it; no turn passed) its re-checked rest is returned without
-            solving (diagnostics["reused"]); otherwise its solution shifted to now_s seeds the solver
-            (its turn pattern first). None for a cold start (global path, turn patterns by estimate).
+            solving (diagnostics["reused"]); otherwise its solver state (Plan.solver_state) shifted
+            exactly to now_s on its own step grid restarts IPOPT with its multipliers
+            (diagnostics["warm_shift"]; planning.shift), and if that fails or cannot apply (another
+            shape, a turn passed) the plan re-gridded on its knots seeds a cold-option solve.
+            None for a cold start (global path, turn patterns by estimate; the best solution is then
+            polished once with its clearance pairs re-selected at it).
         shape: the formation shape now if it changed since construction (after a migration).
             Pass the unscaled shape: the plan chooses its own lateral scale (plan.lambda_lateral).
         follower_pos_map_m: (n, 3) followers' current positions, for the start check
