@@ -39,7 +39,7 @@ def test_corridor_10_flies_ten_vehicles_to_the_target(tmp_path):
 
 
 def test_killing_the_elected_planner_in_flight_hands_over_and_the_mission_completes(tmp_path):
-    rc, s = sim_run(tmp_path / "failover", "corridor", "--max-time", "240", "--kill-leader-after", "8")
+    rc, s = sim_run(tmp_path / "failover", "corridor-uwb", "--max-time", "240", "--kill-leader-after", "8")
     assert s["killed_leader"] is not None and s["killed_leader"]["process"] == "planner-gcs"
     check_clean_arrival(rc, s)
     assert s["leader_changes"] >= 2 and len(s["epochs"]) >= 2 and s["epochs"][-1] > s["epochs"][0]
