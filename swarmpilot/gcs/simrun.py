@@ -357,9 +357,9 @@ class SimRun:
                 # The autopilot's flow estimate drifts (0.2-0.5 m in a flight at the sitl's defaults): the
                 # daemons fly it corrected by the drift observed against the mission's global fixes (the
                 # simulator sends them). Not onboard_kf: four filters and a planner starve two cores.
-                # tau: three fix periods (>= 0.3 s): the drift's velocity-dependent part (the estimate's
+                # tau: 1.5 fix periods (>= 0.15 s): the drift's velocity-dependent part (the estimate's
                 # lag) changes within a corner; a 1 s observer trailed it by 0.2 m (/tmp/srK5)
-                tau = max(0.3, 3.0 / float(self.mission.global_fix.rate_hz))
+                tau = max(0.15, 1.5 / float(self.mission.global_fix.rate_hz))
                 # max_correction_m: the sitl's flow estimate drifts ~0.9 m (1 sigma) in 40 s of flight
                 # (bias walk 0.006 m/s/sqrt(s), 2 % scale); the 1 m default clamp let a vehicle fly 0.4 m
                 # off its slot into a wall (/tmp/srK7)
