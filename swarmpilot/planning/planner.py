@@ -503,9 +503,14 @@ class Planner:
             return None
         if abs(st.end_time_s - warm.trajectory.end_time_s) > 1e-6:
             return None
-        if any(tr.t_s < now_s - 1e-9 for tr in warm.turns):
-            return None
+        if any(tr.t_s <= now_s + 1e-6 for tr in warm.turns):
+            return None  # a turn is due or done: the loop migrates from the real positions first
         prm = self.params
+        # the leader must be where that solution put it (not after a migration's pivot)
+        was = shiftmod.state_at_time(nlp.layout, st, now_s, prm.dt_s)
+        if was is None or np.linalg.norm(was[:3] - leader.pos_map_m) > 0.1 \
+                or abs(math.remainder(was[3] - leader.heading_rad, 2 * math.pi)) > 0.01:
+            return None
         base = np.array([*leader.pos_map_m, leader.heading_rad, 0.0])
         return shiftmod.shift(nlp.layout, st, now_s, prm.dt_s, prm.delta_min_s, prm.delta_max_s, base,
                               (prm.v_v_min_m_s, prm.v_v_max_m_s), prm.v_h_max_m_s)

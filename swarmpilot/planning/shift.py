@@ -46,7 +46,7 @@ class SolverState:
     flags: np.ndarray
     pair_ids: np.ndarray
     end_time_s: float
-    p: np.ndarray | None = None  # the parameter vector it was solved with (diagnostics)
+    p: np.ndarray | None = None  # the parameter vector it was solved with (x0 = its first 4)
 
 
 @dataclass(frozen=True)
@@ -270,6 +270,21 @@ def state_at_traj(W, X, T, st: SolverState, t: float, base: np.ndarray, now_s: f
     if abs(t - T[k + 1]) < _EPS_S:
         return X[k].copy()
     return _advance(start, W[k], t - t_start, st.r_mig_m, turn)
+
+
+def state_at_time(lay: nlpmod.Layout, st: SolverState, t: float, dt_s: float) -> np.ndarray | None:
+    """The state [x, y, z, phi, A] of the solution in st at absolute time t (exact arcs from its
+    start state, the x0 it was solved from), or None outside it or without its parameters."""
+    if st.p is None:
+        return None
+    W, X, delta, _lam = nlpmod.unpack_x(lay, st.x)
+    taus = np.concatenate([np.full(lay.n_ctrl, dt_s), delta])
+    T = st.t0_s + np.concatenate([[0.0], np.cumsum(taus)])
+    if not (T[0] - _EPS_S <= t <= T[-1] + _EPS_S):
+        return None
+    k = int(np.clip(np.searchsorted(T, t, side="right") - 1, 0, lay.n_steps - 1))
+    start = np.array([*st.p[0:4], 0.0]) if k == 0 else X[k - 1]
+    return _advance(start, W[k], t - T[k], st.r_mig_m, bool(st.flags[k]))
 
 
 def _sample_times(lay: nlpmod.Layout, taus: np.ndarray, t0: float) -> np.ndarray:

@@ -182,6 +182,12 @@ def test_a_target_behind_the_formation_is_reached_by_a_turn_on_the_spot_when_tur
     assert plan.n_maneuvers >= 1 and plan.turns[0].t_s == pytest.approx(0.0)
     assert plan.turn_now_rad == pytest.approx(plan.turns[0].alpha_rad)
     check_plan(plan, prm, shape, leader, [], target, 0.4, ([0, 0, 0], [12, 6, 3]))
+    # a re-solve while that turn is due is not restarted from the shifted solution (the loop
+    # migrates first; a shifted start would carry the turn once more)
+    solving = Planner(prm.model_copy(update={"reuse_tol_m": 0.0}), shape, [0, 0, 0], [12, 6, 3])
+    again = solving.replan(0.0, leader, [], target, 0.4, warm=plan, follower_pos_map_m=slots)
+    assert again.ok and not again.diagnostics.get("reused") and not again.diagnostics.get("warm_shift")
+    assert again.n_maneuvers == plan.n_maneuvers
 
 
 def test_a_solver_that_cannot_converge_gives_solver_failed_and_no_trajectory():
