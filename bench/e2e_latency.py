@@ -10,8 +10,10 @@ daemon sends. This process is the ground station (it starts the mission as `miss
 the elected planner (candidate `bench`, priority 0): it publishes a hover trajectory at the mission's
 start every 0.3 s and, once per second, a trajectory whose formation lateral scale toggles between 1.0
 and 0.8, which moves every follower's slot sideways by 0.2 * |q| = 8 cm at once. Latency = time of the
-first setpoint on the link that moved by > 3 cm after the publication - time of the publication (one
-clock). Baseline in the same run: the interval between consecutive setpoints on the link (the stream
+first setpoint on the link that responds after the publication - time of the publication (one
+clock); responds = moved by > 3 cm or its velocity changed by > 0.05 m/s (the daemon blends a slot
+jump in: the command's velocity answers at once, its position follows at the blend rate, which
+tapers over the last BLEND_TAU_S, so "moved 3 cm" alone measured the blend, 300 ms, not the link). Baseline in the same run: the interval between consecutive setpoints on the link (the stream
 period bounds how soon a new setpoint can go out). CPU: utime+stime from /proc over the measurement
 window, per process, in % of one core.
 """
@@ -94,8 +96,8 @@ class Tap:
             payload = data[i + 10 : i + 10 + n]
             if msgid == MSG_SET_POSITION_TARGET_LOCAL_NED:
                 p = payload + bytes(max(0, 53 - len(payload)))  # trailing zeros are truncated on the wire
-                x, y, z = struct.unpack_from("<fff", p, 4)
-                self.setpoints.append((t, x, y, z))
+                x, y, z, vx, vy, vz = struct.unpack_from("<ffffff", p, 4)
+                self.setpoints.append((t, x, y, z, vx, vy, vz))
             i += 10 + n + 2 + (13 if incompat & 1 else 0)
 
 
@@ -257,7 +259,7 @@ def main() -> int:
                 t.stop()
 
     print(
-        "\nend-to-end latency: trajectory published -> first moved SET_POSITION_TARGET_LOCAL_NED on the "
+        "\nend-to-end latency: trajectory published -> first responding SET_POSITION_TARGET_LOCAL_NED on the "
         "link "
         f"({len(pubs)} publications, {len(ids)} vehicles; this machine was shared, numbers are noisy)"
     )
@@ -274,9 +276,11 @@ def main() -> int:
             after = [r for r in sp if r[0] >= t_pub]
             if not before or not after:
                 continue
-            x0 = before[-1][1:]
+            x0, v0 = before[-1][1:4], before[-1][4:7]
             for r in after:
-                if sum((u - v) ** 2 for u, v in zip(r[1:], x0, strict=True)) ** 0.5 > 0.03:
+                moved = sum((u - v) ** 2 for u, v in zip(r[1:4], x0, strict=True)) ** 0.5 > 0.03
+                sped = sum((u - v) ** 2 for u, v in zip(r[4:7], v0, strict=True)) ** 0.5 > 0.05
+                if moved or sped:
                     lat.append((r[0] - t_pub) * 1e3)
                     break
         gaps = [(b[0] - a_[0]) * 1e3 for a_, b in zip(sp, sp[1:], strict=False)]
