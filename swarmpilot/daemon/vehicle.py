@@ -28,6 +28,7 @@ log = logging.getLogger(__name__)
 COUNTERS_EVERY_S = 5.0
 EST_COV_M2 = 0.01  # LOCAL_POSITION_NED has no covariance: a nominal 0.1 m 1-sigma
 AT_SLOT_TOL_M = 0.08  # mission done: land once within this of the final slot (0.3 landed two neighbours 0.31 m apart into each other, /tmp/srK8) ...
+LAND_SPACING_M = 0.45  # landing spots at least this far apart horizontally (two radii 0.3 m + margin)
 AT_TARGET_WAIT_S = 60.0  # ... or this long after the settle time, wherever it is
 MAV_STATE_EMERGENCY = 6  # HEARTBEAT.system_status of a crashed / terminated vehicle (PX4, sitl)
 MAV_SEVERITY_CRITICAL = 2  # STATUSTEXT severities 0..2 that mention a crash count as one
@@ -177,6 +178,7 @@ class VehicleDaemon:
         self._drift: np.ndarray | None = None  # autopilot_fix: autopilot minus fix position (map), low-passed
         self._fix_t = 0.0
         self._fix_misses = 0
+        self._land_offset: np.ndarray | None = None  # final slot -> landing spot, once at the target
         self._stalls_seen = 0  # bridge.stall_events already answered by re-entering offboard
         self._ap_est: Estimate | None = None
         # Takeoff began (crash checks on), and the STATUSTEXT that was latest then: texts are stamped
@@ -733,7 +735,7 @@ class VehicleDaemon:
                     if self._fire(Event.TRAJECTORY_STALE, out.hold):
                         self._hold_cause = "trajectory"
                 else:
-                    self._check_done(out, now)
+                    self._check_done(out, now, est)
             elif self._hold_cause != "command" and out.hold in (None, "ended"):
                 self._fire(Event.TRAJECTORY_FRESH)
                 self._hold_cause = None
@@ -746,11 +748,38 @@ class VehicleDaemon:
                                          out.leader_heading_rad, out.leader_v_h_m_s, rep,
                                          out.formation_error_m)
             if out.cmd is not None:
-                self._send(out.cmd)
+                cmd = out.cmd
+                if self._land_offset is not None and state is State.MISSION:
+                    cmd = Setpoint(_t3(np.add(cmd.pos_map_m, self._land_offset)), cmd.vel_map_m_s,
+                                   cmd.acc_map_m_s2, cmd.yaw_rad)
+                self._send(cmd)
             return out
         return None
 
-    def _check_done(self, out: FollowerOutput, now: float) -> None:
+    def landing_offset(self) -> np.ndarray:
+        """Horizontal move from the final slot to this vehicle's landing spot, so that no two landing
+        spots are closer than LAND_SPACING_M: each close pair moves apart by half the deficit (every
+        daemon computes the same from the same trajectory). Stacked slots that hover safely apart
+        in height can stand 0.33 m apart horizontally after a corner; landed side by side, a neighbour
+        descending with PX4's own drifting LAND hold touched the other (/tmp/srQ1, srQ2)."""
+        f = self.follower
+        shape, path = f._shape, f._path
+        if shape is None or path is None or self.vid not in shape.ids:
+            return np.zeros(3)
+        from swarmpilot.formation import follower_desired_states
+
+        slots = np.asarray(follower_desired_states(shape, path, 0.0, 0.0).pos_map_m, dtype=float)
+        k = shape.index_of(self.vid)
+        push = np.zeros(3)
+        for j in range(len(slots)):
+            d = slots[k, :2] - slots[j, :2]
+            n = float(np.linalg.norm(d))
+            if j == k or n >= LAND_SPACING_M or n < 1e-6:
+                continue
+            push[:2] += 0.5 * (LAND_SPACING_M - n) * d / n
+        return push
+
+    def _check_done(self, out: FollowerOutput, now: float, est: Estimate | None = None) -> None:
         """Done when the virtual leader stands inside the target sphere (the trajectory ended there, or
         the planner keeps publishing a standing leader) for at_target_settle_s."""
         m = self.mission
@@ -762,15 +791,26 @@ class VehicleDaemon:
         standing = out.hold == "ended" or (out.leader_v_h_m_s is not None and out.leader_v_h_m_s < 0.02)
         if not (inside and standing):
             self._at_target_since = None
+            self._land_offset = None
             return
+        fc = self.cfg.follower
         if self._at_target_since is None:
             self._at_target_since = now
             log.info("mission %s: the leader is in the target", m.name)
-        fc = self.cfg.follower
+            if fc.at_target == "land":
+                off = self.landing_offset()
+                if float(np.linalg.norm(off)) > 0.005:
+                    self._land_offset = off
+                    self.counters["landing_spot_moved"] += 1
+                    log.info("landing spot %.2f m from the final slot (spacing %.2f m)",
+                             float(np.linalg.norm(off)), LAND_SPACING_M)
         if fc.at_target == "land" and now - self._at_target_since >= fc.at_target_settle_s:
             # A vehicle still far from its final slot (it lagged: a simulator behind real time, a wind
             # gust) first flies there, up to AT_TARGET_WAIT_S, instead of landing where it is.
             err = out.formation_error_m
+            if self._land_offset is not None and out.desired is not None and est is not None:
+                err = float(np.linalg.norm(np.subtract(est.pos_map_m,
+                                                       np.add(out.desired.pos_map_m, self._land_offset))))
             if (err is not None and err > AT_SLOT_TOL_M
                     and now - self._at_target_since < fc.at_target_settle_s + AT_TARGET_WAIT_S):
                 return

@@ -397,3 +397,27 @@ def test_global_fix_datagrams_go_to_the_fix_callback_and_bad_ones_are_dropped_an
     q = UdpPerception(17597, "1", obstacles.append, lambda: T0)
     q.handle(json.dumps({"schema": 1, "type": "global_fix", "pos_map_m": [1, 2, 1], "sigma_m": 0.1}).encode())
     assert q.fixes_unused == 1 and q.bad == 0
+
+
+def test_landing_spots_closer_than_the_landing_spacing_are_moved_apart_by_half_the_deficit_each():
+    from swarmpilot.daemon.vehicle import LAND_SPACING_M
+    from swarmpilot.formation import FollowerSlot, FormationShape
+
+    d, clk, bridge, _, _ = make()
+    to_mission(d, clk)
+    # vehicle 1's slot 0.3 m straight ahead of vehicle 2's, 0.35 m higher: apart in the air, too close
+    # side by side on the floor
+    stacked = FormationShape("stacked", 0.15, (FollowerSlot(1, 0.5, 0.0, 0.35), FollowerSlot(2, 0.8, 0.0, 0.0)))
+    ft = FTraj(clk.t, (2.0, 1.0, 1.2), 0.0, (LeaderSegment(1.0, 0.0, 0.0, 0.0),))
+    d._on_trajectory(LeaderTrajectory.from_formation(ft, stacked, epoch=1, seq=50, planner_id="p",
+                                                     planner_priority=1, dt_s=0.1))
+    run(d, clk, 0.1)
+    off = d.landing_offset()
+    # vehicle 1 moves forward (away from 2, which is behind it) by (0.45 - 0.3) / 2
+    assert off == pytest.approx((0.5 * (LAND_SPACING_M - 0.3), 0.0, 0.0), abs=1e-6)
+    # well spaced slots (the fakes' shape: 0.8 m apart) are left where they are
+    d2, clk2, _, _, _ = make()
+    to_mission(d2, clk2)
+    d2._on_trajectory(traj([(1.0, 0.0, 0.0, 0.0)], t0=clk2.t, seq=50))
+    run(d2, clk2, 0.1)
+    assert d2.landing_offset() == pytest.approx((0.0, 0.0, 0.0))
