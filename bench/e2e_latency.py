@@ -13,7 +13,8 @@ and 0.8, which moves every follower's slot sideways by 0.2 * |q| = 8 cm at once.
 first setpoint on the link that responds after the publication - time of the publication (one
 clock); responds = moved by > 3 cm or its velocity changed by > 0.05 m/s (the daemon blends a slot
 jump in: the command's velocity answers at once, its position follows at the blend rate, which
-tapers over the last BLEND_TAU_S, so "moved 3 cm" alone measured the blend, 300 ms, not the link). Baseline in the same run: the interval between consecutive setpoints on the link (the stream
+tapers over the last BLEND_TAU_S, so "moved 3 cm" alone measured the blend, 300 ms, not the link).
+Baseline in the same run: the interval between consecutive setpoints on the link (the stream
 period bounds how soon a new setpoint can go out). CPU: utime+stime from /proc over the measurement
 window, per process, in % of one core.
 """

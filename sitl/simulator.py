@@ -204,6 +204,7 @@ class Simulator:
         # per airborne vehicle, on the perception channel. Staggered so that the fleet's fixes spread.
         self._fix = global_fix
         self._fix_next = (np.arange(n) / n / global_fix[0]) if global_fix is not None else None
+        self._fix_due = 0.0  # the earliest of _fix_next: the physics loop checks one float per step
         self.fix_log: list[dict] = []
         self._flush_every = max(1, int(round(physics_hz / 125.0)))  # UDP datagrams at <= 125 Hz per link
 
@@ -371,7 +372,7 @@ class Simulator:
             self._collisions()
         if self.steps % self._sense_every == 0:
             self._perception()
-        if self._fix is not None:
+        if self._fix is not None and self.t >= self._fix_due:
             self._global_fixes()
         for st in self.stacks:
             st.emit(self.t)
@@ -430,38 +431,33 @@ class Simulator:
                 self.perceived[i].add(oid)
                 msg = {"schema": 1, "type": "obstacle", "instance": self.first_instance + i,
                        "t_s": round(self.t, 4), **self.world.obstacle_message(k)}
-                self.perception_log.append(msg)
-                for cb in self.perception_callbacks:
-                    cb(i, msg)
-                if self._perc_sock is not None:
-                    try:
-                        self._perc_sock.sendto(json.dumps(msg).encode(),
-                                               (HOST, PERCEPTION_PORT_BASE + self.first_instance + i))
-                    except OSError:
-                        pass
+                self._report(i, msg, self.perception_log)
 
     def _global_fixes(self) -> None:
         due = np.nonzero(self.t >= self._fix_next)[0]
-        if not len(due):
-            return
         rate, sigma = self._fix
+        self._fix_next[due] += 1.0 / rate
+        self._fix_due = float(self._fix_next.min())
         dyn = self.plant.dyn
         for i in due:
-            self._fix_next[i] += 1.0 / rate
             if dyn.grounded[i] or self.stacks[i].crashed:
                 continue
             pos = ned_to_enu(dyn.pos[i]) + self.rng.normal(size=3) * sigma
             msg = {"schema": 1, "type": "global_fix", "instance": self.first_instance + int(i),
                    "t_s": round(self.t, 4), "pos_map_m": [round(float(x), 4) for x in pos], "sigma_m": sigma}
-            self.fix_log.append(msg)
-            for cb in self.perception_callbacks:
-                cb(int(i), msg)
-            if self._perc_sock is not None:
-                try:
-                    self._perc_sock.sendto(json.dumps(msg).encode(),
-                                           (HOST, PERCEPTION_PORT_BASE + self.first_instance + int(i)))
-                except OSError:
-                    pass
+            self._report(int(i), msg, self.fix_log)
+
+    def _report(self, i: int, msg: dict, log: list[dict]) -> None:
+        """One perception-channel message to vehicle i: logged, to in-process callbacks, over UDP."""
+        log.append(msg)
+        for cb in self.perception_callbacks:
+            cb(i, msg)
+        if self._perc_sock is not None:
+            try:
+                port = PERCEPTION_PORT_BASE + self.first_instance + i
+                self._perc_sock.sendto(json.dumps(msg).encode(), (HOST, port))
+            except OSError:
+                pass
 
     def snapshot(self) -> WorldSnapshot:
         dyn = self.plant.dyn

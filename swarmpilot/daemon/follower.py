@@ -437,6 +437,23 @@ class FollowerCore:
         return Setpoint(_t3(np.add(desired.pos_map_m, self._offset)), _t3(vel), desired.acc_map_m_s2,
                         desired.yaw_rad)
 
+    def landing_offset(self, spacing_m: float) -> np.ndarray:
+        """Horizontal move from this vehicle's final slot to its landing spot, so that no two landing
+        spots are closer than spacing_m: each close pair moves apart by half the deficit (every daemon
+        computes the same from the same trajectory). Stacked slots that hover safely apart in height
+        can stand 0.33 m apart horizontally after a corner; landed side by side, a neighbour descending
+        on PX4's own drifting LAND hold touched the other (/tmp/srQ1, srQ2)."""
+        shape, path = self._shape, self._path
+        push = np.zeros(3)
+        if shape is None or path is None or self.vehicle_id not in shape.ids:
+            return push
+        slots = np.asarray(follower_desired_states(shape, path, 0.0, 0.0).pos_map_m, dtype=float)
+        d = slots[shape.index_of(self.vehicle_id), :2] - slots[:, :2]
+        n = np.linalg.norm(d, axis=1)
+        close = (n < spacing_m) & (n > 1e-6)  # excludes this vehicle itself
+        push[:2] = (0.5 * (spacing_m - n[close]) / n[close]) @ d[close]
+        return push
+
     def reset_hold(self, sp: Setpoint) -> None:
         """Make `sp` the position to hold from (after takeoff, or a commanded hold)."""
         self.last_cmd = sp

@@ -434,7 +434,8 @@ class PlannerService:
                 self._t_shift += late
                 self.counters["late_start_ms"] = self.counters.get("late_start_ms", 0) + int(1000 * late)
         if self._t_shift:
-            traj = FormationTrajectory(traj.t0_s + self._t_shift, traj.start_pos_map_m, traj.start_heading_rad,
+            traj = FormationTrajectory(traj.t0_s + self._t_shift, traj.start_pos_map_m,
+                                       traj.start_heading_rad,
                                        traj.segments, traj.migration_radius_m)
         if not traj.segments:  # the leader stands (no plan yet, or holding): say so explicitly
 
@@ -464,7 +465,7 @@ class PlannerService:
         return out
 
     def _from_rest(self, t_loop: float) -> bool:
-        """True if the leader stands at loop time t_loop (a new plan's start), by the last published trajectory:
+        """True if the leader stands at loop time t_loop (a new plan's start), by the last published one:
         nothing published yet in this term, a standing one, or one that stopped (or ended) by then. A
         stop followed by a 2 s solve jumped the slots 1.9 m when only ended trajectories counted (srK9)."""
         last = self._last_wall_traj

@@ -27,8 +27,13 @@ log = logging.getLogger(__name__)
 
 COUNTERS_EVERY_S = 5.0
 EST_COV_M2 = 0.01  # LOCAL_POSITION_NED has no covariance: a nominal 0.1 m 1-sigma
-AT_SLOT_TOL_M = 0.08  # mission done: land once within this of the final slot (0.3 landed two neighbours 0.31 m apart into each other, /tmp/srK8) ...
-LAND_SPACING_M = 0.6  # landing spots at least this far apart horizontally: two radii 0.3 m + 0.15 m each for PX4 LAND drifting on its own estimate (0.07-0.09 m in a 2 s descent, /tmp/srS2: 0.45 m left two neighbours 0.17 m apart)
+# Mission done: land once within this of the final slot (0.3 m landed two neighbours 0.31 m apart into
+# each other, /tmp/srK8) ...
+AT_SLOT_TOL_M = 0.08
+# Landing spots at least this far apart horizontally: two radii 0.3 m + 0.15 m each for PX4's LAND
+# drifting on its own estimate (0.07-0.09 m in a 2 s descent; 0.45 m left two neighbours 0.17 m apart,
+# /tmp/srS2).
+LAND_SPACING_M = 0.6
 AT_TARGET_WAIT_S = 60.0  # ... or this long after the settle time, wherever it is
 MAV_STATE_EMERGENCY = 6  # HEARTBEAT.system_status of a crashed / terminated vehicle (PX4, sitl)
 MAV_SEVERITY_CRITICAL = 2  # STATUSTEXT severities 0..2 that mention a crash count as one
@@ -757,27 +762,8 @@ class VehicleDaemon:
         return None
 
     def landing_offset(self) -> np.ndarray:
-        """Horizontal move from the final slot to this vehicle's landing spot, so that no two landing
-        spots are closer than LAND_SPACING_M: each close pair moves apart by half the deficit (every
-        daemon computes the same from the same trajectory). Stacked slots that hover safely apart
-        in height can stand 0.33 m apart horizontally after a corner; landed side by side, a neighbour
-        descending with PX4's own drifting LAND hold touched the other (/tmp/srQ1, srQ2)."""
-        f = self.follower
-        shape, path = f._shape, f._path
-        if shape is None or path is None or self.vid not in shape.ids:
-            return np.zeros(3)
-        from swarmpilot.formation import follower_desired_states
-
-        slots = np.asarray(follower_desired_states(shape, path, 0.0, 0.0).pos_map_m, dtype=float)
-        k = shape.index_of(self.vid)
-        push = np.zeros(3)
-        for j in range(len(slots)):
-            d = slots[k, :2] - slots[j, :2]
-            n = float(np.linalg.norm(d))
-            if j == k or n >= LAND_SPACING_M or n < 1e-6:
-                continue
-            push[:2] += 0.5 * (LAND_SPACING_M - n) * d / n
-        return push
+        """Horizontal move from the final slot to this vehicle's landing spot (FollowerCore)."""
+        return self.follower.landing_offset(LAND_SPACING_M)
 
     def _check_done(self, out: FollowerOutput, now: float, est: Estimate | None = None) -> None:
         """Done when the virtual leader stands inside the target sphere (the trajectory ended there, or

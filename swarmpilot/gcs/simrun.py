@@ -417,7 +417,8 @@ class SimRun:
             self._spawn(f"vehicle-{vid}", [*daemon, "--config", str(cfgs[str(vid)].resolve())])
         self.say(
             f"started {len(self.procs)} processes: "
-            + ", ".join(f"{n} (pid {p.pid}{f', nice {p.nice:+d}' if p.nice else ''})" for n, p in self.procs.items())
+            + ", ".join(f"{n} (pid {p.pid}{f', nice {p.nice:+d}' if p.nice else ''})"
+                        for n, p in self.procs.items())
         )
 
     def check_processes(self) -> None:

@@ -37,28 +37,6 @@ SLOT0 = (1.5, 2.0, 1.0)
 SPEED = 0.3
 
 
-class States:
-    def __init__(self) -> None:
-        self.latest = None
-        self.seen: list[str] = []
-        self.lock = threading.Lock()
-
-    def __call__(self, st) -> None:
-        with self.lock:
-            self.latest = st
-            if not self.seen or self.seen[-1] != st.lifecycle:
-                self.seen.append(st.lifecycle)
-
-    def wait(self, pred, timeout_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            with self.lock:
-                if self.latest is not None and pred(self.latest):
-                    return
-            time.sleep(0.05)
-        raise AssertionError(f"timed out waiting for {what}; lifecycle so far {self.seen}")
-
-
 def _config(tmp: Path, swarm: str) -> Path:
     text = f"""version: 1
 id: 1
@@ -110,7 +88,7 @@ def _command(session: SwarmSession, kind: str, timeout_s: float = 30.0):
     raise AssertionError(f"{kind} not accepted: {last}")
 
 
-def test_swarmpilotd_takes_off_to_its_slot_follows_a_trajectory_and_lands_on_sigterm(tmp_path):
+def test_swarmpilotd_takes_off_to_its_slot_follows_a_trajectory_and_lands_on_sigterm(tmp_path, states):
     swarm = "dt" + uuid.uuid4().hex[:6]
     cfg = _config(tmp_path, swarm)
     err = open(tmp_path / "daemon.err", "w")  # noqa: SIM115
@@ -128,7 +106,6 @@ def test_swarmpilotd_takes_off_to_its_slot_follows_a_trajectory_and_lands_on_sig
                              "--no-gcs-link", "--ground-truth", str(gt_path)],
                             cwd=ROOT, env=env, stderr=sim_err, stdout=sim_err)
     with SwarmSession(CommsConfig(swarm=swarm, zenoh_overrides=loopback_overrides(HUB_PORT)), "gcs") as hub:
-        states = States()
         hub.subscribe_states(states)
         from swarmpilot.comms.mapstore import MapStore
 

@@ -40,28 +40,6 @@ SPEED = 0.3
 SEGMENTS = (LeaderSegment(8.0, SPEED, 0.0, 0.0), LeaderSegment(8.0, SPEED, 0.0, 0.15))
 
 
-class States:
-    def __init__(self) -> None:
-        self.latest = None
-        self.seen: list[str] = []
-        self.lock = threading.Lock()
-
-    def __call__(self, st) -> None:
-        with self.lock:
-            self.latest = st
-            if not self.seen or self.seen[-1] != st.lifecycle:
-                self.seen.append(st.lifecycle)
-
-    def wait(self, pred, timeout_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            with self.lock:
-                if self.latest is not None and pred(self.latest):
-                    return
-            time.sleep(0.05)
-        raise AssertionError(f"timed out waiting for {what}; lifecycle so far {self.seen}")
-
-
 def _config(tmp: Path, swarm: str, run: str) -> Path:
     instance, hub_port, daemon_port, estimation = RUNS[run]
     p = tmp / "vehicle1.yaml"
@@ -111,7 +89,7 @@ def _errors(t: np.ndarray, pos: np.ndarray, gt: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize("run", list(RUNS))
-def test_the_onboard_kf_estimate_of_a_sitl_flight_is_compared_with_truth_and_the_autopilot(tmp_path, run):
+def test_the_onboard_kf_estimate_of_a_sitl_flight_is_compared_with_truth_and_the_autopilot(tmp_path, run, states):
     """onboard_kf: the filter flies the vehicle (setpoints corrected by its offset to the autopilot);
     autopilot_with_kf_shadow: the autopilot's estimate flies it and the filter only runs alongside."""
     instance, hub_port, _, _ = RUNS[run]
@@ -129,7 +107,6 @@ def test_the_onboard_kf_estimate_of_a_sitl_flight_is_compared_with_truth_and_the
                             cwd=ROOT, env=env, stderr=sim_err, stdout=sim_err)
     proc = None
     with SwarmSession(CommsConfig(swarm=swarm, zenoh_overrides=loopback_overrides(hub_port)), "gcs") as hub:
-        states = States()
         hub.subscribe_states(states)
         mission = Mission(name="one", issuer="gcs", t_s=time.time(), start_pos_map_m=LEADER0,
                           start_yaw_rad=0.0, target_pos_map_m=(10.0, 6.0, 1.0), target_radius_m=0.4,

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from swarmpilot.comms.messages import LeaderTrajectory, VehicleState
-from swarmpilot.daemon.follower import ACC_WINDOW_S, BLEND_TAU_S, Estimate, FollowerCore, SafetyFilter, Setpoint
+from swarmpilot.daemon.follower import (
+    ACC_WINDOW_S,
+    BLEND_TAU_S,
+    Estimate,
+    FollowerCore,
+    SafetyFilter,
+    Setpoint,
+)
 from swarmpilot.formation import FollowerSlot, FormationShape, LeaderSegment
 from swarmpilot.formation import LeaderTrajectory as FTraj
 

@@ -407,7 +407,8 @@ def test_landing_spots_closer_than_the_landing_spacing_are_moved_apart_by_half_t
     to_mission(d, clk)
     # vehicle 1's slot 0.3 m straight ahead of vehicle 2's, 0.35 m higher: apart in the air, too close
     # side by side on the floor
-    stacked = FormationShape("stacked", 0.15, (FollowerSlot(1, 0.5, 0.0, 0.35), FollowerSlot(2, 0.8, 0.0, 0.0)))
+    stacked = FormationShape("stacked", 0.15,
+                             (FollowerSlot(1, 0.5, 0.0, 0.35), FollowerSlot(2, 0.8, 0.0, 0.0)))
     ft = FTraj(clk.t, (2.0, 1.0, 1.2), 0.0, (LeaderSegment(1.0, 0.0, 0.0, 0.0),))
     d._on_trajectory(LeaderTrajectory.from_formation(ft, stacked, epoch=1, seq=50, planner_id="p",
                                                      planner_priority=1, dt_s=0.1))
