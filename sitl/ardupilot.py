@@ -16,7 +16,6 @@ a flow + rangefinder set-up converges faster; default 5 s).
 from __future__ import annotations
 
 import math
-from collections import deque
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -107,7 +106,7 @@ _INT_TYPES = {1, PARAM_INT8, 3, PARAM_INT16, 5, PARAM_INT32}
 # The velocity loop's input time constant (AC_PosControl input shaping): with WPNAV_ACCEL and
 # PSC_JERK_XY it reproduces the measured 1 m/s step (t90 1.24 s) and the brake after GUID_TIMEOUT.
 VEL_TC_S = 0.30
-POS_TC_S = 0.42  # the same behind the sqrt controller of a position target (fits the 2 m step)
+POS_TC_S = 0.55  # the same behind the sqrt controller of a position target (fits the 2 m step)
 BRAKE_DECEL_M_S2 = 7.5  # BRAKE_MODE_DECEL_RATE 750 cm/s^2
 SETPOINT_DELAY_S = 0.02  # MAVLink -> guided target -> position controller (the reference's ~0.3 s dead
 # time is mostly the jerk ramp, which the shaper produces itself)
@@ -238,7 +237,8 @@ class CopterFlightStack(Px4FlightStack):
         self.params.on_change = None
         self.copter_mode = STABILIZE  # ArduCopter boots in STABILIZE
         self.shaper = Shaper()
-        self._ref_hist: deque[tuple[np.ndarray, np.ndarray]] = deque()
+        self._ref_pos_lag = np.zeros(3)  # the shaper's position through the estimator's lag
+        self._prev_ref_acc = np.zeros(3)
         self.pos_target: np.ndarray | None = None
         self.vel_target = np.zeros(3)
         self.acc_target = np.zeros(3)
@@ -642,28 +642,39 @@ class CopterFlightStack(Px4FlightStack):
         if not ctrl.active[i]:
             ctrl.reset(i)
             self.shaper.reset(pos)
-            self._ref_hist.clear()
+            self._ref_pos_lag = np.array(pos, dtype=float)
+            self._prev_ref_acc = np.zeros(3)
         if self.takeoff_target_z is not None and abs(self.shaper.pos[2] - self.takeoff_target_z) < 0.02:
             self.takeoff_target_z = None  # takeoff complete: hold the position target
         self.shaper.step(dt, lim, pos_target, vel_target, acc_ff)
         ctrl.active[i] = True
         # ArduPilot's EKF output predictor hands its controller a current estimate; our plant's
-        # estimate lags by est_lag_s. Compare it with the reference as it was est_lag_s ago (the
-        # feed-forward acceleration stays current), so the lag does not turn into overshoot.
+        # position estimate trails the truth through a first-order lag (est_lag_s, est_z_lag_s) while
+        # its velocity is current. Pass the reference position through the same lag, so the position
+        # error is the lagged error of the truth, and keep velocity and acceleration current: the
+        # estimator lag then turns into neither dead time nor overshoot.
         sh = self.shaper
-        self._ref_hist.append((sh.pos.copy(), sh.vel.copy()))
-        lag_n = int(round(getattr(self.cfg, "est_lag_s", 0.0) / dt))
-        while len(self._ref_hist) > lag_n + 1:
-            self._ref_hist.popleft()
-        p_lag, v_lag = self._ref_hist[0]
+        for k, lag in ((slice(0, 2), self.cfg.est_lag_s), (slice(2, 3), self.cfg.est_z_lag_s)):
+            gain = min(dt / lag, 1.0) if lag > 0 else 1.0
+            self._ref_pos_lag[k] += gain * (sh.pos[k] - self._ref_pos_lag[k])
         # The reference airframe (ArduPilot SITL "+") has far less drag than ours; with ArduPilot's
         # velocity gains our drag would leave a slow integral tail (as PX4's SIH has). Feed the
         # airframe's own linear drag forward so the response is ArduPilot's, not our airframe's.
         drag_ff = sh.vel * (self.cfg.drag_n_per_m_s / self.cfg.mass_kg)
         drag_ff[2] = 0.0
-        ctrl.pos_sp[i] = p_lag
-        ctrl.vel_sp[i] = v_lag
-        ctrl.acc_sp[i] = sh.acc + drag_ff
+        ctrl.pos_sp[i] = self._ref_pos_lag
+        ctrl.vel_sp[i] = sh.vel
+        # ArduPilot's attitude controller feeds the target's angular rate forward (ATC_RATE_FF_ENAB 1),
+        # so the tilt follows the acceleration target without the first-order lag (1/attitude P) of
+        # the shared PX4 attitude loop: lead the acceleration target by that lag to get the same.
+        jerk = (sh.acc - self._prev_ref_acc) / dt if dt > 0 else np.zeros(3)
+        self._prev_ref_acc = sh.acc.copy()
+        lead_s = 1.0 / max(float(ctrl.gains.att_p[i, 0]), 1e-3)
+        jerk[2] = 0.0
+        # AC_PID differentiates the velocity error, PX4 the measured velocity only: adding D times the
+        # target's acceleration makes the shared loop's D term ArduPilot's (zero while on track).
+        d_ff = sh.acc * ctrl.gains.vel_d[i]
+        ctrl.acc_sp[i] = sh.acc + drag_ff + jerk * lead_s + d_ff
         # yaw: commanded heading, slew-limited (ATC_SLEW_YAW); else face the direction of travel.
         target = self.yaw_target
         if target is None and self.params["WP_YAW_BEHAVIOR"] != 0:

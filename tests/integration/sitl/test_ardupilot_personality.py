@@ -11,6 +11,7 @@ import pytest
 from sitl.link import mavlink as M
 from sitl.simulator import Simulator
 from sitl.steptest import metrics
+from sitl.vehicle_config import SimVehicleConfig
 
 GUIDED, LOITER, BRAKE, LAND = 4, 5, 17, 9
 MASK_POS = 3576  # position only (the reference's position steps)
@@ -56,7 +57,8 @@ class Pilot:
                 send()
             if rec is not None and k % per_rec == 0:
                 s, d = sim.plant.sens, sim.plant.dyn
-                rec.append((sim.t, s.pos_est[0].copy(), d.pos[0].copy(), d.vel[0].copy(), d.q[0].copy()))
+                rec.append((sim.t, s.pos_est[0].copy(), d.pos[0].copy(), d.vel[0].copy(), d.q[0].copy(),
+                            s.raw_pos[0].copy()))
             sim.step()
 
     def acks(self, command: int) -> list[int]:
@@ -69,19 +71,33 @@ class Pilot:
         return {m.get_type() for m in self.link.outbox}
 
 
-def _sim(**params: float) -> Simulator:
+# The reference's conditions: ArduPilot SITL's "+" copter has almost no drag at these speeds
+# (quadratic, 45 deg at 15 m/s: ~0.06 m/s^2 per m/s at 1.3 m/s) and its EKF output, fed by simulated
+# GPS, is within cm of the truth. Our default airframe is PX4 SIH's (1 N per m/s on 1 kg) with a
+# drifting, lagging flow estimate; the autopilot personality is what the comparison is about.
+REFERENCE_CONDITIONS = SimVehicleConfig(
+    drag_n_per_m_s=0.06,
+    est_flow_scale_error=0.0,
+    est_vel_bias_walk_m_s_sqrt_s=0.0,
+    est_attitude_bias_deg=0.0,
+    est_lag_s=0.0,
+)
+
+
+def _sim(config: SimVehicleConfig | None = None, **params: float) -> Simulator:
     return Simulator(
         vehicles=[(0.0, 0.0, 0.0)],
         transport="loopback",
         gcs_link=False,
         personality="ardupilot",
         param_overrides=params or None,
+        vehicle_config=config,
     )
 
 
-def _airborne_in_guided(settle_s: float) -> tuple[Simulator, Pilot]:
+def _airborne_in_guided(settle_s: float, config: SimVehicleConfig | None = None) -> tuple[Simulator, Pilot]:
     """Boot (estimate ready at 1 s), GUIDED, arm, NAV_TAKEOFF to 2 m and settle_s to get there."""
-    sim = _sim(SIM_EKF_READY_S=1.0)
+    sim = _sim(config, SIM_EKF_READY_S=1.0)
     pilot = Pilot(sim)
     pilot.run(1.2)
     pilot.cmd(M.MAV_CMD_DO_SET_MODE, 1, GUIDED)
@@ -142,7 +158,7 @@ def test_a_setpoint_outside_guided_is_dropped_silently_and_never_applied_later()
 @pytest.fixture(scope="module")
 def flown() -> dict:
     """GUIDED takeoff to 2 m, a 2 m position step, then 1 m/s velocity setpoints that stop."""
-    sim, pilot = _airborne_in_guided(8.0)
+    sim, pilot = _airborne_in_guided(8.0, REFERENCE_CONDITIONS)
     out: dict = {"takeoff_alt_m": -float(sim.plant.dyn.pos[0, 2])}
     est = sim.plant.sens.pos_est[0].copy()
     t0 = sim.t
@@ -188,10 +204,30 @@ def test_guided_2m_step_matches_arducopter_within_30_percent(flown: dict) -> Non
     assert _within(s.t90_s, 2.19), s
     assert _within(s.peak_speed_m_s, 1.3), s
     assert _within(s.peak_tilt_deg, 14.5), s
-    # Known deviations (the shared airframe cascade follows the reference ~0.15 s late and then
-    # overshoots it): dead time 0.33 s measured, ours ~0.47 s; overshoot 3.9-6.8 %, ours ~14 %.
-    assert _within(s.dead_time_s, 0.33, 0.5), s
-    assert 0.02 < s.overshoot < 0.17, s
+    assert _within(s.dead_time_s, 0.33), s
+    assert 0.7 * 0.039 <= s.overshoot <= 1.3 * 0.068, s
+
+
+@pytest.mark.slow
+def test_guided_2m_step_on_the_default_airframe_and_flow_estimate_stays_arducopter_like() -> None:
+    """The same step on PX4 SIH's draggy airframe with the emulated flow estimate, measured on the
+    current (integrated-flow) estimate the step was commanded in: the personality hides the estimate's
+    0.18 s fusion lag and the drag, so timing and overshoot stay in the band. Peak tilt is left out:
+    flying the same path against 1 N per m/s of drag takes ~4 deg more."""
+    sim, pilot = _airborne_in_guided(8.0)
+    sens = sim.plant.sens
+    x0 = float(sens.raw_pos[0, 0])
+    target = (float(sens.pos_est[0, 0]) + 2.0, float(sens.pos_est[0, 1]), -2.0)
+    t0 = sim.t
+    rec: list = []
+    pilot.run(8.0, lambda: pilot.sp(MASK_POS, target), rec=rec)
+    # r[5]: the integrated flow, i.e. the estimate before its fusion lag
+    s = metrics([(r[0], r[5][0], float(np.linalg.norm(r[3][:2])), _tilt_deg(r[4])) for r in rec], t0, x0, 2.0)
+    assert _within(s.dead_time_s, 0.33), s
+    assert _within(s.t10_s, 0.73), s
+    assert _within(s.t90_s, 2.19), s
+    assert _within(s.peak_speed_m_s, 1.3), s
+    assert 0.7 * 0.039 <= s.overshoot <= 1.3 * 0.068, s
 
 
 @pytest.mark.slow
