@@ -101,8 +101,9 @@ def test_bridge_hop_arms_takes_off_holds_lands_and_disarms(sitl_factory) -> None
 
 
 @pytest.mark.slow
-def test_ctrl_c_during_a_hop_lands_and_disarms(sitl_factory) -> None:
-    sitl = sitl_factory(15)
+@pytest.mark.parametrize(("instance", "autopilot"), [(15, "px4"), (19, "ardupilot")])
+def test_ctrl_c_during_a_hop_lands_and_disarms(sitl_factory, instance: int, autopilot: str) -> None:
+    sitl = sitl_factory(instance, autopilot)
     p = subprocess.Popen(
         _cli(
             "hop",
