@@ -22,6 +22,7 @@ from swarmpilot.formation import (
     straight_slots_map_m,
 )
 from swarmpilot.formation.shape import FollowerSlot
+from swarmpilot.geometry.batch import batch_signed_point_distances
 from swarmpilot.planning.params import PlannerParams
 from swarmpilot.planning.planner import Planner, lambda_floor
 from swarmpilot.planning.types import LeaderState, Plan, PlanStatus, failed
@@ -29,6 +30,7 @@ from swarmpilot.planning.types import LeaderState, Plan, PlanStatus, failed
 _TURN_MIN_RAD = math.radians(1.0)
 _HOLD_STEP_S = 0.1          # braking profile resolution when holding, s
 _MAX_BACKOFF = 8.0          # retry period of failed replans grows up to this multiple of replan_period_s
+_BLOCK_DT_S = 0.1           # sampling of the executed trajectory when a new obstacle is checked, s
 
 
 class LoopStatus(str, enum.Enum):
@@ -113,6 +115,9 @@ class MissionPlannerLoop:
     followers' real positions moves no one). lateral_rate_m_s bounds how fast the lateral offsets
     change when the plan narrows or restores the shape (and how fast post-migration residuals
     decay). hold_decel_m_s2 (None: 2 * a_max) is the braking of a hold along the current arc.
+    block_check_s: a late obstacle that comes within r_a of a slot of the executed trajectory in the
+    next block_check_s makes the loop brake at once (that step publishes the braking trajectory) and
+    replan on the next step: a replan takes 0.1-6 s in flight, the followers meanwhile fly on.
     """
 
     def __init__(self, params: PlannerParams, shape: Any, bounds_min_m: Any, bounds_max_m: Any,
@@ -121,7 +126,7 @@ class MissionPlannerLoop:
                  stop_speed_m_s: float = 0.05, stop_slot_error_m: float = 0.15,
                  turn_wait_timeout_s: float = 10.0, lateral_rate_m_s: float = 0.25,
                  hold_decel_m_s2: float | None = None, stall_s: float = 3.0,
-                 separation_margin_m: float = 0.1) -> None:
+                 separation_margin_m: float = 0.1, block_check_s: float = 3.0) -> None:
         self.params = params
         target = np.asarray(target_pos_m, dtype=float).reshape(3)
         start = np.asarray(start_pos_map_m, dtype=float).reshape(3)
@@ -132,7 +137,7 @@ class MissionPlannerLoop:
             raise InputError(f"mission loop: target radius must be > 0, got {target_radius_m!r}")
         for name, v in (("stop_speed_m_s", stop_speed_m_s), ("stop_slot_error_m", stop_slot_error_m),
                         ("turn_wait_timeout_s", turn_wait_timeout_s), ("lateral_rate_m_s", lateral_rate_m_s),
-                        ("stall_s", stall_s)):
+                        ("stall_s", stall_s), ("block_check_s", block_check_s)):
             if not (math.isfinite(v) and v > 0.0):
                 raise InputError(f"mission loop: {name} must be > 0, got {v!r}")
         self._planner = planner or Planner(params, shape, bounds_min_m, bounds_max_m)
@@ -152,6 +157,9 @@ class MissionPlannerLoop:
         self._lat_rate = float(lateral_rate_m_s)
         self._hold_decel = float(hold_decel_m_s2) if hold_decel_m_s2 else 2.0 * params.a_max_m_s2
         self._stall_s = float(stall_s)
+        self._block_s = float(block_check_s)
+        self._new_obstacles: list[Any] = []
+        self.blocked_brakes = 0  # late obstacles that made the loop brake before replanning
         self._progress: tuple[float, np.ndarray] | None = None  # (t, pos) at the last 0.1 m of progress
         self._force_cold = False
         # the formation file's shape at the start pose; the leader re-placed on the envelope sphere
@@ -203,6 +211,7 @@ class MissionPlannerLoop:
         """A late obstacle became known: add it to the map; the next step replans around it."""
         self._obstacles[str(obstacle_id)] = polytope
         self._obs_list = list(self._obstacles.values())
+        self._new_obstacles.append(polytope)
         self._need_replan = True
 
     def step(self, now_s: float, follower_pos_map_m: Any, follower_vel_map_m_s: Any) -> LoopStep:
@@ -230,7 +239,15 @@ class MissionPlannerLoop:
         st = self._traj.state_at(now)
         if not self._reached and np.linalg.norm(st.pos_map_m - self._target) <= self._r_target:
             self._reached = True
-        if not self._reached:
+        blocked = False
+        if self._new_obstacles:
+            new, self._new_obstacles = self._new_obstacles, []
+            if not self._reached and self._hold is None and self._blocks_path(now, new):
+                self._set_hold(now, LoopStatus.HOLDING, "a new obstacle blocks the path: braking, replanning")
+                self.blocked_brakes += 1
+                blocked = True
+                st = self._traj.state_at(now)
+        if not self._reached and not blocked:
             self._check_stall(now, st)
             waiting = self._turn is not None and now >= self._turn[0] - 1e-9
             if waiting:
@@ -294,6 +311,20 @@ class MissionPlannerLoop:
             self._need_replan = True
             self.stall_restarts += 1
             self._progress = (now, pos.copy())
+
+    def _blocks_path(self, now: float, polytopes: list[Any]) -> bool:
+        """True if a follower slot of the executed trajectory comes within r_a of one of polytopes
+        in the next block_check_s (up to the trajectory's end or its pending turn)."""
+        traj, path = self._traj, self._path.copy()
+        t_end = min(max(traj.end_time_s, now), now + self._block_s)
+        t_turn = path.append_trajectory(traj, t_end)
+        if t_turn is not None:
+            t_end = min(t_end, t_turn)
+        times = np.append(np.arange(now, t_end, _BLOCK_DT_S), t_end)
+        des = follower_desired_states(self.shape_now(), path, leader_arc_m=path.arc_at_time(times),
+                                      leader_z_m=path.z_at_time(times))
+        pts = np.asarray(des.pos_map_m, dtype=float).reshape(-1, 3)
+        return bool(np.min(batch_signed_point_distances(pts, polytopes)) < self.params.r_a_m)
 
     def _ramp_shape(self, dt: float) -> None:
         qmax = float(np.max(np.abs(self._nominal.q_m))) if self._nominal.n else 0.0

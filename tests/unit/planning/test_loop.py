@@ -263,6 +263,39 @@ def test_a_late_obstacle_triggers_an_immediate_replan_that_sees_it():
     assert "late" in loop.obstacles
 
 
+def test_a_late_obstacle_across_the_next_seconds_of_the_path_brakes_first_and_replans_on_the_next_step():
+    planner = ScriptedPlanner(_straight())
+    loop = _loop(planner)
+    steps = _fly(loop, 2.0)
+    v0 = steps[-1][1].leader.v_h_m_s
+    assert v0 == pytest.approx(0.5)
+    n = len(planner.calls)
+    lead_x = steps[-1][1].leader.pos_map_m[0]
+    # 1.2 m ahead of the leader: its slots reach it within block_check_s (3 s at 0.5 m/s)
+    box = ConvexPolytope.from_box((lead_x + 1.2, 1.0, 0.0), (lead_x + 1.4, 3.0, 3.0))
+    loop.add_obstacle("late", box)
+    pos = straight_slots_map_m(SHAPE, START, 0.0)
+    s = loop.step(2.05, pos, np.zeros((2, 3)))
+    assert s.plan is None and len(planner.calls) == n  # no solve in the step that brakes
+    assert s.status is LoopStatus.HOLDING and "new obstacle" in s.message
+    assert loop.blocked_brakes == 1
+    # the published trajectory brakes at 2 * a_max = 1 m/s^2 from 0.5 m/s: stopped 0.5 s later
+    assert s.trajectory.state_at(2.05).v_h_m_s < v0
+    assert s.trajectory.state_at(2.56).v_h_m_s == 0.0
+    s = loop.step(2.1, pos, np.zeros((2, 3)))
+    assert s.plan is not None and len(planner.calls) == n + 1
+    assert any(o is box for o in planner.calls[-1]["obstacles"])
+
+
+def test_a_late_obstacle_off_the_path_is_replanned_around_without_braking():
+    planner = ScriptedPlanner(_straight())
+    loop = _loop(planner)
+    _fly(loop, 2.0)
+    loop.add_obstacle("aside", ConvexPolytope.from_box((2.0, 5.0, 0.0), (3.0, 6.0, 3.0)))
+    s = loop.step(2.05, straight_slots_map_m(SHAPE, START, 0.0), np.zeros((2, 3)))
+    assert s.plan is not None and s.status is LoopStatus.FLYING and loop.blocked_brakes == 0
+
+
 def test_door_narrowing_scales_the_lateral_offsets_gradually_and_restores_them():
     lam = {"v": 0.6}
 
