@@ -27,6 +27,7 @@ FLYING_STATES = frozenset({"mission", "hold"})  # the followers' lifecycle once 
 REPUBLISH_S = 0.3  # publish at least this often while leading (the followers' freshness)
 REST_SPEED_M_S = 0.05  # a leader slower than this counts as standing (a late plan may then start late)
 PUBLISH_MARGIN_S = 0.05  # a late first plan starts this long after its publication (delivery)
+IN_FLIGHT_SOLVE_BUDGET_S = 2.0  # PlannerParams.max_solve_s unless the mission sets it
 FULL_GC_S = 10.0  # the planner thread's full garbage collection period (see _CasadiThreadGC)
 
 
@@ -67,7 +68,9 @@ def planner_params_from_msg(mission: Mission) -> Any:
     from swarmpilot.planning.params import PlannerParams
 
     fields = PlannerParams.model_fields
-    data: dict[str, Any] = {}
+    # In flight a replan must not take a minute: after IN_FLIGHT_SOLVE_BUDGET_S the best safe plan
+    # found so far is flown (a cold replan around a late panel tried 4 patterns in 11-77 s, srU1).
+    data: dict[str, Any] = {"max_solve_s": IN_FLIGHT_SOLVE_BUDGET_S}
     for k, v in mission.planner.items():
         if k in fields:
             data[k] = int(v) if fields[k].annotation is int and float(v).is_integer() else float(v)

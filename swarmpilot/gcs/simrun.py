@@ -361,10 +361,11 @@ class SimRun:
                 # lag) changes within a corner; a 1 s observer trailed it by 0.2 m (/tmp/srK5)
                 tau = max(0.15, 1.5 / float(self.mission.global_fix.rate_hz))
                 # max_correction_m: the sitl's flow estimate drifts ~0.9 m (1 sigma) in 40 s of flight
-                # (bias walk 0.006 m/s/sqrt(s), 2 % scale); the 1 m default clamp let a vehicle fly 0.4 m
-                # off its slot into a wall (/tmp/srK7)
+                # and ~2.5 m in 80 s (bias walk 0.006 m/s/sqrt(s), 2 % scale); the 1 m default clamp let
+                # a vehicle fly 0.4 m off its slot into a wall (/tmp/srK7), a 3 m clamp let one holding
+                # for 75 s drift 1.9 m into the door wall (srU1). The fix gate rejects outliers.
                 data["estimation"] = {"source": "autopilot_fix", "fix_time_constant_s": round(tau, 3),
-                                      "max_correction_m": 3.0}
+                                      "max_correction_m": 10.0}
             paths[name] = cfg_dir / f"vehicle-{vid}.yaml"
             paths[name].write_text(yaml.safe_dump(data, sort_keys=False))
         return paths

@@ -58,6 +58,10 @@ class PlannerParams(StrictModel):
                              "shifted exactly on its own step grid, with its multipliers (False: the "
                              "previous plan re-gridded on its knots, the solver started cold there)")
     max_iter: Int = Field(200, ge=5, le=3000, description="iteration limit of one NLP solve")
+    max_solve_s: Float = Field(0.0, ge=0.0, description="wall-clock budget of one replan, s: once it is "
+                               "spent and a safe plan was found, no further turn pattern is tried (0: no "
+                               "budget, so simulate and eval stay deterministic; the planner service "
+                               "flies with 2 s)")
 
     @model_validator(mode="after")
     def _check_order(self) -> PlannerParams:

@@ -299,6 +299,9 @@ class Planner:
             for name, steps, n_turns, _est in self._cold_candidates(leader, poly, target, corners, info):
                 if n_cand >= prm.max_candidates + n_warm:
                     break
+                if results and prm.max_solve_s > 0.0 and elapsed() >= prm.max_solve_s:
+                    outcomes.append(f"{name}: not tried (solve budget {prm.max_solve_s:g} s spent)")
+                    break
                 best = min((r.cost for r in results), default=math.inf)
                 if prm.c1 * n_turns >= best:
                     outcomes.append(f"{name}: skipped (c1 * turns >= best cost {best:.2f})")

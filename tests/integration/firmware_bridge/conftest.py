@@ -246,6 +246,8 @@ def kill_flying_bridge(sitl: SitlProcess, action: str, expected_mode: str, workd
         with connected(sitl, url=watch_url, source_system=200) as watcher:
             mode_before = watcher.mode
             sitl.wait_sim_s(2.0)
+            # a child starved past its stream watchdog has already asked for hold: not this test's path
+            assert watcher.mode == mode_before, f"the child bridge left {mode_before} before the kill"
             child.send_signal(signal.SIGKILL)
             child.wait(10)
             out = {
