@@ -190,6 +190,19 @@ def test_a_target_behind_the_formation_is_reached_by_a_turn_on_the_spot_when_tur
     assert again.n_maneuvers == plan.n_maneuvers
 
 
+def test_a_spent_solve_budget_flies_the_first_safe_plan_instead_of_trying_more_turn_patterns():
+    target = [4.0, 3.0, 1.2]
+    full = _open_box_case(c1=0.0, start=(7.0, 3.0, 1.2))
+    budget = _open_box_case(c1=0.0, start=(7.0, 3.0, 1.2), max_solve_s=1e-6)
+    plans = [pl.replan(0.0, leader, [], target, 0.4, follower_pos_map_m=slots)
+             for _prm, _shape, pl, leader, slots in (full, budget)]
+    assert plans[0].ok and plans[0].candidates >= 2
+    assert plans[1].ok and plans[1].candidates < plans[0].candidates
+    assert any("solve budget" in o for o in plans[1].diagnostics["outcomes"])
+    prm, shape, _pl, leader, _slots = budget
+    check_plan(plans[1], prm, shape, leader, [], target, 0.4, ([0, 0, 0], [12, 6, 3]))
+
+
 def test_a_solver_that_cannot_converge_gives_solver_failed_and_no_trajectory():
     # a small layout (its NLP builds fast) and 5 iterations: IPOPT stops before converging
     prm, shape, pl, leader, slots = _open_box_case(max_iter=5, n_steps=8, m_steps=4, n_sub=2)
