@@ -245,6 +245,9 @@ class MissionPlannerLoop:
             if not self._reached and self._hold is None and self._blocks_path(now, new):
                 self._set_hold(now, LoopStatus.HOLDING, "a new obstacle blocks the path: braking, replanning")
                 self.blocked_brakes += 1
+                # the previous solution runs through the obstacle: warm starts from it ended infeasible
+                # after 20-50 iterations each (srU2); start from the global path around it instead
+                self._force_cold = True
                 blocked = True
                 st = self._traj.state_at(now)
         if not self._reached and not blocked:

@@ -285,6 +285,7 @@ def test_a_late_obstacle_across_the_next_seconds_of_the_path_brakes_first_and_re
     s = loop.step(2.1, pos, np.zeros((2, 3)))
     assert s.plan is not None and len(planner.calls) == n + 1
     assert any(o is box for o in planner.calls[-1]["obstacles"])
+    assert planner.calls[-1]["warm"] is None  # cold: the old solution runs through the obstacle
 
 
 def test_a_late_obstacle_off_the_path_is_replanned_around_without_braking():
