@@ -22,6 +22,9 @@ class PlannerParams(StrictModel):
     r_s_m: Float = Field(0.6, gt=0.0, description="obstacle cost is zero beyond this clearance, m")
     r_min_m: Float | None = Field(None, gt=0.0, description="minimum turning radius, m (None: from shape)")
     rho_max: Float = Field(1.4, gt=1.0, description="max speed of the outer follower / leader speed")
+    arc_separation_margin_m: Float = Field(0.05, ge=0.0, le=1.0, description="R_min (when r_min_m is None) "
+                                           "is raised until steady arcs keep followers this much farther "
+                                           "apart than the shape's minimum separation, m")
     lambda_min: Float = Field(0.5, gt=0.0, le=1.0, description="smallest lateral scale of the shape")
     v_h_max_m_s: Float = Field(1.0, gt=0.0, description="maximum horizontal leader speed, m/s")
     v_v_min_m_s: Float = Field(-0.5, le=0.0, description="minimum vertical leader speed, m/s")

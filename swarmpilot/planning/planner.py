@@ -80,7 +80,8 @@ class _ShapeInfo:
         if params.r_min_m is not None:
             self.r_min = params.r_min_m
         else:  # DESIGN 4's speed bound, raised until no two followers come closer on a steady arc
-            self.r_min = _separation_r_min(shape, r_min_m(shape, params.rho_max))
+            self.r_min = _separation_r_min(shape, r_min_m(shape, params.rho_max),
+                                           params.arc_separation_margin_m)
         self.q_abs_max = float(np.max(np.abs(shape.q_m)))
         self.lam_lb = max(params.lambda_min, lambda_floor(shape, float(shape.min_separation_m or 0.0), -1e-9))
 
@@ -113,10 +114,11 @@ def _arc_separation(shape: FormationShape, radius_m: float) -> float:
     return best
 
 
-def _separation_r_min(shape: FormationShape, r0_m: float) -> float:
+def _separation_r_min(shape: FormationShape, r0_m: float, margin_m: float = 0.0) -> float:
     """r0_m, or the smallest larger radius (within 1 cm) at which steady arcs keep the shape's
-    minimum separation (paper-10 at R = 1.0 m brings followers 5 and 7 to 0.297 m < 0.30 m)."""
-    sep = float(shape.min_separation_m or 0.0)
+    minimum separation plus margin_m (paper-10 at R = 1.0 m brings followers 5 and 7 to 0.297 m <
+    0.30 m)."""
+    sep = float(shape.min_separation_m or 0.0) + float(margin_m)
     if shape.n < 2 or _arc_separation(shape, r0_m) >= sep - 1e-9:
         return r0_m
     lo, hi = r0_m, 2.0 * r0_m
