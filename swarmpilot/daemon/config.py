@@ -112,6 +112,11 @@ class EstimationSection(StrictModel):
     fix_time_constant_s: Float = Field(1.0, gt=0.0, le=600.0, description="autopilot_fix: time constant "
                                        "of the drift observer, s (longer: less fix noise, slower to follow "
                                        "the autopilot's drift)")
+    fix_rate_time_constant_s: Float = Field(1.0, ge=0.0, le=600.0, description="autopilot_fix: time "
+                                            "constant of the drift-rate estimate, s; the rate (the autopilot's "
+                                            "velocity error, up to 0.1 m/s from flow bias and scale) corrects "
+                                            "the velocity estimate and feeds the setpoint's velocity forward "
+                                            "(0: off)")
     fix_gate_m: Float = Field(0.5, gt=0.0, le=100.0, description="autopilot_fix: a fix this far from the "
                               "observed drift is rejected (counted; 3 in a row restart the observer), m")
     log_kf: Bool = Field(False, description="with source autopilot: run the onboard filter alongside and "

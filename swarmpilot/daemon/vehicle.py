@@ -34,6 +34,8 @@ AT_SLOT_TOL_M = 0.08
 # drifting on its own estimate (0.07-0.09 m in a 2 s descent; 0.45 m left two neighbours 0.17 m apart,
 # /tmp/srS2).
 LAND_SPACING_M = 0.6
+FIX_RATE_STALE_S = 1.0  # autopilot_fix: the drift rate is used only this long after the last fix
+MAX_DRIFT_RATE_M_S = 0.5  # autopilot_fix: a larger drift rate is clamped (flow gone wrong, not drift)
 AT_TARGET_WAIT_S = 60.0  # ... or this long after the settle time, wherever it is
 MAV_STATE_EMERGENCY = 6  # HEARTBEAT.system_status of a crashed / terminated vehicle (PX4, sitl)
 MAV_SEVERITY_CRITICAL = 2  # STATUSTEXT severities 0..2 that mention a crash count as one
@@ -183,6 +185,7 @@ class VehicleDaemon:
         self._drift: np.ndarray | None = None  # autopilot_fix: autopilot minus fix position (map), low-passed
         self._fix_t = 0.0
         self._fix_misses = 0
+        self._drift_rate = np.zeros(3)  # autopilot_fix: d(drift)/dt low-passed, m/s (the velocity error)
         self._land_offset: np.ndarray | None = None  # final slot -> landing spot, once at the target
         self._stalls_seen = 0  # bridge.stall_events already answered by re-entering offboard
         self._ap_est: Estimate | None = None
@@ -470,8 +473,8 @@ class VehicleDaemon:
             d = self._drift
             if ap is None or d is None:
                 return ap
-            return Estimate(ap.t_s, _t3(np.subtract(ap.pos_map_m, d)), ap.vel_map_m_s, ap.yaw_rad,
-                            ap.autopilot_t_s, "autopilot_fix", None)
+            return Estimate(ap.t_s, _t3(np.subtract(ap.pos_map_m, d)), _t3(np.subtract(ap.vel_map_m_s,
+                            self._drift_rate_now())), ap.yaw_rad, ap.autopilot_t_s, "autopilot_fix", None)
         if self.est_source != "onboard_kf":
             return ap
         k = self._kf_est
@@ -508,6 +511,7 @@ class VehicleDaemon:
             d = np.subtract(np.add(ap.pos_map_m, np.multiply(ap.vel_map_m_s, lead)), f.pos_map_m)
             if self._drift is None:
                 self._drift, self._fix_t = d, float(f.t_s)
+                self._drift_rate = np.zeros(3)
                 self.counters["fix_fused"] += 1
                 continue
             if float(np.linalg.norm(d - self._drift)) > ec.fix_gate_m:
@@ -515,14 +519,33 @@ class VehicleDaemon:
                 self.counters["fix_rejected_gate"] += 1
                 if self._fix_misses >= 3:  # the fixes agree with each other, not with us: restart
                     self._drift, self._fix_misses = d, 0
+                    self._drift_rate = np.zeros(3)
                     self.counters["fix_observer_restarts"] += 1
                 continue
             self._fix_misses = 0
             dt = min(max(float(f.t_s) - self._fix_t, 0.0), 10.0)
             self._fix_t = float(f.t_s)
             g = 1.0 - math.exp(-dt / ec.fix_time_constant_s)
-            self._drift = self._drift + g * (d - self._drift)
+            # alpha-beta: the drift is predicted with its rate (no ramp lag), then pulled to the fix
+            before = self._drift
+            pred = self._drift + self._drift_rate * dt
+            self._drift = pred + g * (d - pred)
+            if ec.fix_rate_time_constant_s > 0.0 and dt > 0.0:
+                # the drift's rate is the autopilot's velocity error; without it in the setpoint's
+                # velocity the autopilot's position loop trails a drifting setpoint by rate / P
+                # (0.13 m at 0.1 m/s: a vehicle into the door wall, /tmp/srU3)
+                gr = 1.0 - math.exp(-dt / ec.fix_rate_time_constant_s)
+                inst = (self._drift - before) / dt
+                rate = self._drift_rate + gr * (inst - self._drift_rate)
+                n = float(np.linalg.norm(rate))
+                self._drift_rate = rate * (MAX_DRIFT_RATE_M_S / n) if n > MAX_DRIFT_RATE_M_S else rate
             self.counters["fix_fused"] += 1
+
+    def _drift_rate_now(self) -> np.ndarray:
+        """The drift rate while fixes arrive (the drift itself is not extrapolated without them)."""
+        if self._drift is None or self.clock() - self._fix_t > FIX_RATE_STALE_S:
+            return np.zeros(3)
+        return self._drift_rate
 
     def _ap_age_s(self) -> float:
         """How long ago the latest LOCAL_POSITION_NED arrived (the bridge's clock), s; 0 if unknown."""
@@ -805,11 +828,13 @@ class VehicleDaemon:
     def _send(self, sp: Setpoint) -> None:
         from firmware_bridge import MapSetpoint
 
-        pos = sp.pos_map_m
+        pos, vel = sp.pos_map_m, sp.vel_map_m_s
         corr = self._kf_correction()
         if corr is not None:
             pos = (pos[0] + corr[0], pos[1] + corr[1], pos[2] + corr[2])
-        self.bridge.set_setpoint(MapSetpoint(pos, sp.yaw_rad, sp.vel_map_m_s, sp.acc_map_m_s2))
+            if vel is not None and self.est_source == "autopilot_fix":
+                vel = _t3(np.add(vel, self._drift_rate_now()))  # the setpoint moves with the drift too
+        self.bridge.set_setpoint(MapSetpoint(pos, sp.yaw_rad, vel, sp.acc_map_m_s2))
 
     # outputs -------------------------------------------------------------------------------------
     def _publish_state(self, est: Estimate | None, out: FollowerOutput | None) -> None:

@@ -53,12 +53,13 @@ class FakeBridge:
         self.stall_events: list[str] = []
         self._put((0.0, 0.0, 0.0))
 
-    def _put(self, ned) -> None:
-        self.telemetry.put(LocalPosition(self.clock(), 0.0, tuple(ned), (0.0, 0.0, 0.0)))
+    def _put(self, ned, vel_ned=(0.0, 0.0, 0.0)) -> None:
+        self.telemetry.put(LocalPosition(self.clock(), 0.0, tuple(ned), tuple(vel_ned)))
         self.telemetry.put(Attitude(self.clock(), 0.0, 0.0, 0.0, 1.5707963267948966, (0.0, 0.0, 0.0)))
 
-    def move_to_map(self, pos_map_m) -> None:
-        self._put(self.config.frame.map_to_ned(pos_map_m))
+    def move_to_map(self, pos_map_m, vel_map_m_s=(0.0, 0.0, 0.0)) -> None:
+        fr = self.config.frame
+        self._put(fr.map_to_ned(pos_map_m), fr.map_vec_to_ned(vel_map_m_s))
 
     def _maybe_fail(self, name: str) -> None:
         self.calls.append(name)

@@ -307,3 +307,32 @@ def test_with_autopilot_fix_the_daemon_flies_the_autopilot_estimate_minus_its_dr
         d.tick()
     assert d.counters["fix_observer_restarts"] == 1
     assert d.estimate().pos_map_m[0] == pytest.approx(truth[0] + 1.0, abs=0.05)
+
+
+def test_with_autopilot_fix_a_drifting_autopilot_velocity_is_corrected_and_fed_into_the_setpoint_velocity():
+    from swarmpilot.daemon.perception import GlobalFixReading
+
+    from .test_vehicle_daemon import command, run
+
+    d, clk, bridge, session = _daemon("autopilot_fix")
+    d.session.cb["mission"](mission_msg())
+    run(d, clk, 0.1)
+    assert command(d, "takeoff").accepted
+    run(d, clk, 0.2)
+    bridge.follow = False
+    slot = np.asarray(d._slot.pos_map_m, dtype=float)
+    # the vehicle stands on its slot; its flow says it moves east at 0.1 m/s, so the autopilot's
+    # position runs away east at 0.1 m/s (its velocity error)
+    rng = np.random.default_rng(5)
+    for k in range(100):  # 10 s of 10 Hz fixes with 2 cm noise
+        clk.t += 0.1
+        bridge.move_to_map(slot + (0.1 * 0.1 * (k + 1), 0.0, 0.0), (0.1, 0.0, 0.0))
+        d.add_global_fix(GlobalFixReading(tuple(slot + rng.normal(size=3) * 0.02), 0.02, clk()))
+        d.tick()
+    assert d._drift_rate == pytest.approx((0.1, 0.0, 0.0), abs=0.03)
+    est = d.estimate()
+    assert np.asarray(est.vel_map_m_s) == pytest.approx((0.0, 0.0, 0.0), abs=0.03)  # the truth stands
+    assert np.subtract(est.pos_map_m, slot) == pytest.approx((0.0, 0.0, 0.0), abs=0.05)
+    # the slot is still: the autopilot is sent the drifting slot and its 0.1 m/s
+    sp = bridge.setpoints[-1]
+    assert sp.vel_map_m_s is not None and sp.vel_map_m_s == pytest.approx((0.1, 0.0, 0.0), abs=0.03)
