@@ -1,6 +1,8 @@
 """Slow `sim run` missions (scripts/test.sh --slow): office (door narrowing, a late panel sensed by a
 follower and avoided), corridor-10 (ten vehicles), and a failover drill (the elected planner is
-SIGKILLed in flight; another candidate takes over with a higher epoch and the mission completes)."""
+SIGKILLed in flight; another candidate takes over with a higher epoch and the mission completes).
+They fly the -uwb variants of the missions (a 10 Hz / 2 cm global fix standing in for relative
+localization; see each mission file's header)."""
 
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ pytestmark = [pytest.mark.system, pytest.mark.slow]
 
 
 def test_office_passes_the_door_and_avoids_the_late_panel_a_follower_published(tmp_path):
-    rc, s = sim_run(tmp_path / "office", "office", "--max-time", "300")
+    rc, s = sim_run(tmp_path / "office", "office-uwb", "--max-time", "300")
     check_clean_arrival(rc, s)
     sensed = []
     for f in (tmp_path / "office" / "flight").glob("flight-*.jsonl"):
@@ -33,7 +35,7 @@ def test_office_passes_the_door_and_avoids_the_late_panel_a_follower_published(t
 
 
 def test_corridor_10_flies_ten_vehicles_to_the_target(tmp_path):
-    rc, s = sim_run(tmp_path / "c10", "corridor-10", "--max-time", "300", first_instance=30)
+    rc, s = sim_run(tmp_path / "c10", "corridor-10-uwb", "--max-time", "300", first_instance=30)
     check_clean_arrival(rc, s)
     assert len(s["vehicles"]) == 10
 

@@ -1,0 +1,14 @@
+# corridor-10 as flown by the daemons on the simulated PX4s (`swarmpilot sim run`): the same world,
+# formation (paper-10), start and target as corridor-10.yaml with corridor-uwb's flight settings: a
+# 10 Hz / 2 cm absolute fix standing in for the relative localization (with corridor-10.yaml's 1 Hz /
+# 5 cm fix the corrected estimate is ~5.5 cm rms, too coarse for paper-10's 0.3-0.4 m spacing),
+# w_lambda 200, 0.7 m/s and 0.35 m/s^2.
+version: 1
+name: corridor-10
+world: ../worlds/corridor-10.yaml
+formation: ../formations/paper-10.yaml
+start: {position_m: [1.8, 1.1, 1.25], yaw_deg: 0}
+target: {position_m: [12.6, 5.1, 1.25], radius_m: 0.4}
+sensing_range_m: 2.0
+global_fix: {rate_hz: 10.0, sigma_m: 0.02}
+planner: {w_lambda: 200.0, v_h_max_m_s: 0.7, a_max_m_s2: 0.35}
