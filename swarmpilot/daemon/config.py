@@ -83,6 +83,8 @@ class FollowerSection(StrictModel):
                               "distance of the own estimate (a lagging vehicle, or a simulator behind "
                               "real time, must not be sent a setpoint metres away past its "
                               "neighbours), m; 0: off")
+    lead_s: Float = Field(0.0, ge=0.0, le=1.0, description="the command is the slot this far ahead of "
+                          "now (latency compensation of the loop, stream and autopilot), s")
     drag_ff_1_s: Float = Field(0.0, ge=0.0, le=5.0, description="acceleration feed-forward of the "
                                "vehicle's linear drag per mass at the commanded velocity, 1/s (e.g. SIH: "
                                "1 N/(m/s) / 1 kg = 1.0); identify it from a flight log; 0: off")
@@ -112,11 +114,11 @@ class EstimationSection(StrictModel):
     fix_time_constant_s: Float = Field(1.0, gt=0.0, le=600.0, description="autopilot_fix: time constant "
                                        "of the drift observer, s (longer: less fix noise, slower to follow "
                                        "the autopilot's drift)")
-    fix_rate_time_constant_s: Float = Field(1.0, ge=0.0, le=600.0, description="autopilot_fix: time "
-                                            "constant of the drift-rate estimate, s; the rate (the autopilot's "
-                                            "velocity error, up to 0.1 m/s from flow bias and scale) corrects "
-                                            "the velocity estimate and feeds the setpoint's velocity forward "
-                                            "(0: off)")
+    fix_rate_time_constant_s: Float = Field(
+        1.0, ge=0.0, le=600.0,
+        description="autopilot_fix: time constant of the drift-rate estimate, s; the rate (the autopilot's "
+                    "velocity error, up to 0.1 m/s from flow bias and scale) corrects the velocity estimate "
+                    "and feeds the setpoint's velocity forward (0: off)")
     fix_gate_m: Float = Field(0.5, gt=0.0, le=100.0, description="autopilot_fix: a fix this far from the "
                               "observed drift is rejected (counted; 3 in a row restart the observer), m")
     log_kf: Bool = Field(False, description="with source autopilot: run the onboard filter alongside and "

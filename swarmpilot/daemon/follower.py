@@ -86,6 +86,15 @@ ACC_WINDOW_S = 0.25  # the leader's acceleration is differenced over this window
 BLEND_TAU_S = 0.5  # the command's offset from the slot decays exponentially over its last part, s
 
 
+def _ahead(sp: Setpoint, lead_s: float) -> Setpoint:
+    """The setpoint extrapolated lead_s ahead with its own velocity and acceleration."""
+    if lead_s <= 0.0:
+        return sp
+    v, a = np.asarray(sp.vel_map_m_s, dtype=float), np.asarray(sp.acc_map_m_s2, dtype=float)
+    return Setpoint(_t3(np.asarray(sp.pos_map_m) + v * lead_s + 0.5 * a * lead_s ** 2), _t3(v + a * lead_s),
+                    sp.acc_map_m_s2, sp.yaw_rad)
+
+
 def with_drag_feed_forward(cmd: Setpoint, drag_1_s: float) -> Setpoint:
     """The acceleration that cancels linear drag at the commanded velocity (drag / mass, 1/s), added.
 
@@ -235,7 +244,7 @@ class FollowerCore:
     def __init__(self, vehicle_id: int, *, stale_after_s: float = 1.0,
                  min_separation_m: float | None = None, neighbour_timeout_s: float = 1.0,
                  max_speed_m_s: float = 2.0, blend_rate_m_s: float = 0.5, max_lead_m: float = 0.0,
-                 drag_ff_1_s: float = 0.0, clock: Callable[[], float]) -> None:
+                 drag_ff_1_s: float = 0.0, lead_s: float = 0.0, clock: Callable[[], float]) -> None:
         self.vehicle_id = vehicle_id
         self.stale_after_s = float(stale_after_s)
         self.max_speed_m_s = float(max_speed_m_s)
@@ -254,6 +263,7 @@ class FollowerCore:
         self.blend_rate_m_s = float(blend_rate_m_s)
         self.max_lead_m = float(max_lead_m)
         self.drag_ff_1_s = float(drag_ff_1_s)
+        self.lead_s = float(lead_s)
         self._offset = np.zeros(3)  # command - slot, decaying at blend_rate_m_s
         self._following = False
         self._switched = False  # a new trajectory since the last step
@@ -378,7 +388,7 @@ class FollowerCore:
         dt = 0.0 if self._last_step_s is None else max(0.0, now - self._last_step_s)
         self._last_step_s = now
         if reason is None or (reason == "ended" and desired is not None):
-            cmd = self._blend(desired, dt) if desired is not None else None
+            cmd = self._blend(_ahead(desired, self.lead_s), dt) if desired is not None else None
             self._following = True
         else:
             self._following = False

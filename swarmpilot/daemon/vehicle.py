@@ -145,7 +145,8 @@ class VehicleDaemon:
                                      min_separation_m=fc.min_separation_m,
                                      neighbour_timeout_s=fc.neighbour_timeout_s,
                                      max_speed_m_s=fc.max_speed_m_s, blend_rate_m_s=fc.blend_rate_m_s,
-                                     max_lead_m=fc.max_lead_m, drag_ff_1_s=fc.drag_ff_1_s, clock=clock)
+                                     max_lead_m=fc.max_lead_m, drag_ff_1_s=fc.drag_ff_1_s,
+                                     lead_s=fc.lead_s, clock=clock)
         self.counters: Counter[str] = Counter()
         self._events: queue.SimpleQueue[tuple[Event, str]] = queue.SimpleQueue()
         self._commands: queue.SimpleQueue[Command] = queue.SimpleQueue()

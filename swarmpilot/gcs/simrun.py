@@ -88,6 +88,7 @@ class SimRunOptions:
 # Negative values need CAP_SYS_NICE and fall back to 0. (Planner nodes at +5 took 20 s instead of 2 s
 # to build their solver while the fleet took off, /tmp/srJ3: they keep the default.)
 SITL_NICE = -15
+SIM_RUN_LEAD_S = 0.12  # follower.lead_s of the simulated vehicles (see VehicleConfigs)
 
 
 def _renice(pid: int, nice: int) -> int:
@@ -352,7 +353,11 @@ class SimRun:
                 "perception": {"source": "sitl_udp", "port": PERCEPTION_PORT_BASE + inst},
                 "log": {"dir": str(flight), "level": self.opt.log_level},
             }
-            data["follower"] = {"drag_ff_1_s": self._drag_ff_1_s()}
+            # lead_s: on straights at 0.7 m/s the vehicles trailed their commands by 0.10 m (0.14 s;
+            # truth against the command at the same wall time, /tmp/srX1) while a bare bridge tracks
+            # a 0.7 m/s ramp on the sitl to 0.01 m; commanding the slot 0.12 s ahead put the truth on
+            # the slot along track (srX2: formation error mean 0.0995 -> 0.080 m)
+            data["follower"] = {"drag_ff_1_s": self._drag_ff_1_s(), "lead_s": SIM_RUN_LEAD_S}
             if self.mission.global_fix is not None:
                 # The autopilot's flow estimate drifts (0.2-0.5 m in a flight at the sitl's defaults): the
                 # daemons fly it corrected by the drift observed against the mission's global fixes (the

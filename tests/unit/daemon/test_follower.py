@@ -327,3 +327,15 @@ def test_the_slot_acceleration_feeds_forward_the_leader_braking_across_a_segment
     assert f.step(None).desired.acc_map_m_s2[0] == pytest.approx(0.0, abs=1e-9)
     clk.t = T0 + 2.0  # the 0.5 m/s drop over the 0.25 s difference window
     assert f.step(None).desired.acc_map_m_s2[0] == pytest.approx(-0.5 / ACC_WINDOW_S, rel=1e-6)
+
+
+def test_lead_s_commands_the_slot_ahead_while_the_formation_error_stays_against_the_slot_now():
+    clk = Clock()
+    f = FollowerCore(1, stale_after_s=10.0, lead_s=0.12, blend_rate_m_s=0.0, clock=clk)
+    assert f.set_trajectory(traj_msg([(10.0, 0.5, 0.0, 0.0)]))
+    clk.t = T0 + 4.0
+    out = f.step(est((3.5, 1.4, 1.2)))
+    assert out.desired.pos_map_m == pytest.approx((3.5, 1.4, 1.2), abs=1e-9)  # the slot now
+    assert out.cmd.pos_map_m == pytest.approx((3.5 + 0.5 * 0.12, 1.4, 1.2), abs=1e-9)
+    assert out.cmd.vel_map_m_s == pytest.approx((0.5, 0.0, 0.0), abs=1e-9)
+    assert out.formation_error_m == pytest.approx(0.0, abs=1e-9)
