@@ -34,6 +34,7 @@ AT_SLOT_TOL_M = 0.08
 # drifting on its own estimate (0.07-0.09 m in a 2 s descent; 0.45 m left two neighbours 0.17 m apart,
 # /tmp/srS2).
 LAND_SPACING_M = 0.6
+PREFLIGHT_ATTEMPTS = 3  # a preflight whose parameter replies time out is tried this often
 FIX_RATE_STALE_S = 1.0  # autopilot_fix: the drift rate is used only this long after the last fix
 MAX_DRIFT_RATE_M_S = 0.5  # autopilot_fix: a larger drift rate is clamped (flow gone wrong, not drift)
 AT_TARGET_WAIT_S = 60.0  # ... or this long after the settle time, wherever it is
@@ -289,13 +290,21 @@ class VehicleDaemon:
             return
         self._link_up = True
         self._post(Event.LINK_UP)
-        try:
-            done = self.bridge.preflight()
-        except Exception as exc:
-            log.error("preflight: %s", exc)
-            self._health.add("preflight_failed")
-            self._post(Event.PREFLIGHT_FAILED, str(exc))
-            return
+        for attempt in range(1, PREFLIGHT_ATTEMPTS + 1):
+            try:
+                done = self.bridge.preflight()
+                break
+            except Exception as exc:
+                # a busy link or autopilot (13 processes starting on two cores: no PARAM_VALUE within
+                # 3 s, /tmp/srY1) is worth another try; a refused or wrong value fails the same again
+                if attempt < PREFLIGHT_ATTEMPTS and "no PARAM_VALUE" in str(exc):
+                    log.warning("preflight attempt %d: %s; retrying", attempt, exc)
+                    self.counters["preflight_retries"] += 1
+                    continue
+                log.error("preflight: %s", exc)
+                self._health.add("preflight_failed")
+                self._post(Event.PREFLIGHT_FAILED, str(exc))
+                return
         self._post(Event.PREFLIGHT_OK, ", ".join(f"{k}={v:g}" for k, v in dict(done or {}).items()))
 
     def _job_takeoff(self) -> None:

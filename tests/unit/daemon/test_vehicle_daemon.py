@@ -264,6 +264,30 @@ def test_a_failed_link_or_preflight_exits_with_status_1_and_never_arms():
         assert not any(c.startswith("takeoff") for c in bridge.calls)
 
 
+def test_a_preflight_whose_parameter_reply_times_out_is_retried_and_a_refusal_is_not():
+    for replies, ready in ((["timeout", "ok"], True), (["timeout", "timeout", "timeout"], False),
+                           (["refused", "ok"], False)):
+        clk = Clock()
+        bridge = FakeBridge(clk)
+        script = list(replies)
+
+        def preflight(script=script):
+            r = script.pop(0)
+            if r == "timeout":
+                raise RuntimeError("parameter COM_OBL_RC_ACT: no PARAM_VALUE within 3.0 s")
+            if r == "refused":
+                raise RuntimeError("parameter COM_OBL_RC_ACT: set 5, autopilot reports 0")
+            return {"COM_OBL_RC_ACT": 5.0}
+
+        bridge.preflight = preflight
+        d = VehicleDaemon(vehicle_config(), bridge=bridge, session=FakeSession(), clock=clk,
+                          worker=Worker(synchronous=True))
+        d.start(gate=FakeGate())
+        run(d, clk, 0.1)
+        assert (d.lifecycle.state.value == "ready") is ready, (replies, d.lifecycle.state)
+        assert d.done.is_set() is not ready
+
+
 def test_an_exception_inside_a_tick_is_counted_and_the_loop_goes_on():
     d, clk, bridge, session, _ = make()
     to_mission(d, clk)
