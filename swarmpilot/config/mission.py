@@ -15,13 +15,14 @@ from swarmpilot.config.formation_file import formation_from_mapping
 from swarmpilot.config.world import World, check_version, world_from_mapping
 from swarmpilot.config.yamlio import display_path, load_yaml_mapping
 from swarmpilot.errors import ConfigError
-from swarmpilot.formation import FormationShape, straight_slots_map_m
+from swarmpilot.formation import FormationShape, spread_apart_xy, straight_slots_map_m
 from swarmpilot.geometry import Sphere, gjk_distance
 from swarmpilot.planning.params import PlannerParams
 from swarmpilot.schema import Float, Str, StrictModel, Vec3, first_error_line
 
 # Headings tried when checking that the formation fits around the target (its final heading is free).
 _TARGET_HEADINGS = 72
+SPAWN_SPACING_M = 0.4  # spawn points at least this far apart horizontally (2 radii + 0.1 m), m
 
 
 class _Start(StrictModel):
@@ -82,8 +83,12 @@ class Mission:
         return straight_slots_map_m(self.formation, self.start_pos_m, self.start_yaw_rad)
 
     def spawn_positions_map_m(self) -> np.ndarray:
-        """(n, 3) where the vehicles stand before takeoff: landed (z = floor) under their slots."""
+        """(n, 3) where the vehicles stand before takeoff: landed (z = floor) under their slots, moved
+        apart to SPAWN_SPACING_M where slots are stacked or close (paper-10's pairs share x, y: spawned
+        on one spot, all ten collided at t = 0.05 s, /tmp/srY2). They climb where they stand and then
+        fly to their slots."""
         spawn = self.start_slots_map_m().copy()
+        spawn[:, :2] = spread_apart_xy(spawn[:, :2], SPAWN_SPACING_M, self.start_yaw_rad)
         spawn[:, 2] = self.world.bounds.min_m[2]
         return spawn
 
@@ -152,7 +157,7 @@ def mission_from_mapping(data: dict[str, Any], name: str, path: Path) -> Mission
             "(a slot is inside an obstacle or outside the bounds)"
         )
     gf = model.global_fix
-    return Mission(
+    mission = Mission(
         name=model.name,
         path=path,
         world_path=world_path,
@@ -167,6 +172,14 @@ def mission_from_mapping(data: dict[str, Any], name: str, path: Path) -> Mission
         global_fix=GlobalFix(gf.rate_hz, gf.sigma_m) if gf is not None else None,
         planner=model.planner,
     )
+    # the spawn points (slots moved apart) must stand clear too: checked at the slots' height
+    for slot, sp, pos in zip(shape.followers, mission.spawn_positions_map_m(), mission.start_slots_map_m(),
+                             strict=True):
+        why = _slot_problem(world, np.array([sp[0], sp[1], pos[2]]), shape.vehicle_radius_m)
+        if why:
+            raise ConfigError(f"{name}: start: follower {slot.id}'s spawn point {_fmt(sp[:2])} (moved "
+                              f"{SPAWN_SPACING_M:g} m from stacked neighbours) {why}")
+    return mission
 
 
 def load_mission(path: str | os.PathLike[str]) -> Mission:

@@ -14,7 +14,13 @@ import numpy as np
 
 from swarmpilot.comms.messages import LeaderTrajectory, VehicleState
 from swarmpilot.errors import InputError
-from swarmpilot.formation import FormationShape, LeaderPath, advance_path, follower_desired_states
+from swarmpilot.formation import (
+    FormationShape,
+    LeaderPath,
+    advance_path,
+    follower_desired_states,
+    spread_apart_xy,
+)
 
 HOLD_REASONS = ("no_trajectory", "stale", "ended", "leader_lost", "not_in_shape", "command")
 # A neighbour state this uncertain (1-sigma, m) is no position: the safety filter ignores it.
@@ -458,10 +464,10 @@ class FollowerCore:
         if shape is None or path is None or self.vehicle_id not in shape.ids:
             return push
         slots = np.asarray(follower_desired_states(shape, path, 0.0, 0.0).pos_map_m, dtype=float)
-        d = slots[shape.index_of(self.vehicle_id), :2] - slots[:, :2]
-        n = np.linalg.norm(d, axis=1)
-        close = (n < spacing_m) & (n > 1e-6)  # excludes this vehicle itself
-        push[:2] = (0.5 * (spacing_m - n[close]) / n[close]) @ d[close]
+        # stacked slots (paper-10's pairs share x, y) separate along the final heading
+        spots = spread_apart_xy(slots[:, :2], spacing_m, float(path.end_heading_rad))
+        k = shape.index_of(self.vehicle_id)
+        push[:2] = spots[k] - slots[k, :2]
         return push
 
     def reset_hold(self, sp: Setpoint) -> None:

@@ -11,6 +11,7 @@ from swarmpilot.formation.shape import (
     check_singularity,
     follower_speed_factors,
     r_min_m,
+    spread_apart_xy,
     straight_slots_map_m,
 )
 from swarmpilot.formation.trajectory import LeaderSamples, LeaderSegment, LeaderState, LeaderTrajectory
@@ -31,6 +32,7 @@ __all__ = [
     "follower_speed_factors",
     "migrate",
     "r_min_m",
+    "spread_apart_xy",
     "reframe_shape",
     "sinc_unnormalised",
     "straight_slots_map_m",

@@ -198,3 +198,29 @@ def follower_speed_factors(shape: FormationShape, kappa_1_m) -> np.ndarray:
 def check_singularity(shape: FormationShape, kappa_1_m) -> bool:
     """True when the curvilinear map is regular: 1 - q_i * kappa > 0 for every follower and every kappa."""
     return bool(np.all(follower_speed_factors(shape, kappa_1_m) > 0.0))
+
+
+def spread_apart_xy(points_xy, spacing_m: float, heading_rad: float = 0.0, max_passes: int = 100) -> np.ndarray:
+    """(n, 2) points moved apart until every pair is >= spacing_m apart horizontally: each close pair
+    moves apart by half its deficit, repeated (at most max_passes). Coincident points (stacked slots)
+    separate along the heading, the lower index forward. Deterministic, so every vehicle computes the
+    same result from the same slots (landing spots, spawn points)."""
+    p = np.array(points_xy, dtype=float).reshape(-1, 2)
+    sp = _finite(spacing_m, "spacing_m")
+    u = np.array([math.cos(heading_rad), math.sin(heading_rad)])
+    for _ in range(max_passes):
+        moved = False
+        for i in range(len(p)):
+            for j in range(i + 1, len(p)):
+                d = p[i] - p[j]
+                n = float(np.hypot(d[0], d[1]))
+                if n >= sp - 1e-9:
+                    continue
+                e = d / n if n > 1e-6 else u
+                push = 0.5 * (sp - n) * e
+                p[i] += push
+                p[j] -= push
+                moved = True
+        if not moved:
+            break
+    return p

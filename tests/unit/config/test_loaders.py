@@ -88,3 +88,14 @@ def test_planner_overrides_in_a_mission_replace_the_defaults(tmp_path):
 def test_a_mission_file_given_to_load_world_is_refused_with_a_clear_line():
     with pytest.raises(ConfigError, match=r"corridor.yaml: bounds: required key is missing"):
         load_world(ROOT / "config/missions/corridor.yaml")
+
+
+def test_stacked_slots_spawn_apart_inside_the_corridor_and_spaced_slots_spawn_under_them():
+    root = ROOT / "config" / "missions"
+    m = load_mission(root / "corridor-10.yaml")  # paper-10: five pairs share x, y
+    s = m.spawn_positions_map_m()
+    d = np.linalg.norm(s[:, None, :2] - s[None, :, :2], axis=-1) + np.eye(len(s)) * 9
+    assert d.min() >= 0.4 - 1e-6 and np.all(s[:, 2] == 0.0)
+    assert np.all((s[:, 1] > 0.35) & (s[:, 1] < 1.85))  # between the corridor walls (0.2, 2.0) + radius
+    m4 = load_mission(root / "corridor.yaml")
+    assert m4.spawn_positions_map_m()[:, :2] == pytest.approx(m4.start_slots_map_m()[:, :2])

@@ -339,3 +339,17 @@ def test_lead_s_commands_the_slot_ahead_while_the_formation_error_stays_against_
     assert out.cmd.pos_map_m == pytest.approx((3.5 + 0.5 * 0.12, 1.4, 1.2), abs=1e-9)
     assert out.cmd.vel_map_m_s == pytest.approx((0.5, 0.0, 0.0), abs=1e-9)
     assert out.formation_error_m == pytest.approx(0.0, abs=1e-9)
+
+
+def test_stacked_slots_land_on_spots_apart_along_the_final_heading_the_same_in_every_vehicle():
+    stacked = FormationShape.from_slots("stack", 0.15, [(1, 0.5, 0.0, -0.2), (2, 0.5, 0.0, 0.2)])
+    spots = {}
+    for vid in (1, 2):
+        clk = Clock()
+        f = FollowerCore(vid, stale_after_s=10.0, clock=clk)
+        assert f.set_trajectory(traj_msg([(4.0, 0.5, 0.0, 0.0)], shape=stacked))
+        clk.t = T0 + 5.0
+        out = f.step(None)
+        spots[vid] = np.add(out.desired.pos_map_m, f.landing_offset(0.6))
+    assert np.linalg.norm(spots[1][:2] - spots[2][:2]) == pytest.approx(0.6, abs=1e-9)
+    assert spots[1][0] - spots[2][0] == pytest.approx(0.6, abs=1e-9)  # along the heading (+x)

@@ -125,3 +125,21 @@ def test_envelope_of_paper_4_shape_is_its_circumscribed_sphere():
     centre, radius = load_shape("paper-4").envelope()
     np.testing.assert_allclose(centre, [-0.7, 0.0, 0.1], atol=1e-12)
     assert radius == pytest.approx(math.sqrt(0.2**2 + 0.4**2 + 0.1**2), abs=1e-12)
+
+
+def test_spread_apart_separates_stacked_points_along_the_heading_and_keeps_spaced_ones():
+    import math
+
+    import numpy as np
+
+    from swarmpilot.formation import spread_apart_xy
+
+    pts = np.array([[1.0, 1.0], [1.0, 1.0], [3.0, 1.0]])  # a stacked pair and one far away
+    out = spread_apart_xy(pts, 0.4, math.pi / 2)
+    assert out[0] == pytest.approx([1.0, 1.2]) and out[1] == pytest.approx([1.0, 0.8])  # along +y
+    assert out[2] == pytest.approx([3.0, 1.0])
+    grid = np.array([[x, y] for x in (1.0, 1.25, 1.5) for y in (0.7, 1.1, 1.5)] * 2)[:10]
+    out = spread_apart_xy(grid, 0.4)
+    d = np.linalg.norm(out[:, None] - out[None], axis=-1) + np.eye(len(out)) * 9
+    assert d.min() >= 0.4 - 1e-6
+    assert np.array_equal(out, spread_apart_xy(grid, 0.4))  # deterministic
