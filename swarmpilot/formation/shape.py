@@ -200,7 +200,8 @@ def check_singularity(shape: FormationShape, kappa_1_m) -> bool:
     return bool(np.all(follower_speed_factors(shape, kappa_1_m) > 0.0))
 
 
-def spread_apart_xy(points_xy, spacing_m: float, heading_rad: float = 0.0, max_passes: int = 100) -> np.ndarray:
+def spread_apart_xy(points_xy, spacing_m: float, heading_rad: float = 0.0,
+                    max_passes: int = 100) -> np.ndarray:
     """(n, 2) points moved apart until every pair is >= spacing_m apart horizontally: each close pair
     moves apart by half its deficit, repeated (at most max_passes). Coincident points (stacked slots)
     separate along the heading, the lower index forward. Deterministic, so every vehicle computes the
