@@ -537,16 +537,16 @@ class VehicleDaemon:
             self._fix_t = float(f.t_s)
             g = 1.0 - math.exp(-dt / ec.fix_time_constant_s)
             # alpha-beta: the drift is predicted with its rate (no ramp lag), then pulled to the fix
-            before = self._drift
             pred = self._drift + self._drift_rate * dt
-            self._drift = pred + g * (d - pred)
+            innovation = d - pred
+            self._drift = pred + g * innovation
             if ec.fix_rate_time_constant_s > 0.0 and dt > 0.0:
                 # the drift's rate is the autopilot's velocity error; without it in the setpoint's
                 # velocity the autopilot's position loop trails a drifting setpoint by rate / P
-                # (0.13 m at 0.1 m/s: a vehicle into the door wall, /tmp/srU3)
+                # (0.13 m at 0.1 m/s: a vehicle into the door wall, /tmp/srU3). The drift moved by
+                # rate * dt + g * innovation, so the rate is low-passed towards that motion.
                 gr = 1.0 - math.exp(-dt / ec.fix_rate_time_constant_s)
-                inst = (self._drift - before) / dt
-                rate = self._drift_rate + gr * (inst - self._drift_rate)
+                rate = self._drift_rate + gr * g * innovation / dt
                 n = float(np.linalg.norm(rate))
                 self._drift_rate = rate * (MAX_DRIFT_RATE_M_S / n) if n > MAX_DRIFT_RATE_M_S else rate
             self.counters["fix_fused"] += 1

@@ -268,19 +268,24 @@ def test_with_the_default_source_the_autopilot_estimate_is_used_and_no_filter_ru
     assert session.states[-1].pos_cov_m2[0][0] == pytest.approx(0.01)
 
 
-def test_with_autopilot_fix_the_daemon_flies_the_autopilot_estimate_minus_its_drift_seen_by_global_fixes():
-    from swarmpilot.daemon.perception import GlobalFixReading
-
+def _autopilot_fix_in_formation():
+    """An autopilot_fix daemon taken off to its slot; the fake bridge no longer follows setpoints."""
     from .test_vehicle_daemon import command, run
 
-    d, clk, bridge, session = _daemon("autopilot_fix")
+    d, clk, bridge, _session = _daemon("autopilot_fix")
     d.session.cb["mission"](mission_msg())
     run(d, clk, 0.1)
     assert command(d, "takeoff").accepted
     run(d, clk, 0.2)
     assert d.lifecycle.state.value == "formation"
     bridge.follow = False
-    slot = d._slot.pos_map_m
+    return d, clk, bridge, np.asarray(d._slot.pos_map_m, dtype=float)
+
+
+def test_with_autopilot_fix_the_daemon_flies_the_autopilot_estimate_minus_its_drift_seen_by_global_fixes():
+    from swarmpilot.daemon.perception import GlobalFixReading
+
+    d, clk, bridge, slot = _autopilot_fix_in_formation()
     # the autopilot believes it is at the slot; the fixes (truth) put it 0.2 m west and 0.1 m south
     bridge.move_to_map(slot)
     truth = (slot[0] - 0.2, slot[1] - 0.1, slot[2])
@@ -312,15 +317,7 @@ def test_with_autopilot_fix_the_daemon_flies_the_autopilot_estimate_minus_its_dr
 def test_with_autopilot_fix_a_drifting_autopilot_velocity_is_corrected_and_fed_into_the_setpoint_velocity():
     from swarmpilot.daemon.perception import GlobalFixReading
 
-    from .test_vehicle_daemon import command, run
-
-    d, clk, bridge, session = _daemon("autopilot_fix")
-    d.session.cb["mission"](mission_msg())
-    run(d, clk, 0.1)
-    assert command(d, "takeoff").accepted
-    run(d, clk, 0.2)
-    bridge.follow = False
-    slot = np.asarray(d._slot.pos_map_m, dtype=float)
+    d, clk, bridge, slot = _autopilot_fix_in_formation()
     # the vehicle stands on its slot; its flow says it moves east at 0.1 m/s, so the autopilot's
     # position runs away east at 0.1 m/s (its velocity error)
     rng = np.random.default_rng(5)
