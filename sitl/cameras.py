@@ -734,5 +734,20 @@ class MeasurementCameraSource:
         self.last_t_s = float(snapshot.t_s)
         self.count += sum(len(x) for x in self.last)
 
+    def message(self, instance: int) -> dict | None:
+        """The last frame as a perception-channel datagram (docs/sitl.md): what a camera process would
+        send after detection and localization, per camera in the camera frame. No pattern ids: the
+        patterns are not encoded, so identity is the daemon's job (gating against broadcast states).
+        None when nothing was seen."""
+        cams = [{"camera": c.name, "detections": [
+            {"u_px": round(d.u_px, 2), "v_px": round(d.v_px, 2),
+             "position_cam_m": [round(x, 5) for x in d.position_cam_m],
+             "cov_cam_m2": [[float(f"{x:.4g}") for x in row] for row in d.cov_cam_m2]} for d in dets]}
+            for c, dets in zip(self.fleet.cameras, self.last, strict=True) if dets]
+        if not cams:
+            return None
+        return {"schema": 1, "type": "pattern_detections", "instance": int(instance),
+                "t_s": round(self.last_t_s, 4), "cameras": cams}
+
     def close(self) -> None:
         pass

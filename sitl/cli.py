@@ -41,6 +41,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-gcs-link", action="store_true", help="do not open the ground-station link")
     p.add_argument("--no-global-fix", action="store_true",
                    help="with --mission: do not send the mission's global fixes (perception channel)")
+    p.add_argument("--cameras", type=float, default=0.0, metavar="RATE_HZ",
+                   help="each vehicle's four-camera ring at this rate, measurement-level (the patterns the "
+                        "detector would report, with its noise), sent as pattern_detections datagrams on the "
+                        "perception channel (0: off, the default)")
     return p
 
 
@@ -101,7 +105,15 @@ def build(args: argparse.Namespace):  # -> Simulator
         bad = np.nonzero((cl < 0).any(axis=1))[0]
         if len(bad):
             raise InputError(f"spawn point {pos[bad[0]].tolist()} is inside an obstacle")
-    return Simulator(world=world, vehicles=spawns, vehicle_config=cfg, speed_factor=args.speed_factor,
+    camera_factory = None
+    if args.cameras:
+        if not (math.isfinite(args.cameras) and 0 < args.cameras <= 60):
+            raise InputError(f"--cameras: a rate in (0, 60] Hz, got {args.cameras!r}")
+        from sitl.cameras import MeasurementFleet
+
+        camera_factory = MeasurementFleet(rate_hz=args.cameras, seed=args.seed + 1000).source
+    return Simulator(world=world, vehicles=spawns, camera_factory=camera_factory, vehicle_config=cfg,
+                     speed_factor=args.speed_factor,
                      first_instance=args.first_instance, seed=args.seed, wind=wind,
                      param_overrides=overrides or None, ground_truth_path=args.ground_truth,
                      gcs_link=not args.no_gcs_link, personality=args.autopilot, global_fix=global_fix)

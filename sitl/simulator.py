@@ -11,6 +11,7 @@ import select
 import socket
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -182,6 +183,7 @@ class Simulator:
         self.collisions: list[Collision] = []
         self.perceived: list[set[str]] = [set() for _ in range(n)]
         self.perception_log: list[dict] = []
+        self.detection_log: deque[dict] = deque(maxlen=256)  # the cameras' datagrams (recent only)
         self.perception_callbacks: list[Callable[[int, dict], None]] = []
         self._perception_udp = perception_udp and transport == "udp"
         self._perc_sock: socket.socket | None = None
@@ -473,6 +475,10 @@ class Simulator:
                 snap = snap or self.snapshot()
                 self._cam_next[i] = self.t + 1.0 / max(cam.rate_hz, 1e-3)
                 cam.update(i, snap)
+                msg_of = getattr(cam, "message", None)
+                msg = msg_of(self.first_instance + i) if msg_of is not None else None
+                if msg is not None and not self.stacks[i].crashed:
+                    self._report(i, msg, self.detection_log)
 
     # ---------- ground truth (side channel for tests and summaries) ----------
     def ground_truth(self, i: int) -> GroundTruth:

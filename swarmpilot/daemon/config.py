@@ -108,19 +108,18 @@ class EstimationSection(StrictModel):
 
     source: Literal["autopilot", "autopilot_fix", "onboard_kf"] = Field(
         "autopilot", description="autopilot: LOCAL_POSITION_NED; autopilot_fix: that minus its drift "
-                                 "observed against the mission's global fixes (low-passed, O(1) per fix); "
+                                 "(a Kalman filter over the drift and its rate, fed by the mission's global "
+                                 "fixes and camera detections of neighbours, O(1) per measurement); "
                                  "onboard_kf: the daemon's Kalman filter (IMU, optical flow, range, fixes; "
                                  "swarmpilot.estimation)")
-    fix_time_constant_s: Float = Field(1.0, gt=0.0, le=600.0, description="autopilot_fix: time constant "
-                                       "of the drift observer, s (longer: less fix noise, slower to follow "
-                                       "the autopilot's drift)")
-    fix_rate_time_constant_s: Float = Field(
-        1.0, ge=0.0, le=600.0,
-        description="autopilot_fix: time constant of the drift-rate estimate, s; the rate (the autopilot's "
-                    "velocity error, up to 0.1 m/s from flow bias and scale) corrects the velocity estimate "
-                    "and feeds the setpoint's velocity forward (0: off)")
-    fix_gate_m: Float = Field(0.5, gt=0.0, le=100.0, description="autopilot_fix: a fix this far from the "
-                              "observed drift is rejected (counted; 3 in a row restart the observer), m")
+    drift_walk_m2_s: Float = Field(1.0e-4, ge=0.0, le=10.0, description="autopilot_fix: white noise on "
+                                   "the drift of the autopilot's estimate, m^2/s")
+    drift_rate_walk_m2_s3: Float = Field(
+        1.0e-3, ge=0.0, le=100.0,
+        description="autopilot_fix: white noise on the drift's rate (the autopilot's velocity error from flow "
+                    "bias and scale, and its lag in turns), m^2/s^3; larger follows faster, smooths less")
+    relative_localization: Bool = Field(True, description="autopilot_fix: fuse the cameras' detections of "
+                                        "neighbours (perception channel) with their broadcast states")
     log_kf: Bool = Field(False, description="with source autopilot: run the onboard filter alongside and "
                                             "log it (comparison); always on with onboard_kf")
     max_correction_m: Float = Field(1.0, ge=0.0, le=10.0, description="onboard_kf, autopilot_fix: largest "

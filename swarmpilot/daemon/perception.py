@@ -1,5 +1,5 @@
-"""The simulator's perception datagrams (docs/sitl.md): sensed obstacles -> comms Obstacle messages, and
-the mission's global fixes -> the onboard filter."""
+"""The simulator's perception datagrams (docs/sitl.md): sensed obstacles -> comms Obstacle messages, the
+mission's global fixes and the cameras' pattern detections -> the daemon's estimator."""
 
 from __future__ import annotations
 
@@ -28,6 +28,28 @@ class GlobalFixReading:
     t_s: float
 
 
+@dataclass(frozen=True)
+class CameraMeasurement:
+    """One pattern seen by one camera: pixel centre, position and covariance in that camera's frame."""
+
+    camera: str
+    u_px: float
+    v_px: float
+    pos_cam_m: tuple[float, float, float]
+    cov_cam_m2: tuple[tuple[float, float, float], ...]
+
+
+@dataclass(frozen=True)
+class DetectionsReading:
+    """One frame of the camera ring (all its cameras), received at t_s (daemon clock)."""
+
+    measurements: tuple[CameraMeasurement, ...]
+    t_s: float
+
+
+MAX_DETECTIONS = 64  # per datagram: more is clutter or a broken camera process
+
+
 def _decode(data: bytes) -> dict:
     try:
         msg = json.loads(data.decode("utf-8"))
@@ -38,12 +60,45 @@ def _decode(data: bytes) -> dict:
     return msg
 
 
-def parse_datagram(data: bytes, origin: str, t_s: float) -> Obstacle | GlobalFixReading:
-    """An obstacle or a global fix; raises InputError (one line) for anything else."""
+def parse_datagram(data: bytes, origin: str, t_s: float) -> Obstacle | GlobalFixReading | DetectionsReading:
+    """An obstacle, a global fix or a camera frame; raises InputError (one line) for anything else."""
     msg = _decode(data)
     if msg.get("type") == "global_fix":
         return _global_fix(msg, t_s)
+    if msg.get("type") == "pattern_detections":
+        return _detections(msg, t_s)
     return _obstacle(msg, origin, t_s)
+
+
+def _detections(msg: dict, t_s: float) -> DetectionsReading:
+    bad = "perception datagram: pattern_detections needs cameras [{camera, detections: [{u_px, v_px, " \
+          "position_cam_m [3], cov_cam_m2 [3x3]}]}]"
+    cams = msg.get("cameras")
+    if not isinstance(cams, list):
+        raise InputError(bad)
+    out: list[CameraMeasurement] = []
+    try:
+        for c in cams:
+            name = c["camera"]
+            if not isinstance(name, str) or not isinstance(c["detections"], list):
+                raise InputError(bad)
+            for d in c["detections"]:
+                pos = tuple(float(v) for v in d["position_cam_m"])
+                cov = tuple(tuple(float(v) for v in row) for row in d["cov_cam_m2"])
+                u, v = float(d["u_px"]), float(d["v_px"])
+                vals = (*pos, *(x for row in cov for x in row), u, v)
+                if len(pos) != 3 or len(cov) != 3 or any(len(r) != 3 for r in cov) \
+                        or not all(math.isfinite(x) for x in vals):
+                    raise InputError(bad)
+                if not 1e-3 < math.dist(pos, (0.0, 0.0, 0.0)) < 100.0:
+                    raise InputError("perception datagram: pattern_detections position_cam_m must be "
+                                     "0.001-100 m from the camera")
+                out.append(CameraMeasurement(name, u, v, pos, cov))  # type: ignore[arg-type]
+    except (KeyError, TypeError, ValueError):
+        raise InputError(bad) from None
+    if len(out) > MAX_DETECTIONS:
+        raise InputError(f"perception datagram: more than {MAX_DETECTIONS} pattern detections")
+    return DetectionsReading(tuple(out), t_s)
 
 
 def _global_fix(msg: dict, t_s: float) -> GlobalFixReading:
@@ -81,17 +136,22 @@ def _obstacle(msg: dict, origin: str, t_s: float) -> Obstacle:
 
 class UdpPerception:
     """Listens on 127.0.0.1:port; every valid obstacle goes to on_obstacle, every global fix to on_fix
-    (dropped and counted as `fixes_unused` without one), every bad datagram is counted."""
+    and every camera frame to on_detections (each dropped and counted as `*_unused` without a consumer),
+    every bad datagram is counted."""
 
     def __init__(self, port: int, origin: str, on_obstacle: Callable[[Obstacle], None],
                  clock: Callable[[], float], host: str = "127.0.0.1",
-                 on_fix: Callable[[GlobalFixReading], None] | None = None) -> None:
+                 on_fix: Callable[[GlobalFixReading], None] | None = None,
+                 on_detections: Callable[[DetectionsReading], None] | None = None) -> None:
         self.port, self.host = port, host
         self.origin = origin
         self._on = on_obstacle
         self._on_fix = on_fix
         self.fixes = 0
         self.fixes_unused = 0
+        self._on_detections = on_detections
+        self.frames = 0
+        self.frames_unused = 0
         self._clock = clock
         self._sock: socket.socket | None = None
         self._thread: threading.Thread | None = None
@@ -109,23 +169,31 @@ class UdpPerception:
         self._thread.start()
         return self
 
-    def handle(self, data: bytes) -> Obstacle | GlobalFixReading | None:
+    def handle(self, data: bytes) -> Obstacle | GlobalFixReading | DetectionsReading | None:
         try:
             ob = parse_datagram(data, self.origin, self._clock())
         except InputError as exc:
             self.bad += 1
             log.warning("%s (dropped, %d so far)", exc, self.bad)
             return None
-        if isinstance(ob, GlobalFixReading):
-            if self._on_fix is None:
-                self.fixes_unused += 1
+        if isinstance(ob, GlobalFixReading | DetectionsReading):
+            fix = isinstance(ob, GlobalFixReading)
+            consumer = self._on_fix if fix else self._on_detections
+            if consumer is None:
+                if fix:
+                    self.fixes_unused += 1
+                else:
+                    self.frames_unused += 1
                 return ob
-            self.fixes += 1
+            if fix:
+                self.fixes += 1
+            else:
+                self.frames += 1
             try:
-                self._on_fix(ob)
+                consumer(ob)  # type: ignore[arg-type]
             except Exception:
                 self.bad += 1
-                log.exception("global fix handling failed")
+                log.exception("%s handling failed", "global fix" if fix else "pattern detections")
             return ob
         self.received += 1
         self.seen.add(ob.id)

@@ -84,11 +84,12 @@ def run_daemon(cfg: DaemonConfig) -> int:
                         log.info("sensed obstacle %s published", ob.id)
 
                 perception = UdpPerception(cfg.perception.port, cfg.node_id, on_obstacle, time.time,
-                                           on_fix=daemon.add_global_fix).open()
+                                           on_fix=daemon.add_global_fix,
+                                           on_detections=daemon.add_detections).open()
                 pc = perception
                 daemon.counter_sources.append(
                     lambda: {"bad_perception": pc.bad, "sensed_obstacles": pc.received,
-                             "global_fixes": pc.fixes})
+                             "global_fixes": pc.fixes, "camera_frames": pc.frames})
         if cfg.planner.candidate:
             from swarmpilot.daemon.planner_service import PlannerService
 

@@ -27,6 +27,8 @@ log = logging.getLogger(__name__)
 
 COUNTERS_EVERY_S = 5.0
 EST_COV_M2 = 0.01  # LOCAL_POSITION_NED has no covariance: a nominal 0.1 m 1-sigma
+AP_POS_SIGMA_M = 0.02  # autopilot_fix: the autopilot position's short-term noise, on top of the drift's
+NEIGHBOUR_MAX_AGE_S = 0.5  # autopilot_fix: a neighbour's broadcast state older than this is not used
 # Mission done: land once within this of the final slot (0.3 m landed two neighbours 0.31 m apart into
 # each other, /tmp/srK8) ...
 AT_SLOT_TOL_M = 0.08
@@ -184,10 +186,22 @@ class VehicleDaemon:
             self.counter_sources.append(self.kf.all_counters)
         self._kf_est: Any = None
         self._fixes: deque = deque(maxlen=16)  # global fixes from the perception thread, for the main loop
-        self._drift: np.ndarray | None = None  # autopilot_fix: autopilot minus fix position (map), low-passed
-        self._fix_t = 0.0
-        self._fix_misses = 0
-        self._drift_rate = np.zeros(3)  # autopilot_fix: d(drift)/dt low-passed, m/s (the velocity error)
+        self._frames: deque = deque(maxlen=8)  # camera frames from the perception thread, for the main loop
+        self.drift: Any = None  # autopilot_fix: estimation.DriftFilter (autopilot minus map position)
+        self._fix_t = -math.inf  # daemon clock of the last fused fix or neighbour detection
+        self._nb_states: dict[int, VehicleState] = {}  # latest broadcast state per neighbour
+        if self.est_source == "autopilot_fix":
+            from swarmpilot.estimation.drift import DriftFilter, DriftParams
+
+            ec = cfg.estimation
+            if ec.relative_localization:
+                # imported here, not in the loop: the first import of the vision stack (OpenCV, SciPy)
+                # took longer than the stream watchdog and the autopilot left offboard (/tmp/srC4)
+                import swarmpilot.vision.association
+                import swarmpilot.vision.localization  # noqa: F401
+            self.drift = DriftFilter(DriftParams(drift_walk_m2_s=ec.drift_walk_m2_s,
+                                                 rate_walk_m2_s3=ec.drift_rate_walk_m2_s3,
+                                                 max_rate_m_s=MAX_DRIFT_RATE_M_S))
         self._land_offset: np.ndarray | None = None  # final slot -> landing spot, once at the target
         self._stalls_seen = 0  # bridge.stall_events already answered by re-entering offboard
         self._ap_est: Estimate | None = None
@@ -480,11 +494,15 @@ class VehicleDaemon:
         tick, else the autopilot's; onboard_kf falls back to the autopilot's while the filter has none)."""
         ap = self.autopilot_estimate()
         if self.est_source == "autopilot_fix":
-            d = self._drift
-            if ap is None or d is None:
+            if ap is None or not self.drift.initialized:
                 return ap
-            return Estimate(ap.t_s, _t3(np.subtract(ap.pos_map_m, d)), _t3(np.subtract(ap.vel_map_m_s,
-                            self._drift_rate_now())), ap.yaw_rad, ap.autopilot_t_s, "autopilot_fix", None)
+            cov = self.drift.drift_cov_m2(ap.vel_map_m_s) + np.eye(3) * AP_POS_SIGMA_M**2
+            # the autopilot's sample is ~10-40 ms old: carried to now with its velocity (a follower
+            # reading it as current trailed its slot by that much in every corner)
+            now = np.add(ap.pos_map_m, np.multiply(ap.vel_map_m_s, min(self._ap_age_s(), 0.2)))
+            return Estimate(ap.t_s, _t3(now - self.drift.drift_m(ap.vel_map_m_s)),
+                            _t3(np.subtract(ap.vel_map_m_s, self._drift_rate_now())), ap.yaw_rad,
+                            ap.autopilot_t_s, "autopilot_fix", tuple(_t3(r) for r in cov))
         if self.est_source != "onboard_kf":
             return ap
         k = self._kf_est
@@ -500,62 +518,114 @@ class VehicleDaemon:
             return
         self._fixes.append(reading)
 
-    def _observe_drift(self) -> None:
-        """autopilot_fix: low-pass (autopilot position - global fix), the autopilot estimate's drift.
-
-        A first-order observer instead of the full filter: O(1) per fix, no replays (with four daemons and
-        a planner on two cores the onboard filter fell behind its queue, replayed 640 times in a flight and
-        stalled the setpoint stream, /tmp/srK2). The autopilot's estimate at the fix's arrival is
-        extrapolated by its velocity from its own stamp, so transport and stream phase do not bias it."""
-        if self.est_source != "autopilot_fix":
+    def add_detections(self, reading: Any) -> None:
+        """A camera frame (perception.DetectionsReading), any thread: queued for the main loop."""
+        if self.drift is None or not self.cfg.estimation.relative_localization:
+            self.counters["frames_unused"] += 1
             return
-        ec = self.cfg.estimation
+        self._frames.append(reading)
+
+    def _ap_at(self, ap: Estimate, t_s: float) -> np.ndarray:
+        """The autopilot's position extrapolated by its velocity to a measurement that arrived at t_s
+        (each on its own clock, as an age now), so that transport and stream phase do not bias it."""
+        lead = min(max(self._ap_age_s() - max(self.clock() - float(t_s), 0.0), 0.0), 0.2)
+        return np.add(ap.pos_map_m, np.multiply(ap.vel_map_m_s, lead))
+
+    def _observe_drift(self) -> None:
+        """autopilot_fix: the drift filter (estimation.drift) fed by global fixes and camera detections.
+
+        Not the full onboard filter: O(1) per measurement, no replays (with four daemons and a planner on
+        two cores the onboard filter fell behind its queue, replayed 640 times in a flight and stalled the
+        setpoint stream, /tmp/srK2)."""
+        if self.drift is None:
+            return
+        flt = self.drift
         while self._fixes:
             f = self._fixes.popleft()
             ap = self.autopilot_estimate()
             if ap is None or self.lifecycle.state in _GROUND:
                 self.counters["fix_rejected_no_estimate"] += 1
                 continue
-            # from the sample's arrival to the fix's: each on its own clock, as an age now
-            lead = min(max(self._ap_age_s() - max(self.clock() - float(f.t_s), 0.0), 0.0), 0.2)
-            d = np.subtract(np.add(ap.pos_map_m, np.multiply(ap.vel_map_m_s, lead)), f.pos_map_m)
-            if self._drift is None:
-                self._drift, self._fix_t = d, float(f.t_s)
-                self._drift_rate = np.zeros(3)
-                self.counters["fix_fused"] += 1
+            restarts = flt.stats.restarts
+            ok = flt.update_fix(float(f.t_s), np.subtract(self._ap_at(ap, f.t_s), f.pos_map_m), f.sigma_m,
+                                ap.vel_map_m_s)
+            if ok:
+                self._fix_t = float(f.t_s)
+            self.counters["fix_fused" if ok else "fix_rejected_gate"] += 1
+            if flt.stats.restarts > restarts:
+                self.counters["fix_observer_restarts"] += 1
+        if self._frames:  # the newest frame only: older ones add little and cost loop time
+            frame = self._frames.pop()
+            self.counters["frames_dropped"] += len(self._frames)
+            self._frames.clear()
+            self._fuse_frame(frame)
+
+    def _fuse_frame(self, frame: Any) -> None:
+        t0 = time.perf_counter()
+        try:
+            self._fuse_frame_timed(frame)
+        finally:
+            ms = int((time.perf_counter() - t0) * 1000.0)
+            self.counters["frame_fusion_ms_max"] = max(self.counters["frame_fusion_ms_max"], ms)
+
+    def _fuse_frame_timed(self, frame: Any) -> None:
+        """Camera detections -> map-frame offsets (own attitude) -> neighbours by gating against their
+        broadcast states (vision.association) -> drift measurements through those states."""
+        from firmware_bridge.telemetry import Attitude
+        from swarmpilot.daemon.estimator import q_map_flu_from_ned_euler
+        from swarmpilot.estimation.types import NeighbourEstimate
+        from swarmpilot.geometry.frames import rotation_matrix_from_quat_wxyz
+        from swarmpilot.vision.association import associate
+        from swarmpilot.vision.localization import relative_from_camera
+
+        ap = self.autopilot_estimate()
+        att = self.bridge.telemetry.latest(Attitude)
+        if ap is None or att is None or self.lifecycle.state in _GROUND or not self.drift.initialized:
+            self.counters["frames_skipped"] += 1
+            return
+        t = float(frame.t_s)
+        fr = self.bridge.config.frame
+        q = q_map_flu_from_ned_euler(att.roll_rad, att.pitch_rad, att.yaw_ned_rad,
+                                     float(fr.local_yaw_in_map_rad))
+        rot = rotation_matrix_from_quat_wxyz(np.asarray(q, dtype=float))
+        cams = _ring_cameras()
+        dets = []
+        for m in frame.measurements:
+            cam = cams.get(m.camera)
+            if cam is None:
+                self.counters["detections_unknown_camera"] += 1
                 continue
-            if float(np.linalg.norm(d - self._drift)) > ec.fix_gate_m:
-                self._fix_misses += 1
-                self.counters["fix_rejected_gate"] += 1
-                if self._fix_misses >= 3:  # the fixes agree with each other, not with us: restart
-                    self._drift, self._fix_misses = d, 0
-                    self._drift_rate = np.zeros(3)
-                    self.counters["fix_observer_restarts"] += 1
+            dets.append(relative_from_camera(cam, m.u_px, m.v_px, m.pos_cam_m, np.asarray(m.cov_cam_m2), rot))
+        nbs = []
+        for st in self._nb_states.values():
+            if st.lifecycle not in _AIRBORNE_WIRE or t - float(st.t_s) > NEIGHBOUR_MAX_AGE_S:
                 continue
-            self._fix_misses = 0
-            dt = min(max(float(f.t_s) - self._fix_t, 0.0), 10.0)
-            self._fix_t = float(f.t_s)
-            g = 1.0 - math.exp(-dt / ec.fix_time_constant_s)
-            # alpha-beta: the drift is predicted with its rate (no ramp lag), then pulled to the fix
-            pred = self._drift + self._drift_rate * dt
-            innovation = d - pred
-            self._drift = pred + g * innovation
-            if ec.fix_rate_time_constant_s > 0.0 and dt > 0.0:
-                # the drift's rate is the autopilot's velocity error; without it in the setpoint's
-                # velocity the autopilot's position loop trails a drifting setpoint by rate / P
-                # (0.13 m at 0.1 m/s: a vehicle into the door wall, /tmp/srU3). The drift moved by
-                # rate * dt + g * innovation, so the rate is low-passed towards that motion.
-                gr = 1.0 - math.exp(-dt / ec.fix_rate_time_constant_s)
-                rate = self._drift_rate + gr * g * innovation / dt
-                n = float(np.linalg.norm(rate))
-                self._drift_rate = rate * (MAX_DRIFT_RATE_M_S / n) if n > MAX_DRIFT_RATE_M_S else rate
-            self.counters["fix_fused"] += 1
+            nbs.append(NeighbourEstimate(int(st.id), float(st.t_s), st.pos_map_m, st.vel_map_m_s,
+                                         np.asarray(st.pos_cov_m2, dtype=float), float(st.yaw_rad)))
+        if not dets or not nbs:
+            return
+        est = self.estimate()
+        own_cov = np.asarray(est.pos_cov_m2 if est is not None and est.pos_cov_m2 is not None
+                             else np.eye(3) * EST_COV_M2)
+        own = np.asarray(est.pos_map_m if est is not None else ap.pos_map_m)
+        res = associate(dets, t, own, own_cov, nbs)
+        for reason, n in res.rejected.items():
+            self.counters[f"detections_{reason}"] += n
+        by_id = {nb.id: nb for nb in nbs}
+        ap_t = self._ap_at(ap, t)
+        for obs in res.observations:
+            p_nb, c_nb = by_id[obs.neighbour_id].predicted(t)
+            z = ap_t - (p_nb - np.asarray(obs.rel_pos_map_m))
+            ok = self.drift.update_relative(t, z, c_nb + np.asarray(obs.rel_cov_map_m2), ap.vel_map_m_s)
+            if ok:
+                self._fix_t = max(self._fix_t, t)
+            self.counters["neighbour_fused" if ok else "neighbour_rejected"] += 1
 
     def _drift_rate_now(self) -> np.ndarray:
-        """The drift rate while fixes arrive (the drift itself is not extrapolated without them)."""
-        if self._drift is None or self.clock() - self._fix_t > FIX_RATE_STALE_S:
+        """The drift rate while measurements arrive (the drift itself is not extrapolated without them)."""
+        if self.drift is None or not self.drift.initialized or self.clock() - self._fix_t > FIX_RATE_STALE_S:
             return np.zeros(3)
-        return self._drift_rate
+        return self.drift.rate_m_s
 
     def _ap_age_s(self) -> float:
         """How long ago the latest LOCAL_POSITION_NED arrived (the bridge's clock), s; 0 if unknown."""
@@ -594,9 +664,10 @@ class VehicleDaemon:
         setpoint moved by this makes the vehicle reach the map setpoint as the filter sees it. Clamped to
         estimation.max_correction_m (counted)."""
         if self.est_source == "autopilot_fix":
-            if self._drift is None:
+            if not self.drift.initialized:
                 return None
-            d = np.asarray(self._drift, dtype=float)
+            ap = self.autopilot_estimate()
+            d = self.drift.drift_m(ap.vel_map_m_s if ap is not None else (0.0, 0.0, 0.0))
         elif self.est_source != "onboard_kf" or self._kf_est is None or self._ap_est is None:
             return None
         else:
@@ -654,6 +725,7 @@ class VehicleDaemon:
             except queue.Empty:
                 break
             self.follower.update_neighbour(st)
+            self._nb_states[st.id] = st
         if self._stop_reason is not None:
             self._handle_stop()
         self._check_link()
@@ -941,3 +1013,20 @@ def _accepted_pairs() -> frozenset:
     from swarmpilot.daemon import lifecycle as lc
 
     return frozenset(lc._T)
+
+
+_AIRBORNE_WIRE = frozenset(WIRE_NAME[st] for st in AIRBORNE)
+
+
+def _ring_cameras() -> dict[str, Any]:
+    """The camera ring's mountings by name (vision.camera.ring_cameras: the simulator's, and the default
+    for real vehicles until camera files are configured)."""
+    global _RING
+    if _RING is None:
+        from swarmpilot.vision.camera import ring_cameras
+
+        _RING = {c.name: c for c in ring_cameras()}
+    return _RING
+
+
+_RING: dict[str, Any] | None = None

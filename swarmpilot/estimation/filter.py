@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from scipy.stats import chi2
 
 from swarmpilot.errors import InputError
+from swarmpilot.estimation.drift import ci_marginal_update, ci_weight  # noqa: F401 (ci_weight: API)
 from swarmpilot.estimation.types import (
     Estimate,
     FlowSample,
@@ -433,35 +434,13 @@ class VehicleFilter:
         if not d2 <= self._gates[3]:
             self._reject("neighbour", "gate")
             return False
-        # CI on the position marginal, then the velocity and bias follow their regression on position
-        # (P_new = P - G (Ppp - Pf) G^T stays PSD). Inflating the whole state by 1/w instead would blow up
-        # the unobserved blocks at the camera rate.
-        w = ci_weight(Ppp, R, p.ci_weights)
-        ia, ib = np.linalg.inv(Ppp), np.linalg.inv(R)
-        Pf = np.linalg.inv(w * ia + (1 - w) * ib)
-        pf = Pf @ (w * ia @ self.x[P_] + (1 - w) * ib @ z)
-        G = self.P[:, P_] @ ia
-        p_ss = float(self.P[S_, S_])
-        self.P = self.P - G @ (Ppp - Pf) @ G.T
-        if not self.params.flow_scale_learn:
-            # consider state here too: relative positions carry no scale information, and moving the scale
-            # through its correlation with position made the whole formation drift. Keeping its variance
-            # (and the regression's cross-covariances) only adds to a PSD matrix.
-            G[S_] = 0.0
-            self.P[S_, S_] = p_ss
-        self.x = self.x + G @ (pf - self.x[P_])
-        self.P = 0.5 * (self.P + self.P.T)
+        # Relative positions carry no scale information: the flow scale is a consider state here (moving it
+        # through its correlation with position made the whole formation drift).
+        pinned = () if self.params.flow_scale_learn else (S_,)
+        self.x, self.P = ci_marginal_update(self.x, self.P, P_, z, R, p.ci_weights, pinned)
         self._accept("neighbour")
         if self._nis_log and self._counting:
             log = self.stats.nis.setdefault("neighbour", [])
             log.append(d2)
             del log[: max(len(log) - self._nis_log, 0)]
         return True
-
-
-def ci_weight(Pa: F64, Pb: F64, n: int = 24) -> float:
-    """Covariance-intersection weight w minimizing trace((w Pa^-1 + (1-w) Pb^-1)^-1), on a grid."""
-    ws = np.linspace(0.02, 0.98, n)
-    ia, ib = np.linalg.inv(Pa), np.linalg.inv(Pb)
-    fused = np.linalg.inv(ws[:, None, None] * ia + (1 - ws)[:, None, None] * ib)
-    return float(ws[int(np.argmin(np.trace(fused, axis1=1, axis2=2)))])

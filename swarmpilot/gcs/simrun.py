@@ -88,6 +88,7 @@ class SimRunOptions:
 # Negative values need CAP_SYS_NICE and fall back to 0. (Planner nodes at +5 took 20 s instead of 2 s
 # to build their solver while the fleet took off, /tmp/srJ3: they keep the default.)
 SITL_NICE = -15
+SIM_CAMERA_RATE_HZ = 15.0  # the camera rings' frame rate (DESIGN 6: WhyCon-class detectors run 15-30 Hz)
 SIM_RUN_LEAD_S = 0.12  # follower.lead_s of the simulated vehicles (see VehicleConfigs)
 
 
@@ -362,15 +363,13 @@ class SimRun:
                 # The autopilot's flow estimate drifts (0.2-0.5 m in a flight at the sitl's defaults): the
                 # daemons fly it corrected by the drift observed against the mission's global fixes (the
                 # simulator sends them). Not onboard_kf: four filters and a planner starve two cores.
-                # tau: 1.5 fix periods (>= 0.15 s): the drift's velocity-dependent part (the estimate's
-                # lag) changes within a corner; a 1 s observer trailed it by 0.2 m (/tmp/srK5)
-                tau = max(0.15, 1.5 / float(self.mission.global_fix.rate_hz))
                 # max_correction_m: the sitl's flow estimate drifts ~0.9 m (1 sigma) in 40 s of flight
                 # and ~2.5 m in 80 s (bias walk 0.006 m/s/sqrt(s), 2 % scale); the 1 m default clamp let
                 # a vehicle fly 0.4 m off its slot into a wall (/tmp/srK7), a 3 m clamp let one holding
                 # for 75 s drift 1.9 m into the door wall (srU1). The fix gate rejects outliers.
-                data["estimation"] = {"source": "autopilot_fix", "fix_time_constant_s": round(tau, 3),
-                                      "max_correction_m": 10.0}
+                # The simulator's camera rings (--cameras) feed the same drift filter through the
+                # neighbours' broadcast states (relative_localization, on by default).
+                data["estimation"] = {"source": "autopilot_fix", "max_correction_m": 10.0}
             paths[name] = cfg_dir / f"vehicle-{vid}.yaml"
             paths[name].write_text(yaml.safe_dump(data, sort_keys=False))
         return paths
@@ -412,6 +411,8 @@ class SimRun:
                 "--ground-truth",
                 str(gt),
                 "--no-gcs-link",
+                "--cameras",
+                str(SIM_CAMERA_RATE_HZ),
                 *self.opt.sitl_args,
             ],
             SITL_NICE,

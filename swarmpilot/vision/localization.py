@@ -118,6 +118,16 @@ def relative_position(det: PatternDetection, camera: CameraModel,
     cov_cam = detection_covariance(p_cam, camera, diameter_m)
     if det.from_inner or det.border_cut:
         cov_cam = cov_cam * 4.0
+    return relative_from_camera(camera, det.u_px, det.v_px, p_cam, cov_cam, rot_map_from_body,
+                                det.from_inner, det.pattern_id)
+
+
+def relative_from_camera(camera: CameraModel, u_px: float, v_px: float, pos_cam_m: ArrayLike,
+                         cov_cam_m2: ArrayLike, rot_map_from_body: ArrayLike | None = None,
+                         from_inner: bool = False, pattern_id: int | None = None) -> RelativePosition:
+    """A pattern position already in the camera frame (a camera process's output) -> body -> map axes."""
+    p_cam = np.asarray(pos_cam_m, float).reshape(3)
+    cov_cam = np.asarray(cov_cam_m2, float).reshape(3, 3)
     p_body = camera.cam_to_body(p_cam)
     cov_body = camera.cov_cam_to_body(cov_cam)
     rel, rel_cov = None, None
@@ -125,6 +135,6 @@ def relative_position(det: PatternDetection, camera: CameraModel,
         r = np.asarray(rot_map_from_body, float).reshape(3, 3)
         rel = tuple((r @ p_body).tolist())
         rel_cov = r @ cov_body @ r.T
-    return RelativePosition(camera.name, det.u_px, det.v_px, tuple(p_cam.tolist()), cov_cam,
-                            tuple(p_body.tolist()), cov_body, rel, rel_cov, det.from_inner, det.pattern_id)
+    return RelativePosition(camera.name, float(u_px), float(v_px), tuple(p_cam.tolist()), cov_cam,
+                            tuple(p_body.tolist()), cov_body, rel, rel_cov, from_inner, pattern_id)
 

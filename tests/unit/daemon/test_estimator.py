@@ -326,10 +326,68 @@ def test_with_autopilot_fix_a_drifting_autopilot_velocity_is_corrected_and_fed_i
         bridge.move_to_map(slot + (0.1 * 0.1 * (k + 1), 0.0, 0.0), (0.1, 0.0, 0.0))
         d.add_global_fix(GlobalFixReading(tuple(slot + rng.normal(size=3) * 0.02), 0.02, clk()))
         d.tick()
-    assert d._drift_rate == pytest.approx((0.1, 0.0, 0.0), abs=0.03)
+    assert d.drift.rate_m_s == pytest.approx((0.1, 0.0, 0.0), abs=0.03)
     est = d.estimate()
     assert np.asarray(est.vel_map_m_s) == pytest.approx((0.0, 0.0, 0.0), abs=0.03)  # the truth stands
     assert np.subtract(est.pos_map_m, slot) == pytest.approx((0.0, 0.0, 0.0), abs=0.05)
     # the slot is still: the autopilot is sent the drifting slot and its 0.1 m/s
     sp = bridge.setpoints[-1]
     assert sp.vel_map_m_s is not None and sp.vel_map_m_s == pytest.approx((0.1, 0.0, 0.0), abs=0.03)
+
+
+def test_with_autopilot_fix_camera_detections_of_a_neighbour_pull_the_drift_towards_the_truth():
+    """The simulator's own camera datagram (sitl.cameras, parsed as the perception listener does) of a
+    neighbour whose broadcast state is good corrects a drift that one coarse fix could not."""
+    import json
+
+    from sitl.camera_hook import WorldSnapshot
+    from sitl.cameras import MeasurementFleet
+    from swarmpilot.comms.messages import VehicleState
+    from swarmpilot.daemon.perception import DetectionsReading, GlobalFixReading, parse_datagram
+
+    d, clk, bridge, slot = _autopilot_fix_in_formation()
+    bridge.move_to_map(slot)  # the autopilot believes it is on its slot; it is 0.15 m west of it
+    truth = slot - (0.15, 0.0, 0.0)
+    d.add_global_fix(GlobalFixReading(tuple(slot), 0.3, clk()))  # coarse: the filter starts at drift 0
+    clk.t += 0.05
+    d.tick()
+    nb_truth = truth + (0.5, -0.6, 0.2)
+    fleet = MeasurementFleet(rate_hz=15.0, seed=3)
+    src = fleet.source(0)
+    q0 = np.array([1.0, 0.0, 0.0, 0.0])  # yaw 0 in the map: the fake bridge's attitude
+    for k in range(30):
+        clk.t += 1.0 / 15.0
+        d.session.cb["states"](VehicleState(
+            id=2, t_s=clk(), pos_map_m=tuple(nb_truth), vel_map_m_s=(0.0, 0.0, 0.0), yaw_rad=0.0,
+            pos_cov_m2=((0.0004, 0.0, 0.0), (0.0, 0.0004, 0.0), (0.0, 0.0, 0.0004)), lifecycle="mission",
+            mode="OFFBOARD", armed=True))
+        snap = WorldSnapshot(k / 15.0, np.array([truth, nb_truth]), np.array([q0, q0]), np.zeros(2),
+                             np.full(2, 0.15), np.zeros(2, bool), None)
+        src.update(0, snap)
+        frame = parse_datagram(json.dumps(src.message(0)).encode(), "1", clk())
+        assert isinstance(frame, DetectionsReading) and frame.measurements
+        d.add_detections(frame)
+        d.tick()
+    assert d.counters["neighbour_fused"] >= 20
+    assert np.subtract(d.estimate().pos_map_m, truth)[:2] == pytest.approx((0.0, 0.0), abs=0.05)
+
+
+def test_bad_pattern_detection_datagrams_are_dropped_with_one_line_errors():
+    import json
+
+    from swarmpilot.daemon.perception import UdpPerception
+
+    frames = []
+    p = UdpPerception(17596, "1", lambda ob: None, lambda: 5.0, on_detections=frames.append)
+    det = {"u_px": 10.0, "v_px": 20.0, "position_cam_m": [0.1, 0.0, 1.0],
+           "cov_cam_m2": [[1e-4, 0, 0], [0, 1e-4, 0], [0, 0, 1e-4]]}
+    for bad in ({"cameras": "front"}, {"cameras": [{"camera": 3, "detections": [det]}]},
+                {"cameras": [{"camera": "front", "detections": [{**det, "position_cam_m": [0, 0]}]}]},
+                {"cameras": [{"camera": "front", "detections": [{**det, "u_px": float("nan")}]}]},
+                {"cameras": [{"camera": "front", "detections": [{**det, "position_cam_m": [0, 0, 0]}]}]},
+                {"cameras": [{"camera": "front", "detections": [det] * 65}]}):
+        assert p.handle(json.dumps({"schema": 1, "type": "pattern_detections", **bad}).encode()) is None
+    assert p.bad == 6 and frames == []
+    ok = p.handle(json.dumps({"schema": 1, "type": "pattern_detections",
+                              "cameras": [{"camera": "front", "detections": [det]}]}).encode())
+    assert frames == [ok] and ok.t_s == 5.0 and ok.measurements[0].pos_cam_m == (0.1, 0.0, 1.0)

@@ -57,13 +57,24 @@ def test_ambiguous_detection_between_two_close_neighbours_is_rejected():
     assert [o.neighbour_id for o in res.observations] == [1]
 
 
-def test_two_faces_of_one_neighbour_give_one_observation():
+def test_two_faces_of_one_neighbour_give_one_observation_at_its_centre():
     nb = _nb(5, [1.5, 1.5, 1.0], yaw=0.0)
     # faces with normals -x and -y both look at the observer at 45 degrees
     c = np.asarray(nb.pos_map_m) - OWN
     dets = [_det(c + [-0.1, 0.0, 0.0]), _det(c + [0.0, -0.1, 0.0])]
     res = associate(dets, 0.0, OWN, np.eye(3) * 0.03**2, [nb], AssociationParams(yaw_sigma_rad=0.8))
-    assert len(res.observations) == 1 and res.rejected["duplicate"] == 1
+    assert len(res.observations) == 1 and res.rejected["duplicate"] == 0
+    assert res.observations[0].rel_pos_map_m == pytest.approx(tuple(c), abs=1e-9)
+
+
+def test_the_face_a_detection_shows_is_taken_from_the_other_faces_seen_not_from_a_poor_prediction():
+    """A neighbour predicted 0.15 m off: each face alone would be read as the wrong one (the other
+    face's centre lies nearer the prediction), but only the right assignment makes both agree."""
+    c = np.array([0.5, -0.6, 0.0])  # its true centre relative to us: faces -x and +y are visible
+    nb = _nb(5, list(OWN + c + [-0.15, 0.0, 0.0]), yaw=0.0)  # broadcast 0.15 m short of where it is
+    dets = [_det(c + [-0.1, 0.0, 0.0]), _det(c + [0.0, 0.1, 0.0])]
+    res = associate(dets, 0.0, OWN, np.eye(3) * 0.1**2, [nb])
+    assert res.observations[0].rel_pos_map_m == pytest.approx(tuple(c), abs=1e-9)
 
 
 def test_detection_without_map_frame_is_counted():
