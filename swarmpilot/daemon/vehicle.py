@@ -7,6 +7,7 @@ bridge's blocking sequences (link, preflight, takeoff, land) one at a time and r
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import queue
@@ -1018,15 +1019,10 @@ def _accepted_pairs() -> frozenset:
 _AIRBORNE_WIRE = frozenset(WIRE_NAME[st] for st in AIRBORNE)
 
 
+@functools.cache
 def _ring_cameras() -> dict[str, Any]:
     """The camera ring's mountings by name (vision.camera.ring_cameras: the simulator's, and the default
     for real vehicles until camera files are configured)."""
-    global _RING
-    if _RING is None:
-        from swarmpilot.vision.camera import ring_cameras
+    from swarmpilot.vision.camera import ring_cameras
 
-        _RING = {c.name: c for c in ring_cameras()}
-    return _RING
-
-
-_RING: dict[str, Any] | None = None
+    return {c.name: c for c in ring_cameras()}

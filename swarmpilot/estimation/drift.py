@@ -101,7 +101,8 @@ def ci_linear_update(x: F64, P: F64, H: F64, z: F64, R: F64, n_weights: int = 24
 
 
 class DriftFilter:
-    """d and r of the autopilot's estimate (module docstring). Times are the daemon's clock, s."""
+    """Drift d, its rate r and the lag L of the autopilot's estimate (module docstring). Times are the
+    daemon's clock, s."""
 
     def __init__(self, params: DriftParams | None = None) -> None:
         self.params = params or DriftParams()
@@ -182,14 +183,23 @@ class DriftFilter:
         self._misses = 0
 
     # --- updates ---------------------------------------------------------------------------------
-    def _check(self, kind: str, t_s: float, z: F64, R: F64) -> bool:
-        if not (math.isfinite(t_s) and np.isfinite(z).all() and np.isfinite(R).all()):
+    def _valid(self, kind: str, t_s: float, z: F64, R: F64, v: F64) -> bool:
+        """Finite inputs and a positive-definite R; else counted (kind, reason) and False."""
+        if not (math.isfinite(t_s) and np.isfinite(z).all() and np.isfinite(R).all()
+                and np.isfinite(v).all()):
             self.stats.rejected[(kind, "nan")] += 1
             return False
-        if np.linalg.eigvalsh(0.5 * (R + R.T)).min() <= 0.0:
+        if np.linalg.eigvalsh(R).min() <= 0.0:
             self.stats.rejected[(kind, "singular")] += 1
             return False
         return True
+
+    def _innovation(self, z: F64, R: F64, v: F64) -> tuple[F64, F64, F64, bool]:
+        """(H, y, S, inside the gate) of a drift measurement z taken at autopilot velocity v."""
+        H = self._h(v)
+        y = z - H @ self.x
+        S = H @ self.P @ H.T + R
+        return H, y, S, float(y @ np.linalg.solve(S, y)) <= self._gate[3]
 
     def update_fix(self, t_s: float, drift_meas_m: ArrayLike, sigma_m: float,
                    vel_m_s: ArrayLike = (0.0, 0.0, 0.0)) -> bool:
@@ -199,10 +209,7 @@ class DriftFilter:
         v = np.asarray(vel_m_s, float).reshape(3)
         sg = float(sigma_m)
         R = I3 * sg**2 if math.isfinite(sg) else np.full((3, 3), np.nan)
-        if not self._check("fix", float(t_s), z, R):
-            return False
-        if not np.isfinite(v).all():
-            self.stats.rejected[("fix", "nan")] += 1
+        if not self._valid("fix", float(t_s), z, R, v):
             return False
         if not self.initialized:
             self.reset(t_s, z, sg, v)
@@ -211,11 +218,8 @@ class DriftFilter:
         if not self.predict(t_s):
             self.stats.rejected[("fix", "out_of_order")] += 1
             return False
-        H = self._h(v)
-        y = z - H @ self.x
-        S = H @ self.P @ H.T + R
-        d2 = float(y @ np.linalg.solve(S, y))
-        if not d2 <= self._gate[3]:
+        H, y, S, inside = self._innovation(z, R, v)
+        if not inside:
             self._misses += 1
             self.stats.rejected[("fix", "gate")] += 1
             if self._misses >= self.params.restart_after:  # the fixes agree with each other, not with us
@@ -240,10 +244,7 @@ class DriftFilter:
         R = np.asarray(cov_m2, float).reshape(3, 3)
         R = 0.5 * (R + R.T)
         v = np.asarray(vel_m_s, float).reshape(3)
-        if not self._check("neighbour", float(t_s), z, R):
-            return False
-        if not np.isfinite(v).all():
-            self.stats.rejected[("neighbour", "nan")] += 1
+        if not self._valid("neighbour", float(t_s), z, R, v):
             return False
         if not self.initialized:
             self.stats.rejected[("neighbour", "not_initialized")] += 1
@@ -251,10 +252,8 @@ class DriftFilter:
         if not self.predict(t_s):
             self.stats.rejected[("neighbour", "out_of_order")] += 1
             return False
-        H = self._h(v)
-        y = z - H @ self.x
-        d2 = float(y @ np.linalg.solve(H @ self.P @ H.T + R, y))
-        if not d2 <= self._gate[3]:
+        H, _y, _S, inside = self._innovation(z, R, v)
+        if not inside:
             self.stats.rejected[("neighbour", "gate")] += 1
             return False
         self.x, self.P = ci_linear_update(self.x, self.P, H, z, R, self.params.ci_weights)
