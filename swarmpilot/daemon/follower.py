@@ -7,12 +7,12 @@ and calls step() every tick; tests drive it with a fake clock.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarmpilot.comms.messages import LeaderTrajectory, VehicleState
+from swarmpilot.comms.messages import LeaderTrajectory, Obstacle, VehicleState
 from swarmpilot.errors import InputError
 from swarmpilot.formation import (
     FormationShape,
@@ -28,6 +28,8 @@ MAX_NEIGHBOUR_SIGMA_M = 5.0
 # The filter keeps at least two radii plus this (m): two radii is contact,
 # which the corridor run reached (3D 0.30 m) with the filter never stepping in.
 SAFETY_MARGIN_M = 0.05
+# A safety push-out does not take a command nearer an obstacle than this (m): the planner's default r_a.
+WALL_CLEARANCE_M = 0.25
 
 
 @dataclass(frozen=True)
@@ -125,6 +127,29 @@ class SafetyFilter:
         self.neighbour_timeout_s = float(neighbour_timeout_s)
         self._neighbours: dict[int, tuple[float, np.ndarray]] = {}  # id -> (received at, pos)
         self.interventions = 0
+        self.wall_limited = 0  # push-outs shortened because they led towards an obstacle
+        self.wall_clearance_m = WALL_CLEARANCE_M
+        self._obstacles: list[Obstacle] = []
+        self._boxes: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
+        """The mapped obstacles push-outs must not lead towards (boxes around each, recomputed only
+        when the map changed)."""
+        obstacles = list(obstacles)
+        if obstacles == self._obstacles:
+            return
+        self._obstacles = obstacles
+        boxes = []
+        for ob in obstacles:
+            v = np.asarray(ob.vertices_map_m(), dtype=float)
+            boxes.append((v.min(axis=0), v.max(axis=0)))
+        self._boxes = boxes
+
+    def _wall_clearance(self, pos: np.ndarray) -> float:
+        best = math.inf
+        for lo, hi in self._boxes:
+            best = min(best, float(np.linalg.norm(np.maximum(np.maximum(lo - pos, 0.0), pos - hi))))
+        return best
 
     def update(self, state: VehicleState, now_s: float) -> None:
         if state.id == self.vehicle_id:
@@ -168,6 +193,8 @@ class SafetyFilter:
                 moved = active = True
             if not moved:
                 break
+        if active and self._boxes:
+            pos = self._keep_off_walls(np.array(sp.pos_map_m, dtype=float), pos)
         if own_pos_map_m is not None:
             pos, cut = self._clip_path(np.asarray(own_pos_map_m, dtype=float), pos, near, vel, acc)
             active = active or cut
@@ -178,6 +205,24 @@ class SafetyFilter:
             sp = Setpoint(_t3(pos), _t3(vel), _t3(acc), sp.yaw_rad)
         return sp, SafetyReport(active, nid, dists[nid])
 
+
+    def _keep_off_walls(self, orig: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """The push-out from orig to pos shortened so the command stays at least
+        min(wall_clearance_m, orig's clearance) from every obstacle. A squeezed formation's outer
+        follower pushed 0.17 m out by its neighbour in a corner flew into the wall (/tmp/srD1); a
+        neighbour closer than the margin is not yet a collision, a wall at r_a soon is."""
+        floor = min(self.wall_clearance_m, self._wall_clearance(orig))
+        if self._wall_clearance(pos) >= floor:
+            return pos
+        lo, hi = 0.0, 1.0  # largest fraction of the push that keeps the floor (each box distance is convex along it)
+        for _ in range(20):
+            mid = 0.5 * (lo + hi)
+            if self._wall_clearance(orig + mid * (pos - orig)) >= floor:
+                lo = mid
+            else:
+                hi = mid
+        self.wall_limited += 1
+        return orig + lo * (pos - orig)
 
     def _clip_path(self, own: np.ndarray, pos: np.ndarray, near: dict[int, np.ndarray],
                    vel: np.ndarray, acc: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -223,6 +268,30 @@ class SafetyFilter:
                 vel -= toward * u
             cut = True
         return pos, cut
+
+
+def column_boxes(obstacles: Sequence[Obstacle], top_z_m: float,
+                 floor_z_m: float = 0.0) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """(id, min, max) bounding boxes of the obstacles reaching into heights floor_z_m..top_z_m: what a
+    vertical descent from top_z_m could touch. Conservative (boxes around any convex shape)."""
+    out = []
+    for ob in obstacles:
+        v = np.asarray(ob.vertices_map_m(), dtype=float)
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        if lo[2] < top_z_m and hi[2] > floor_z_m:
+            out.append((ob.id, lo, hi))
+    return out
+
+
+def column_clearance_m(boxes: Sequence[tuple[str, np.ndarray, np.ndarray]], xy) -> float:
+    """Horizontal distance from xy to the nearest box footprint, m (0 inside one, inf with none)."""
+    x, y = float(xy[0]), float(xy[1])
+    best = math.inf
+    for _, lo, hi in boxes:
+        dx = max(lo[0] - x, 0.0, x - hi[0])
+        dy = max(lo[1] - y, 0.0, y - hi[1])
+        best = min(best, math.hypot(dx, dy))
+    return best
 
 
 def leash(sp: Setpoint, own_pos_map_m, max_lead_m: float) -> tuple[Setpoint, bool]:
@@ -453,19 +522,24 @@ class FollowerCore:
         return Setpoint(_t3(np.add(desired.pos_map_m, self._offset)), _t3(vel), desired.acc_map_m_s2,
                         desired.yaw_rad)
 
-    def landing_offset(self, spacing_m: float) -> np.ndarray:
+    def landing_offset(self, spacing_m: float, obstacles: Sequence[Obstacle] = (),
+                       wall_clearance_m: float = 0.0) -> np.ndarray:
         """Horizontal move from this vehicle's final slot to its landing spot, so that no two landing
         spots are closer than spacing_m: each close pair moves apart by half the deficit (every daemon
         computes the same from the same trajectory). Stacked slots that hover safely apart in height
         can stand 0.33 m apart horizontally after a corner; landed side by side, a neighbour descending
-        on PX4's own drifting LAND hold touched the other (/tmp/srQ1, srQ2)."""
+        on PX4's own drifting LAND hold touched the other (/tmp/srQ1, srQ2). No spot is moved nearer
+        than wall_clearance_m (or its slot's clearance, if less) to an obstacle in its descent column."""
         shape, path = self._shape, self._path
         push = np.zeros(3)
         if shape is None or path is None or self.vehicle_id not in shape.ids:
             return push
         slots = np.asarray(follower_desired_states(shape, path, 0.0, 0.0).pos_map_m, dtype=float)
+        boxes = column_boxes(obstacles, float(slots[:, 2].max()))
+        clear = (lambda xy: column_clearance_m(boxes, xy)) if boxes else None
         # stacked slots (paper-10's pairs share x, y) separate along the final heading
-        spots = spread_apart_xy(slots[:, :2], spacing_m, float(path.end_heading_rad))
+        spots = spread_apart_xy(slots[:, :2], spacing_m, float(path.end_heading_rad),
+                                clearance_fn=clear, min_clearance_m=wall_clearance_m)
         k = shape.index_of(self.vehicle_id)
         push[:2] = spots[k] - slots[k, :2]
         return push

@@ -20,7 +20,14 @@ from typing import Any, Literal
 import numpy as np
 
 from swarmpilot.comms.messages import Command, CommandAck, LeaderTrajectory, Mission, Obstacle, VehicleState
-from swarmpilot.daemon.follower import Estimate, FollowerCore, FollowerOutput, Setpoint
+from swarmpilot.daemon.follower import (
+    Estimate,
+    FollowerCore,
+    FollowerOutput,
+    Setpoint,
+    column_boxes,
+    column_clearance_m,
+)
 from swarmpilot.daemon.lifecycle import AIRBORNE, WIRE_NAME, Event, Lifecycle, State, Transition
 from swarmpilot.errors import InputError
 
@@ -37,6 +44,9 @@ AT_SLOT_TOL_M = 0.08
 # drifting on its own estimate (0.07-0.09 m in a 2 s descent; 0.45 m left two neighbours 0.17 m apart,
 # /tmp/srS2).
 LAND_SPACING_M = 0.6
+# Landing spots are not spread nearer a wall than this (m): r_a plus the 0.1-0.15 m PX4's flow-based
+# LAND hold drifted in the corridor's 1.4 m descent (/tmp/srC6, vehicle 4: 0.11 m into s4-east).
+LAND_WALL_CLEARANCE_M = 0.4
 PREFLIGHT_ATTEMPTS = 3  # a preflight whose parameter replies time out is tried this often
 FIX_RATE_STALE_S = 1.0  # autopilot_fix: the drift rate is used only this long after the last fix
 MAX_DRIFT_RATE_M_S = 0.5  # autopilot_fix: a larger drift rate is clamped (flow gone wrong, not drift)
@@ -111,13 +121,9 @@ def column_blocked(obstacles: list[Obstacle], pos_map_m, radius_m: float,
                    floor_z_m: float = 0.0) -> str | None:
     """The id of a mapped obstacle inside the vertical column a landing would descend through, or None.
     Conservative: obstacles are taken as their axis-aligned bounding boxes."""
-    x, y, z = (float(v) for v in pos_map_m)
-    for ob in obstacles:
-        v = np.asarray(ob.vertices_map_m(), dtype=float)
-        lo, hi = v.min(axis=0), v.max(axis=0)
-        if (lo[0] - radius_m <= x <= hi[0] + radius_m and lo[1] - radius_m <= y <= hi[1] + radius_m
-                and lo[2] < z and hi[2] > floor_z_m):
-            return ob.id
+    for box in column_boxes(obstacles, float(pos_map_m[2]), floor_z_m):
+        if column_clearance_m((box,), pos_map_m) <= radius_m:
+            return box[0]
     return None
 
 
@@ -739,6 +745,7 @@ class VehicleDaemon:
             self.counters["kf_error"] += 1
             self._kf_est = None
         est = self.estimate()
+        self.follower.safety.set_obstacles(self.map.obstacles())
         out = self._control(est, now)
         self.last_output = out
         if now - self._last_state_t >= 1.0 / self.cfg.follower.state_rate_hz:
@@ -869,7 +876,7 @@ class VehicleDaemon:
 
     def landing_offset(self) -> np.ndarray:
         """Horizontal move from the final slot to this vehicle's landing spot (FollowerCore)."""
-        return self.follower.landing_offset(LAND_SPACING_M)
+        return self.follower.landing_offset(LAND_SPACING_M, self.map.obstacles(), LAND_WALL_CLEARANCE_M)
 
     def _check_done(self, out: FollowerOutput, now: float, est: Estimate | None = None) -> None:
         """Done when the virtual leader stands inside the target sphere (the trajectory ended there, or
@@ -987,6 +994,7 @@ class VehicleDaemon:
         c = Counter(self.counters)
         c.update({k: v for k, v in self.follower.counters.items() if v})
         c["safety_interventions"] = self.follower.safety.interventions
+        c["safety_wall_limited"] = self.follower.safety.wall_limited
         for src in self.counter_sources:
             c.update(src())
         return dict(c)

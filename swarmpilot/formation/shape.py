@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -200,15 +200,28 @@ def check_singularity(shape: FormationShape, kappa_1_m) -> bool:
     return bool(np.all(follower_speed_factors(shape, kappa_1_m) > 0.0))
 
 
-def spread_apart_xy(points_xy, spacing_m: float, heading_rad: float = 0.0,
-                    max_passes: int = 100) -> np.ndarray:
+def spread_apart_xy(points_xy, spacing_m: float, heading_rad: float = 0.0, max_passes: int = 100,
+                    clearance_fn: Callable[[np.ndarray], float] | None = None,
+                    min_clearance_m: float = 0.0) -> np.ndarray:
     """(n, 2) points moved apart until every pair is >= spacing_m apart horizontally: each close pair
     moves apart by half its deficit, repeated (at most max_passes). Coincident points (stacked slots)
     separate along the heading, the lower index forward. Deterministic, so every vehicle computes the
-    same result from the same slots (landing spots, spawn points)."""
+    same result from the same slots (landing spots, spawn points).
+
+    clearance_fn (a point's distance to the nearest obstacle, m) keeps points off walls: a move that
+    leaves a point nearer than min(its starting clearance, min_clearance_m) is not made, and its
+    partner takes the whole deficit instead (or, blocked too, the pair stays close). Spacing is the
+    wish; the wall is the limit (a landing spot pushed 0.16 m towards a corridor wall, /tmp/srC6)."""
     p = np.array(points_xy, dtype=float).reshape(-1, 2)
     sp = _finite(spacing_m, "spacing_m")
     u = np.array([math.cos(heading_rad), math.sin(heading_rad)])
+    floor = None
+    if clearance_fn is not None:
+        floor = [min(float(clearance_fn(q)), float(min_clearance_m)) - 1e-9 for q in p]
+
+    def ok(k: int, q: np.ndarray) -> bool:
+        return floor is None or float(clearance_fn(q)) >= floor[k]
+
     for _ in range(max_passes):
         moved = False
         for i in range(len(p)):
@@ -219,8 +232,16 @@ def spread_apart_xy(points_xy, spacing_m: float, heading_rad: float = 0.0,
                     continue
                 e = d / n if n > 1e-6 else u
                 push = 0.5 * (sp - n) * e
-                p[i] += push
-                p[j] -= push
+                free_i, free_j = ok(i, p[i] + push), ok(j, p[j] - push)
+                if free_i and free_j:
+                    p[i] += push
+                    p[j] -= push
+                elif free_i and ok(i, p[i] + 2.0 * push):
+                    p[i] += 2.0 * push
+                elif free_j and ok(j, p[j] - 2.0 * push):
+                    p[j] -= 2.0 * push
+                else:
+                    continue
                 moved = True
         if not moved:
             break

@@ -11,6 +11,7 @@ from swarmpilot.daemon.follower import (
     BLEND_TAU_S,
     Estimate,
     FollowerCore,
+    WALL_CLEARANCE_M,
     SafetyFilter,
     Setpoint,
 )
@@ -198,6 +199,31 @@ def test_the_safety_filter_pushes_the_command_out_of_a_neighbours_ball_and_drops
     assert sf.interventions == 1
 
 
+def test_a_safety_push_out_stops_short_of_a_wall_instead_of_pushing_the_follower_into_it():
+    from swarmpilot.comms.messages import Obstacle
+
+    clk = Clock()
+    sf = SafetyFilter(1, 0.35, neighbour_timeout_s=1.0)
+    sf.set_obstacles([Obstacle(id="s3-north", source="map", origin="gcs", t_s=T0,
+                               box_min_m=(0.0, 6.0, 0.0), box_max_m=(9.0, 6.2, 2.5))])
+    # the squeezed front pair of /tmp/srD1: the neighbour on the inside 0.15 m away, the wall 0.4 m out
+    sf.update(state(2, (5.0, 5.45, 1.2)), clk())
+    sp = Setpoint((5.0, 5.6, 1.2), (-1.0, 0.0, 0.0), (0.0, 0.5, 0.0), 0.0)
+    out, rep = sf.apply(sp, clk())
+    assert rep.active
+    assert out.pos_map_m[1] == pytest.approx(6.0 - WALL_CLEARANCE_M, abs=1e-4)  # not 5.8, 0.2 from it
+    assert sf.wall_limited == 1
+    # a command already nearer than the clearance is not pushed any nearer, and away from walls the
+    # push-out is the full one
+    sf.update(state(2, (5.0, 5.55, 1.2)), clk())
+    near_wall, _ = sf.apply(Setpoint((5.0, 5.8, 1.2), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0), clk())
+    assert near_wall.pos_map_m[1] == pytest.approx(5.8, abs=1e-4)
+    sf.set_obstacles([])
+    free, _ = sf.apply(sp, clk())
+    assert free.pos_map_m[1] == pytest.approx(5.55 + 0.35, abs=1e-9)
+    assert sf.wall_limited == 2
+
+
 def test_the_safety_filter_ignores_itself_stale_neighbours_and_ones_without_an_estimate():
     clk = Clock()
     sf = SafetyFilter(1, 0.3, neighbour_timeout_s=1.0)
@@ -353,3 +379,23 @@ def test_stacked_slots_land_on_spots_apart_along_the_final_heading_the_same_in_e
         spots[vid] = np.add(out.desired.pos_map_m, f.landing_offset(0.6))
     assert np.linalg.norm(spots[1][:2] - spots[2][:2]) == pytest.approx(0.6, abs=1e-9)
     assert spots[1][0] - spots[2][0] == pytest.approx(0.6, abs=1e-9)  # along the heading (+x)
+
+
+def test_a_landing_spot_is_not_spread_towards_a_wall_in_its_descent_column():
+    from swarmpilot.comms.messages import Obstacle
+
+    stacked = FormationShape.from_slots("stack", 0.15, [(1, 0.5, 0.0, -0.2), (2, 0.5, 0.0, 0.2)])
+    # final heading +x: spreading would move vehicle 1 forward 0.3 m; a wall 0.35 m ahead of the slot
+    # (slot x = 2 + 0.5 * 4 - 0.5 = 3.5) stands in the way, a shelf above the slots does not
+    wall = Obstacle(id="wall", source="map", origin="gcs", t_s=T0, box_min_m=(3.85, -1.0, 0.0), box_max_m=(4.05, 3.0, 2.5))
+    shelf = Obstacle(id="shelf", source="map", origin="gcs", t_s=T0, box_min_m=(2.6, -1.0, 2.0), box_max_m=(3.0, 3.0, 2.2))
+    spots = {}
+    for vid in (1, 2):
+        clk = Clock()
+        f = FollowerCore(vid, stale_after_s=10.0, clock=clk)
+        assert f.set_trajectory(traj_msg([(4.0, 0.5, 0.0, 0.0)], shape=stacked))
+        clk.t = T0 + 5.0
+        out = f.step(None)
+        spots[vid] = np.add(out.desired.pos_map_m, f.landing_offset(0.6, [wall, shelf], 0.4))
+    assert spots[1][0] == pytest.approx(3.5, abs=1e-9)  # stays 0.35 m from the wall
+    assert spots[2][0] == pytest.approx(2.9, abs=1e-9)  # vehicle 2 moves back the full 0.6 m

@@ -143,3 +143,24 @@ def test_spread_apart_separates_stacked_points_along_the_heading_and_keeps_space
     d = np.linalg.norm(out[:, None] - out[None], axis=-1) + np.eye(len(out)) * 9
     assert d.min() >= 0.4 - 1e-6
     assert np.array_equal(out, spread_apart_xy(grid, 0.4))  # deterministic
+
+
+def test_spread_apart_never_moves_a_point_nearer_a_wall_and_its_partner_takes_the_whole_deficit():
+    import numpy as np
+
+    from swarmpilot.formation import spread_apart_xy
+
+    wall_x_m = 1.35  # a wall face at x = 1.35: point 1 stands 0.25 m from it
+
+    def clearance(xy):
+        return wall_x_m - float(xy[0])
+
+    pts = np.array([[0.7, 0.0], [1.1, 0.0]])  # 0.4 m apart along x, the wall beyond point 1
+    free = spread_apart_xy(pts, 0.6)
+    assert free[1] == pytest.approx([1.2, 0.0])  # without the wall: half the deficit, towards it
+    out = spread_apart_xy(pts, 0.6, clearance_fn=clearance, min_clearance_m=0.4)
+    assert out[1] == pytest.approx([1.1, 0.0])  # not one millimetre nearer the wall
+    assert out[0] == pytest.approx([0.5, 0.0])  # the other point moved the full 0.2 m
+    both = spread_apart_xy(pts, 0.6, clearance_fn=lambda xy: min(clearance(xy), float(xy[0]) - 0.6),
+                           min_clearance_m=0.4)
+    np.testing.assert_allclose(both, pts)  # both hemmed in: the pair stays as it was
