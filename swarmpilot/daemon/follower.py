@@ -214,7 +214,8 @@ class SafetyFilter:
         floor = min(self.wall_clearance_m, self._wall_clearance(orig))
         if self._wall_clearance(pos) >= floor:
             return pos
-        lo, hi = 0.0, 1.0  # largest fraction of the push that keeps the floor (each box distance is convex along it)
+        # the largest fraction of the push that keeps the floor (each box's distance is convex along it)
+        lo, hi = 0.0, 1.0
         for _ in range(20):
             mid = 0.5 * (lo + hi)
             if self._wall_clearance(orig + mid * (pos - orig)) >= floor:

@@ -9,9 +9,9 @@ from swarmpilot.comms.messages import LeaderTrajectory, VehicleState
 from swarmpilot.daemon.follower import (
     ACC_WINDOW_S,
     BLEND_TAU_S,
+    WALL_CLEARANCE_M,
     Estimate,
     FollowerCore,
-    WALL_CLEARANCE_M,
     SafetyFilter,
     Setpoint,
 )
@@ -387,8 +387,10 @@ def test_a_landing_spot_is_not_spread_towards_a_wall_in_its_descent_column():
     stacked = FormationShape.from_slots("stack", 0.15, [(1, 0.5, 0.0, -0.2), (2, 0.5, 0.0, 0.2)])
     # final heading +x: spreading would move vehicle 1 forward 0.3 m; a wall 0.35 m ahead of the slot
     # (slot x = 2 + 0.5 * 4 - 0.5 = 3.5) stands in the way, a shelf above the slots does not
-    wall = Obstacle(id="wall", source="map", origin="gcs", t_s=T0, box_min_m=(3.85, -1.0, 0.0), box_max_m=(4.05, 3.0, 2.5))
-    shelf = Obstacle(id="shelf", source="map", origin="gcs", t_s=T0, box_min_m=(2.6, -1.0, 2.0), box_max_m=(3.0, 3.0, 2.2))
+    wall = Obstacle(id="wall", source="map", origin="gcs", t_s=T0, box_min_m=(3.85, -1.0, 0.0),
+                    box_max_m=(4.05, 3.0, 2.5))
+    shelf = Obstacle(id="shelf", source="map", origin="gcs", t_s=T0, box_min_m=(2.6, -1.0, 2.0),
+                     box_max_m=(3.0, 3.0, 2.2))
     spots = {}
     for vid in (1, 2):
         clk = Clock()
