@@ -88,6 +88,11 @@ class FollowerSection(StrictModel):
     drag_ff_1_s: Float = Field(0.0, ge=0.0, le=5.0, description="acceleration feed-forward of the "
                                "vehicle's linear drag per mass at the commanded velocity, 1/s (e.g. SIH: "
                                "1 N/(m/s) / 1 kg = 1.0); identify it from a flight log; 0: off")
+    acc_ff_gain: Float | None = Field(None, ge=0.5, le=3.0, description="the path's horizontal "
+                                      "acceleration feed-forward is multiplied by this; PX4's velocity "
+                                      "loop subtracts MPC_XY_VEL_D_ACC x the measured acceleration, so "
+                                      "a turn gets 1 / (1 + D) of it; null: 1 + MPC_XY_VEL_D_ACC read "
+                                      "from a PX4 at link-up (1.0 on ArduPilot or if unread)")
     at_target: Literal["land", "hold"] = Field("land", description="when the mission is done")
     at_target_settle_s: Float = Field(3.0, ge=0.0, le=600.0, description="hover at the slot before "
                                                                            "landing at the target, s")

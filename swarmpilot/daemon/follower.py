@@ -103,13 +103,19 @@ def _ahead(sp: Setpoint, lead_s: float) -> Setpoint:
                     sp.acc_map_m_s2, sp.yaw_rad)
 
 
-def with_drag_feed_forward(cmd: Setpoint, drag_1_s: float) -> Setpoint:
-    """The acceleration that cancels linear drag at the commanded velocity (drag / mass, 1/s), added.
+def with_feed_forward(cmd: Setpoint, drag_1_s: float, acc_gain: float = 1.0) -> Setpoint:
+    """The path's horizontal acceleration times acc_gain, plus the acceleration that cancels linear drag
+    at the commanded velocity (drag / mass, 1/s).
 
     PX4's velocity loop learns drag only through its integrator (MPC_XY_VEL_I_ACC 0.4): with SIH's
     1 N/(m/s) per kg a vehicle told to fly 1 m/s with position and velocity feed-forward flew 0.5-0.75 m
-    behind its setpoint for whole straights (/tmp/srJ9), enough to cut corners into walls."""
-    acc = np.add(cmd.acc_map_m_s2, np.multiply(cmd.vel_map_m_s, drag_1_s))
+    behind its setpoint for whole straights (/tmp/srJ9), enough to cut corners into walls. The same
+    loop subtracts MPC_XY_VEL_D_ACC times the measured acceleration, so in a turn it delivers only
+    1 / (1 + D) of the feed-forward; acc_gain = 1 + D gives it back (corner tracking errors of
+    -0.13 s^2 x the lateral acceleration, outwards, /tmp/srD3)."""
+    acc = np.array(cmd.acc_map_m_s2, dtype=float)
+    acc[:2] *= acc_gain
+    acc += np.multiply(cmd.vel_map_m_s, drag_1_s)
     return Setpoint(cmd.pos_map_m, cmd.vel_map_m_s, _t3(acc), cmd.yaw_rad)
 
 
@@ -320,7 +326,8 @@ class FollowerCore:
     def __init__(self, vehicle_id: int, *, stale_after_s: float = 1.0,
                  min_separation_m: float | None = None, neighbour_timeout_s: float = 1.0,
                  max_speed_m_s: float = 2.0, blend_rate_m_s: float = 0.5, max_lead_m: float = 0.0,
-                 drag_ff_1_s: float = 0.0, lead_s: float = 0.0, clock: Callable[[], float]) -> None:
+                 drag_ff_1_s: float = 0.0, acc_ff_gain: float = 1.0, lead_s: float = 0.0,
+                 clock: Callable[[], float]) -> None:
         self.vehicle_id = vehicle_id
         self.stale_after_s = float(stale_after_s)
         self.max_speed_m_s = float(max_speed_m_s)
@@ -339,6 +346,7 @@ class FollowerCore:
         self.blend_rate_m_s = float(blend_rate_m_s)
         self.max_lead_m = float(max_lead_m)
         self.drag_ff_1_s = float(drag_ff_1_s)
+        self.acc_ff_gain = float(acc_ff_gain)
         self.lead_s = float(lead_s)
         self._offset = np.zeros(3)  # command - slot, decaying at blend_rate_m_s
         self._following = False
@@ -483,8 +491,8 @@ class FollowerCore:
                 self.counters["leashed"] += int(leashed)
             cmd, report = self.safety.apply(cmd, now, own)
             self.last_cmd = cmd
-            if self.drag_ff_1_s > 0.0 and (reason is None or reason == "ended"):
-                cmd = with_drag_feed_forward(cmd, self.drag_ff_1_s)
+            if (self.drag_ff_1_s > 0.0 or self.acc_ff_gain != 1.0) and reason in (None, "ended"):
+                cmd = with_feed_forward(cmd, self.drag_ff_1_s, self.acc_ff_gain)
         err = None
         if estimate is not None and desired is not None:
             err = float(np.linalg.norm(np.subtract(estimate.pos_map_m, desired.pos_map_m)))

@@ -156,7 +156,7 @@ class VehicleDaemon:
                                      neighbour_timeout_s=fc.neighbour_timeout_s,
                                      max_speed_m_s=fc.max_speed_m_s, blend_rate_m_s=fc.blend_rate_m_s,
                                      max_lead_m=fc.max_lead_m, drag_ff_1_s=fc.drag_ff_1_s,
-                                     lead_s=fc.lead_s, clock=clock)
+                                     acc_ff_gain=fc.acc_ff_gain or 1.0, lead_s=fc.lead_s, clock=clock)
         self.counters: Counter[str] = Counter()
         self._events: queue.SimpleQueue[tuple[Event, str]] = queue.SimpleQueue()
         self._commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
@@ -326,7 +326,29 @@ class VehicleDaemon:
                 self._health.add("preflight_failed")
                 self._post(Event.PREFLIGHT_FAILED, str(exc))
                 return
+        self._read_acc_ff_gain()
         self._post(Event.PREFLIGHT_OK, ", ".join(f"{k}={v:g}" for k, v in dict(done or {}).items()))
+
+    def _read_acc_ff_gain(self) -> None:
+        """follower.acc_ff_gain null: 1 + PX4's MPC_XY_VEL_D_ACC (see follower.with_feed_forward)."""
+        if self.cfg.follower.acc_ff_gain is not None:
+            return
+        from firmware_bridge.modes import Autopilot
+
+        if getattr(self.bridge, "autopilot", None) is not Autopilot.PX4:
+            return
+        try:
+            d = float(self.bridge.get_param("MPC_XY_VEL_D_ACC"))
+        except Exception as exc:
+            self.counters["acc_ff_gain_unread"] += 1
+            log.warning("MPC_XY_VEL_D_ACC not read (%s): acceleration feed-forward gain stays 1", exc)
+            return
+        if not (math.isfinite(d) and 0.0 <= d <= 2.0):
+            self.counters["acc_ff_gain_unread"] += 1
+            log.warning("MPC_XY_VEL_D_ACC %r out of range: acceleration feed-forward gain stays 1", d)
+            return
+        self.follower.acc_ff_gain = 1.0 + d
+        log.info("acceleration feed-forward gain %.2f (1 + MPC_XY_VEL_D_ACC)", 1.0 + d)
 
     def _job_takeoff(self) -> None:
         for attempt in (1, 2):

@@ -345,6 +345,20 @@ def test_drag_feed_forward_adds_drag_per_mass_times_the_commanded_velocity_to_th
     assert held.cmd is None or held.cmd.acc_map_m_s2 == (0.0, 0.0, 0.0)
 
 
+def test_the_acceleration_gain_scales_the_turns_horizontal_feed_forward_and_not_the_drag_term():
+    clk = Clock()
+    plain = FollowerCore(1, stale_after_s=10.0, clock=clk)
+    gained = FollowerCore(1, stale_after_s=10.0, drag_ff_1_s=1.0, acc_ff_gain=1.2, clock=clk)
+    for f in (plain, gained):
+        f.set_trajectory(traj_msg([(30.0, 0.5, 0.1, 0.3)]))  # climbing left turn, kappa 0.6 1/m
+    clk.t = T0 + 2.0
+    a, b = plain.step(None).cmd, gained.step(None).cmd
+    assert float(np.hypot(*a.acc_map_m_s2[:2])) > 0.1  # the slot really accelerates (a turn)
+    want = np.multiply(a.acc_map_m_s2, (1.2, 1.2, 1.0)) + np.multiply(a.vel_map_m_s, 1.0)
+    assert b.acc_map_m_s2 == pytest.approx(tuple(want), abs=1e-9)
+    assert b.pos_map_m == pytest.approx(a.pos_map_m) and b.vel_map_m_s == pytest.approx(a.vel_map_m_s)
+
+
 def test_the_slot_acceleration_feeds_forward_the_leader_braking_across_a_segment_boundary():
     clk = Clock()
     f = FollowerCore(1, stale_after_s=10.0, clock=clk)

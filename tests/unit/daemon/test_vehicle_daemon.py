@@ -446,3 +446,32 @@ def test_landing_spots_closer_than_the_landing_spacing_are_moved_apart_by_half_t
     d2._on_trajectory(traj([(1.0, 0.0, 0.0, 0.0)], t0=clk2.t, seq=50))
     run(d2, clk2, 0.1)
     assert d2.landing_offset() == pytest.approx((0.0, 0.0, 0.0))
+
+
+def test_a_px4s_velocity_d_gain_sets_the_acceleration_feed_forward_gain_unless_configured():
+    from firmware_bridge.modes import Autopilot
+
+    class PX4(FakeBridge):
+        autopilot = Autopilot.PX4
+        params = {"MPC_XY_VEL_D_ACC": 0.2}
+
+        def get_param(self, name, timeout_s=2.0):
+            if name not in self.params:
+                raise TimeoutError(f"no PARAM_VALUE for {name}")
+            return self.params[name]
+
+    def daemon(bridge, **follower):
+        clk = Clock()
+        d = VehicleDaemon(vehicle_config(**follower), bridge=bridge, session=FakeSession(), clock=clk,
+                          worker=Worker(synchronous=True))
+        d.start(gate=FakeGate())
+        return d
+
+    assert daemon(PX4(Clock())).follower.acc_ff_gain == pytest.approx(1.2)
+    assert daemon(PX4(Clock()), acc_ff_gain=1.0).follower.acc_ff_gain == 1.0  # configured wins
+    silent = PX4(Clock())
+    silent.params = {}
+    d = daemon(silent)
+    assert d.follower.acc_ff_gain == 1.0 and d.counters["acc_ff_gain_unread"] == 1
+    assert d.lifecycle.state.name != "FAILED"  # an unread gain is no reason to stop
+    assert daemon(FakeBridge(Clock())).follower.acc_ff_gain == 1.0  # not a PX4 (ArduPilot, fakes)
