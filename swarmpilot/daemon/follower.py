@@ -28,6 +28,8 @@ MAX_NEIGHBOUR_SIGMA_M = 5.0
 # The filter keeps at least two radii plus this (m): two radii is contact,
 # which the corridor run reached (3D 0.30 m) with the filter never stepping in.
 SAFETY_MARGIN_M = 0.05
+# A neighbour's state is carried forward with its velocity by at most this (s); older is no better.
+MAX_EXTRAPOLATION_S = 0.3
 # A safety push-out does not take a command nearer an obstacle than this (m): the planner's default r_a.
 WALL_CLEARANCE_M = 0.25
 
@@ -131,7 +133,8 @@ class SafetyFilter:
         self.vehicle_id = vehicle_id
         self.min_separation_m = float(min_separation_m)
         self.neighbour_timeout_s = float(neighbour_timeout_s)
-        self._neighbours: dict[int, tuple[float, np.ndarray]] = {}  # id -> (received at, pos)
+        # id -> (received at, pos, vel, how old the state was on arrival)
+        self._neighbours: dict[int, tuple[float, np.ndarray, np.ndarray, float]] = {}
         self.interventions = 0
         self.wall_limited = 0  # push-outs shortened because they led towards an obstacle
         self.wall_clearance_m = WALL_CLEARANCE_M
@@ -164,10 +167,20 @@ class SafetyFilter:
         if "no_estimate" in state.health or sigma2 > MAX_NEIGHBOUR_SIGMA_M ** 2:
             self._neighbours.pop(state.id, None)
             return
-        self._neighbours[state.id] = (now_s, np.array(state.pos_map_m, dtype=float))
+        age = min(max(now_s - state.t_s, 0.0), MAX_EXTRAPOLATION_S)
+        self._neighbours[state.id] = (now_s, np.array(state.pos_map_m, dtype=float),
+                                      np.array(state.vel_map_m_s, dtype=float), age)
 
     def neighbours(self, now_s: float) -> dict[int, np.ndarray]:
-        return {i: p for i, (t, p) in self._neighbours.items() if now_s - t <= self.neighbour_timeout_s}
+        """Fresh neighbours' positions carried forward to now with their velocity (at most
+        MAX_EXTRAPOLATION_S): states come at 10 Hz plus latency, and two followers closing at 0.5 m/s
+        while the shape narrows were 0.05-0.1 m nearer than their last states said (/tmp/mainD7: a
+        pair at 0.4 m spacing met at 0.306 m, contact at 0.30 m)."""
+        out = {}
+        for i, (t, p, v, age) in self._neighbours.items():
+            if now_s - t <= self.neighbour_timeout_s:
+                out[i] = p + v * min(age + max(now_s - t, 0.0), MAX_EXTRAPOLATION_S)
+        return out
 
     def apply(self, sp: Setpoint, now_s: float, own_pos_map_m=None) -> tuple[Setpoint, SafetyReport]:
         near = self.neighbours(now_s)

@@ -126,7 +126,7 @@ class MissionPlannerLoop:
                  stop_speed_m_s: float = 0.05, stop_slot_error_m: float = 0.15,
                  turn_wait_timeout_s: float = 10.0, lateral_rate_m_s: float = 0.25,
                  hold_decel_m_s2: float | None = None, stall_s: float = 3.0,
-                 separation_margin_m: float = 0.1, block_check_s: float = 3.0) -> None:
+                 separation_margin_m: float | None = None, block_check_s: float = 3.0) -> None:
         self.params = params
         target = np.asarray(target_pos_m, dtype=float).reshape(3)
         start = np.asarray(start_pos_map_m, dtype=float).reshape(3)
@@ -169,6 +169,8 @@ class MissionPlannerLoop:
         # loop raises the planner's lambda_min to it (the shape itself keeps the file's minimum,
         # which the planner also uses for R_min) and clamps what it executes.
         self._sep_real = float(shape.min_separation_m)
+        if separation_margin_m is None:
+            separation_margin_m = params.shape_separation_margin_m
         self._sep = self._sep_real + max(float(separation_margin_m), 0.0)
         self._base_params = params
         slots = straight_slots_map_m(shape, start, start_heading_rad)

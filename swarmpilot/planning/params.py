@@ -25,6 +25,9 @@ class PlannerParams(StrictModel):
     arc_separation_margin_m: Float = Field(0.05, ge=0.0, le=1.0, description="R_min (when r_min_m is None) "
                                            "is raised until steady arcs keep followers this much farther "
                                            "apart than the shape's minimum separation, m")
+    shape_separation_margin_m: Float = Field(0.1, ge=0.0, le=1.0, description="the loop never narrows "
+                                             "the shape below the formation's minimum separation plus "
+                                             "this (tracking and estimation errors), m")
     lambda_min: Float = Field(0.5, gt=0.0, le=1.0, description="smallest lateral scale of the shape")
     v_h_max_m_s: Float = Field(1.0, gt=0.0, description="maximum horizontal leader speed, m/s")
     v_v_min_m_s: Float = Field(-0.5, le=0.0, description="minimum vertical leader speed, m/s")

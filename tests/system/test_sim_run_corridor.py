@@ -1,7 +1,7 @@
 """`swarmpilot sim run` on the corridor: simulator, one swarmpilotd per vehicle, planner candidates and
 the ground station as separate processes over MAVLink and Zenoh on loopback (sitl instances 30-33).
-The mission is corridor-uwb.yaml (the corridor with a 10 Hz / 2 cm global fix standing in for relative
-localization, and the stacked paper-4 shape; see its header).
+The mission is corridor.yaml itself: paper-4, the simulated camera rings' detections of the neighbours
+fused by every daemon, a 1 Hz / 5 cm absolute fix, the mission's real-flight planner settings.
 
 This flies in real time (about 1.5 minutes of wall clock). It needs the CPU to keep the simulator in
 real time: the summary's sim_real_time_factor says whether it did, and the assertion messages show it.
@@ -56,7 +56,7 @@ def check_clean_arrival(rc: int, s: dict) -> None:
 
 
 def test_corridor_is_flown_to_the_target_by_the_whole_system_on_loopback(tmp_path):
-    rc, s = sim_run(tmp_path / "corridor", "corridor-uwb", "--max-time", "180")
+    rc, s = sim_run(tmp_path / "corridor", "corridor", "--max-time", "180")
     check_clean_arrival(rc, s)
     assert s["leader_changes"] >= 1 and s["trajectories_received"] > 10
     notes = json.loads((tmp_path / "corridor" / "events.json").read_text())["notes"]

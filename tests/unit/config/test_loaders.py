@@ -46,7 +46,8 @@ def test_corridor_mission_loads_world_formation_and_poses():
     assert m.target_radius_m == 0.4
     assert m.sensing_range_m == 2.0
     assert m.global_fix is not None and m.global_fix.rate_hz == 1.0 and m.global_fix.sigma_m == 0.05
-    assert m.planner == PlannerParams()
+    # the mission's real-flight planner settings over the defaults, the rest untouched
+    assert m.planner == PlannerParams(w_lambda=200.0, v_h_max_m_s=0.7, a_max_m_s2=0.35, r_a_m=0.3)
 
 
 def test_start_slots_are_behind_the_leader_and_spawn_points_are_on_the_floor_below_them():
@@ -79,7 +80,8 @@ def test_planner_overrides_in_a_mission_replace_the_defaults(tmp_path):
     text = text.replace("../worlds/", str(ROOT / "config/worlds") + "/")
     text = text.replace("../formations/", str(ROOT / "config/formations") + "/")
     p = tmp_path / "m.yaml"
-    p.write_text(text + "planner: {c1: 300, n_steps: 12}\n")
+    text = "\n".join(ln for ln in text.splitlines() if not ln.startswith("planner:"))
+    p.write_text(text + "\nplanner: {c1: 300, n_steps: 12}\n")
     m = load_mission(p)
     assert m.planner.c1 == 300.0 and m.planner.n_steps == 12
     assert m.planner.dt_s == PlannerParams().dt_s

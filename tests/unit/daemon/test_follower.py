@@ -224,6 +224,22 @@ def test_a_safety_push_out_stops_short_of_a_wall_instead_of_pushing_the_follower
     assert sf.wall_limited == 2
 
 
+def test_the_safety_filter_carries_a_neighbour_forward_with_its_velocity_for_at_most_0_3_s():
+    clk = Clock()
+    sf = SafetyFilter(1, 0.35, neighbour_timeout_s=1.0)
+    moving = VehicleState(id=2, t_s=clk() - 0.1, pos_map_m=(1.0, 0.0, 1.0), vel_map_m_s=(0.0, 0.5, 0.0),
+                          yaw_rad=0.0, pos_cov_m2=((0.01, 0, 0), (0, 0.01, 0), (0, 0, 0.01)),
+                          lifecycle="mission", mode="OFFBOARD", armed=True)
+    sf.update(moving, clk())  # sent 0.1 s ago, closing on us at 0.5 m/s
+    clk.t += 0.1
+    assert sf.neighbours(clk())[2] == pytest.approx((1.0, 0.1, 1.0))  # 0.2 s of its velocity
+    sp = Setpoint((1.0, 0.4, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+    out, rep = sf.apply(sp, clk())
+    assert rep.active and out.pos_map_m == pytest.approx((1.0, 0.45, 1.0))  # 0.35 from where it is now
+    clk.t += 0.7  # still fresh, but no longer carried forward than 0.3 s
+    assert sf.neighbours(clk())[2] == pytest.approx((1.0, 0.15, 1.0))
+
+
 def test_the_safety_filter_ignores_itself_stale_neighbours_and_ones_without_an_estimate():
     clk = Clock()
     sf = SafetyFilter(1, 0.3, neighbour_timeout_s=1.0)
