@@ -123,6 +123,11 @@ class EstimationSection(StrictModel):
         1.0e-3, ge=0.0, le=100.0,
         description="autopilot_fix: white noise on the drift's rate (the autopilot's velocity error from flow "
                     "bias and scale, and its lag in turns), m^2/s^3; larger follows faster, smooths less")
+    drift_vertical_scale: Float = Field(
+        0.01, ge=0.0, le=1.0,
+        description="autopilot_fix: both drift walks times this on z: a rangefinder height does not drift "
+                    "like integrated flow, and at 1 the 5 cm fixes and the detections moved the height "
+                    "correction by +-0.06 m (est z 0.035 m rms, no better than the autopilot's own, /tmp/srD8)")
     relative_localization: Bool = Field(True, description="autopilot_fix: fuse the cameras' detections of "
                                         "neighbours (perception channel) with their broadcast states")
     log_kf: Bool = Field(False, description="with source autopilot: run the onboard filter alongside and "

@@ -36,6 +36,7 @@ class DriftParams:
 
     drift_walk_m2_s: float = 1.0e-4  # white noise on d itself, m^2/s
     rate_walk_m2_s3: float = 1.0e-3  # white noise on r (the drift's acceleration), m^2/s^3
+    vertical_walk_scale: float = 1.0  # both walks times this on z (a rangefinder height hardly drifts)
     init_rate_sigma_m_s: float = 0.1  # 1-sigma of r at the first fix, m/s
     init_lag_s: float = 0.0  # L at the first fix, s
     init_lag_sigma_s: float = 0.15  # its 1-sigma, s
@@ -48,7 +49,8 @@ class DriftParams:
     ci_weights: int = 24  # grid of the covariance-intersection weight
 
     def __post_init__(self) -> None:
-        for name in ("drift_walk_m2_s", "rate_walk_m2_s3", "init_rate_sigma_m_s", "max_rate_m_s",
+        for name in ("drift_walk_m2_s", "rate_walk_m2_s3", "vertical_walk_scale", "init_rate_sigma_m_s",
+                     "max_rate_m_s",
                      "max_backstep_s", "init_lag_sigma_s", "lag_walk_s2_s", "max_lag_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -159,9 +161,10 @@ class DriftFilter:
         qd, qr = self.params.drift_walk_m2_s, self.params.rate_walk_m2_s3
         Q = np.zeros((NX, NX))
         Q[L_, L_] = self.params.lag_walk_s2_s * dt
-        Q[D_, D_] = I3 * (qd * dt + qr * dt**3 / 3.0)
-        Q[D_, R_] = Q[R_, D_] = I3 * (qr * dt**2 / 2.0)
-        Q[R_, R_] = I3 * (qr * dt)
+        axes = np.diag([1.0, 1.0, self.params.vertical_walk_scale])
+        Q[D_, D_] = axes * (qd * dt + qr * dt**3 / 3.0)
+        Q[D_, R_] = Q[R_, D_] = axes * (qr * dt**2 / 2.0)
+        Q[R_, R_] = axes * (qr * dt)
         self.x = F @ self.x
         self.P = F @ self.P @ F.T + Q
         self.P = 0.5 * (self.P + self.P.T)

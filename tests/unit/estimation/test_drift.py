@@ -46,6 +46,26 @@ def test_with_the_default_noise_the_covariance_is_consistent_with_the_error_nees
     assert 2.0 < np.mean(nees) < 4.5
 
 
+def test_with_a_small_vertical_walk_the_height_correction_stays_put_while_the_horizontal_one_follows():
+    """A rangefinder height does not drift: fix noise must not move the z correction the way a
+    walking horizontal drift moves x and y."""
+    rng = np.random.default_rng(5)
+    stiff, loose = DriftFilter(DriftParams(vertical_walk_scale=0.01)), DriftFilter()
+    zs = {id(stiff): [], id(loose): []}
+    for k in range(1, 181):  # 3 minutes of 1 Hz / 5 cm fixes; x drifts 2 cm/s, z stays at 0.1 m
+        z = np.array([0.02 * k, 0.0, 0.1]) + rng.normal(size=3) * 0.05
+        for flt in (stiff, loose):
+            flt.update_fix(float(k), z, 0.05)
+            if k > 60:
+                zs[id(flt)].append(flt.drift_m()[2])
+    for flt in (stiff, loose):
+        assert flt.drift_m()[0] == pytest.approx(0.02 * 180, abs=0.1)  # x followed in both
+    rms_stiff, rms_loose = (float(np.sqrt(np.mean((np.array(zs[id(f)]) - 0.1) ** 2))) for f in (stiff, loose))
+    assert rms_stiff < 0.75 * rms_loose and rms_stiff < 0.03  # seeds 5-7: 0.021-0.024 against 0.032-0.039
+    with pytest.raises(InputError, match="vertical_walk_scale"):
+        DriftParams(vertical_walk_scale=-1.0)
+
+
 def test_a_drift_growing_at_a_constant_rate_is_followed_with_its_rate():
     rng = np.random.default_rng(2)
     flt = DriftFilter(QUIET)
