@@ -22,7 +22,12 @@ from swarmpilot.schema import Float, Str, StrictModel, Vec3, first_error_line
 
 # Headings tried when checking that the formation fits around the target (its final heading is free).
 _TARGET_HEADINGS = 72
-SPAWN_SPACING_M = 0.4  # spawn points at least this far apart horizontally (2 radii + 0.1 m), m
+# Spawn points at least this far apart horizontally (2 radii + 0.1 m), m. Two vehicles climbing side by
+# side 0.4 m apart drifted together to contact (0.30 m, corridor-10 in sim run, /tmp/srT4), but in
+# corridor-10's 1.8 m the pairwise spread to 0.5-0.6 m scatters its ten spawn points up to 1.2-1.5 m from
+# their slots (then flown across the others), against a 0.4 m grid at 0.4.
+SPAWN_SPACING_M = 0.4
+SPAWN_WALL_CLEARANCE_M = 0.35  # a spawn point is not moved nearer a wall than this (centre to wall), m
 
 
 class _Start(StrictModel):
@@ -88,7 +93,23 @@ class Mission:
         on one spot, all ten collided at t = 0.05 s, /tmp/srY2). They climb where they stand and then
         fly to their slots."""
         spawn = self.start_slots_map_m().copy()
-        spawn[:, :2] = spread_apart_xy(spawn[:, :2], SPAWN_SPACING_M, self.start_yaw_rad)
+        top = float(spawn[:, 2].max())
+        boxes = []  # footprints of what a climb to the slots could touch
+        for ob in self.world.obstacles:
+            v = np.asarray(ob.polytope.vertices_m, dtype=float)
+            if v[:, 2].min() < top and v[:, 2].max() > self.world.bounds.min_m[2]:
+                boxes.append((v.min(axis=0)[:2], v.max(axis=0)[:2]))
+        lo_b, hi_b = np.asarray(self.world.bounds.min_m[:2]), np.asarray(self.world.bounds.max_m[:2])
+
+        def clearance(xy: np.ndarray) -> float:
+            c = float(min(np.min(xy - lo_b), np.min(hi_b - xy)))
+            for lo, hi in boxes:
+                c = min(c, float(np.linalg.norm(np.maximum(np.maximum(lo - xy, 0.0), xy - hi))))
+            return c
+
+        # moved apart, but never nearer a wall than SPAWN_WALL_CLEARANCE_M (or the slot's own clearance)
+        spawn[:, :2] = spread_apart_xy(spawn[:, :2], SPAWN_SPACING_M, self.start_yaw_rad,
+                                       clearance_fn=clearance, min_clearance_m=SPAWN_WALL_CLEARANCE_M)
         spawn[:, 2] = self.world.bounds.min_m[2]
         return spawn
 

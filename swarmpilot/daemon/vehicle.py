@@ -44,6 +44,10 @@ AT_SLOT_TOL_M = 0.08
 # drifting on its own estimate (0.07-0.09 m in a 2 s descent; 0.45 m left two neighbours 0.17 m apart,
 # /tmp/srS2).
 LAND_SPACING_M = 0.6
+# In FORMATION a vehicle waits above its takeoff point while a neighbour still takes off, at most this (s);
+# a neighbour state older than NEIGHBOUR_STALE_S does not hold it.
+FORMATION_WAIT_S = 30.0
+NEIGHBOUR_STALE_S = 2.0
 # Landing spots are not spread nearer a wall than this (m): r_a plus the 0.1-0.15 m PX4's flow-based
 # LAND hold drifted in the corridor's 1.4 m descent (/tmp/srC6, vehicle 4: 0.11 m into s4-east).
 LAND_WALL_CLEARANCE_M = 0.4
@@ -165,6 +169,9 @@ class VehicleDaemon:
         self._new_traj: LeaderTrajectory | None = None
         self.mission: Mission | None = None
         self._slot: Setpoint | None = None
+        self._above_takeoff: Setpoint | None = None  # FORMATION while a neighbour still climbs
+        self._formation_since = -math.inf
+        self._waited_for_climb = False
         self._slot_z: float | None = None
         self.gate: Any = None  # comms TrajectoryFollower, set in start()
         self._hold_cause: str | None = None  # "command" or "trajectory" while in HOLD
@@ -415,7 +422,14 @@ class VehicleDaemon:
         if tr.target is State.TAKEOFF:
             self.worker.submit("takeoff", self._job_takeoff)
         if tr.target is State.FORMATION:
-            self.follower.reset_hold(self._slot or self._here())
+            self._formation_since = self.clock()
+            est = self.estimate()
+            self._above_takeoff = None
+            if est is not None and self._slot is not None:
+                # above the own takeoff point at the slot's height: off every neighbour's climb
+                self._above_takeoff = Setpoint.hold((est.pos_map_m[0], est.pos_map_m[1],
+                                                     self._slot.pos_map_m[2]), self._slot.yaw_rad)
+            self.follower.reset_hold(self._formation_target(self.clock()) or self._here())
         if tr.target is State.HOLD:
             self._held = Setpoint.hold(*self._hold_point())
         if tr.target is State.TAKEOFF:
@@ -440,6 +454,25 @@ class VehicleDaemon:
             self.done.set()
         if tr.target is State.LANDED and self._stop_reason is not None:
             self.done.set()
+
+    def _formation_target(self, now: float) -> Setpoint | None:
+        """The slot; but while a neighbour is still taking off (at most FORMATION_WAIT_S), the point above
+        the own takeoff point at the slot's height. Takeoff points are spread apart; slots are not: on
+        corridor-10 a vehicle flying to its slot met its stacked partner climbing through that height
+        under it (/tmp/srT3: vehicles 1 and 2 at 0.29 m)."""
+        if self._slot is None:
+            return None
+        if self._above_takeoff is None or now - self._formation_since > FORMATION_WAIT_S:
+            return self._slot
+        climbing = any(st.lifecycle == WIRE_NAME[State.TAKEOFF] and now - float(st.t_s) <= NEIGHBOUR_STALE_S
+                       for st in self._nb_states.values())
+        if not climbing:
+            self._above_takeoff = None  # once all are up, to the slot for good
+            return self._slot
+        if not self._waited_for_climb:
+            self._waited_for_climb = True
+            self.counters["formation_waits"] += 1
+        return self._above_takeoff
 
     def _here(self) -> Setpoint:
         est = self.estimate()
@@ -861,7 +894,7 @@ class VehicleDaemon:
         if state is State.FORMATION:
             out = self.follower.step(est, leader_lost=False, hold_at=self._slot)
             # waiting for start: hold the slot whatever the trajectory says
-            hold = self._slot or out.cmd
+            hold = self._formation_target(now) or out.cmd
             if hold is not None:
                 sp, rep = self.follower.safety.apply(hold, now, est.pos_map_m if est else None)
                 self.follower.reset_hold(sp)  # what was really sent: a later start blends from it

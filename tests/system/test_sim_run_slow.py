@@ -1,8 +1,9 @@
 """Slow `sim run` missions (scripts/test.sh --slow): office (door narrowing, a late panel sensed by a
 follower and avoided), corridor-10 (ten vehicles), and a failover drill (the elected planner is
 SIGKILLed in flight; another candidate takes over with a higher epoch and the mission completes).
-They fly the -uwb variants of the missions (a 10 Hz / 2 cm global fix standing in for relative
-localization; see each mission file's header)."""
+Office and the failover drill fly the shipped missions (office.yaml, corridor.yaml: the cameras'
+relative localization and a 1 Hz / 5 cm fix); corridor-10 flies its -uwb variant (a 10 Hz / 2 cm fix,
+no cameras): ten daemons fusing camera frames starve two cores (see corridor-10-uwb.yaml)."""
 
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ pytestmark = [pytest.mark.system, pytest.mark.slow]
 
 
 def test_office_passes_the_door_and_avoids_the_late_panel_a_follower_published(tmp_path):
-    rc, s = sim_run(tmp_path / "office", "office-uwb", "--max-time", "300")
+    rc, s = sim_run(tmp_path / "office", "office", "--max-time", "300")
     check_clean_arrival(rc, s)
     sensed = []
     for f in (tmp_path / "office" / "flight").glob("flight-*.jsonl"):
@@ -41,7 +42,7 @@ def test_corridor_10_flies_ten_vehicles_to_the_target(tmp_path):
 
 
 def test_killing_the_elected_planner_in_flight_hands_over_and_the_mission_completes(tmp_path):
-    rc, s = sim_run(tmp_path / "failover", "corridor-uwb", "--max-time", "240", "--kill-leader-after", "8")
+    rc, s = sim_run(tmp_path / "failover", "corridor", "--max-time", "240", "--kill-leader-after", "8")
     assert s["killed_leader"] is not None and s["killed_leader"]["process"] == "planner-gcs"
     check_clean_arrival(rc, s)
     assert s["leader_changes"] >= 2 and len(s["epochs"]) >= 2 and s["epochs"][-1] > s["epochs"][0]

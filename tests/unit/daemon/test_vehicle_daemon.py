@@ -475,3 +475,31 @@ def test_a_px4s_velocity_d_gain_sets_the_acceleration_feed_forward_gain_unless_c
     assert d.follower.acc_ff_gain == 1.0 and d.counters["acc_ff_gain_unread"] == 1
     assert d.lifecycle.state.name != "FAILED"  # an unread gain is no reason to stop
     assert daemon(FakeBridge(Clock())).follower.acc_ff_gain == 1.0  # not a PX4 (ArduPilot, fakes)
+
+
+def test_in_formation_a_vehicle_waits_above_its_takeoff_point_while_a_neighbour_still_climbs():
+    from swarmpilot.comms.messages import VehicleState
+
+    def nb(lifecycle, t):
+        return VehicleState(id=2, t_s=t, pos_map_m=(1.6, 1.0, 0.6), vel_map_m_s=(0.0, 0.0, 0.8), yaw_rad=0.0,
+                            pos_cov_m2=((0.01, 0, 0), (0, 0.01, 0), (0, 0, 0.01)), lifecycle=lifecycle,
+                            mode="OFFBOARD", armed=True)
+
+    d, clk, bridge, _, _ = make()
+    bridge.move_to_map((2.1, 1.4, 0.0))  # spread 0.6 m from the slot (1.5, 1.4) it shares in xy
+    d.session.cb["mission"](mission_msg())
+    run(d, clk, 0.1)
+    d._on_state(nb("takeoff", clk()))
+    assert command(d, "takeoff").accepted
+    run(d, clk, 0.2)
+    assert d.lifecycle.state is State.FORMATION
+    d._on_state(nb("takeoff", clk()))
+    run(d, clk, 0.2)
+    assert bridge.setpoints[-1].pos_map_m == pytest.approx((2.1, 1.4, 1.2))  # up, not across
+    assert d.counters["formation_waits"] == 1
+    d._on_state(nb("formation", clk()))
+    run(d, clk, 0.2)
+    # then to the slot, blended (no jump), and it stays the target
+    assert d._formation_target(clk()).pos_map_m == pytest.approx((1.5, 1.4, 1.2))
+    run(d, clk, 3.0)
+    assert bridge.setpoints[-1].pos_map_m == pytest.approx((1.5, 1.4, 1.2), abs=1e-3)
