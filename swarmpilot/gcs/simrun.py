@@ -14,6 +14,7 @@ ground station), summary.json, trajectories.csv, slots.csv, events.json, plots.
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -48,6 +49,9 @@ PERCEPTION_PORT_BASE = 17540  # sitl sends sensed obstacles of instance i to 127
 SIM_LINK_LOST_S = 15.0
 
 
+SIM_CAMERA_RATE_HZ = 15.0  # the camera rings' frame rate (DESIGN 6: WhyCon-class detectors run 15-30 Hz)
+
+
 @dataclass(frozen=True)
 class SimRunOptions:
     """first_instance: sitl instance of the first vehicle (ports per DESIGN 8); zenoh_port: first of the
@@ -63,6 +67,7 @@ class SimRunOptions:
     max_flight_s: float = 300.0
     startup_timeout_s: float = 90.0
     kill_leader_after_s: float | None = None
+    camera_rate_hz: float = SIM_CAMERA_RATE_HZ  # the sitl's camera rings (0: off)
     daemon_cmd: tuple[str, ...] | None = None  # replaces `python -m swarmpilot.daemon.main` (tests)
     sitl_cmd: tuple[str, ...] | None = None
     sitl_args: tuple[str, ...] = ()
@@ -70,6 +75,8 @@ class SimRunOptions:
     log_level: str = "info"
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.camera_rate_hz) and 0.0 <= self.camera_rate_hz <= 60.0):
+            raise InputError(f"--camera-rate: must be in [0, 60] Hz, got {self.camera_rate_hz}")
         if not 0 <= self.first_instance <= 200:
             raise InputError(f"--first-instance: must be in [0, 200], got {self.first_instance}")
         if not 1024 <= self.zenoh_port <= 65000:
@@ -88,7 +95,6 @@ class SimRunOptions:
 # Negative values need CAP_SYS_NICE and fall back to 0. (Planner nodes at +5 took 20 s instead of 2 s
 # to build their solver while the fleet took off, /tmp/srJ3: they keep the default.)
 SITL_NICE = -15
-SIM_CAMERA_RATE_HZ = 15.0  # the camera rings' frame rate (DESIGN 6: WhyCon-class detectors run 15-30 Hz)
 SIM_RUN_LEAD_S = 0.12  # follower.lead_s of the simulated vehicles (see VehicleConfigs)
 
 
@@ -412,7 +418,7 @@ class SimRun:
                 str(gt),
                 "--no-gcs-link",
                 "--cameras",
-                str(SIM_CAMERA_RATE_HZ),
+                str(self.opt.camera_rate_hz),
                 *self.opt.sitl_args,
             ],
             SITL_NICE,

@@ -78,6 +78,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="failover drill: SIGKILL the elected planner's process SEC seconds after the start",
     )
     run.add_argument(
+        "--camera-rate",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="frame rate of the simulated camera rings whose detections the daemons fuse (default 15; "
+        "0: no cameras, e.g. for the -uwb missions, whose 10 Hz fix stands in for them: ten daemons "
+        "fusing frames starve two cores)",
+    )
+    run.add_argument(
         "--sitl-arg",
         action="append",
         default=[],
@@ -113,6 +122,7 @@ def run_sim(args: argparse.Namespace) -> int:
         max_flight_s=args.max_time,
         startup_timeout_s=args.startup_timeout,
         kill_leader_after_s=args.kill_leader_after,
+        **({} if args.camera_rate is None else {"camera_rate_hz": args.camera_rate}),
         daemon_cmd=tuple(shlex.split(args.daemon_cmd)) if args.daemon_cmd else None,
         sitl_args=tuple(args.sitl_arg),
         plots=not args.no_plots,

@@ -75,3 +75,27 @@ def test_the_generated_vehicle_configs_tolerate_a_simulator_that_pauses_its_hear
     cfg = load_daemon_config(paths["1"])
     assert cfg.mavlink.link_lost_s == simrun_mod.SIM_LINK_LOST_S > 5.0
     assert cfg.follower.max_lead_m == 0.0  # leash off by default: its chord cut a corner (/tmp/srI8)
+
+
+def test_the_camera_rate_goes_to_the_simulator_and_a_bad_one_is_a_one_line_error(tmp_path, capsys):
+    from swarmpilot.gcs.cli import main
+    from swarmpilot.gcs.simrun import SIM_CAMERA_RATE_HZ, SimRunOptions
+
+    started = []
+
+    class Recorder(SimRun):
+        def _spawn(self, name, argv, nice=0):
+            started.append((name, list(argv)))
+            raise RuntimeError("stop here")
+
+    for opt, want in ((SimRunOptions(), SIM_CAMERA_RATE_HZ), (SimRunOptions(camera_rate_hz=0.0), 0.0)):
+        r = Recorder("config/missions/corridor.yaml", tmp_path / str(want), opt, say=lambda m: None)
+        with pytest.raises(RuntimeError, match="stop here"):
+            r.start_processes({})
+        name, argv = started[-1]
+        assert name == "sitl" and float(argv[argv.index("--cameras") + 1]) == want
+    rc = main(["sim", "run", "config/missions/corridor.yaml", "--camera-rate", "-1",
+               "--out", str(tmp_path / "x")])
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--camera-rate: must be in [0, 60] Hz" in err[0]
