@@ -27,6 +27,7 @@ _TARGET_HEADINGS = 72
 # corridor-10's 1.8 m the pairwise spread to 0.5-0.6 m scatters its ten spawn points up to 1.2-1.5 m from
 # their slots (then flown across the others), against a 0.4 m grid at 0.4.
 SPAWN_SPACING_M = 0.4
+SPAWN_LAYER_GAP_M = 0.6  # between the spawn grids of stacked layers, along the start heading, m
 SPAWN_WALL_CLEARANCE_M = 0.35  # a spawn point is not moved nearer a wall than this (centre to wall), m
 
 
@@ -107,6 +108,23 @@ class Mission:
                 c = min(c, float(np.linalg.norm(np.maximum(np.maximum(lo - xy, 0.0), xy - hi))))
             return c
 
+        # Stacked slots (same x, y): the lowest member spawns under the slot, each one above it a whole
+        # formation length + SPAWN_LAYER_GAP_M further ahead, so every layer stands as the shape's own
+        # horizontal grid (paper-10's: >= 0.47 m) and flies back over the layers below it at its own
+        # height. Spread pairwise to 0.4 m instead, corridor-10's ten spawn points formed a 0.4 m grid on
+        # which climbing and hovering vehicles drifted together to contact (/tmp/srT4, srT5).
+        fwd = np.array([math.cos(self.start_yaw_rad), math.sin(self.start_yaw_rad)])
+        along = spawn[:, :2] @ fwd
+        shift = float(along.max() - along.min()) + SPAWN_LAYER_GAP_M
+        order = np.argsort(spawn[:, 2], kind="stable")
+        layer = np.zeros(len(spawn), dtype=int)
+        for i in order:
+            for j in order:
+                if j == i:
+                    break
+                if np.linalg.norm(spawn[i, :2] - spawn[j, :2]) < 1e-6:
+                    layer[i] = max(layer[i], layer[j] + 1)
+        spawn[:, :2] += layer[:, None] * shift * fwd
         # moved apart, but never nearer a wall than SPAWN_WALL_CLEARANCE_M (or the slot's own clearance)
         spawn[:, :2] = spread_apart_xy(spawn[:, :2], SPAWN_SPACING_M, self.start_yaw_rad,
                                        clearance_fn=clearance, min_clearance_m=SPAWN_WALL_CLEARANCE_M)

@@ -59,10 +59,15 @@ def test_corridor_is_flown_to_the_target_with_no_collision_and_writes_the_contra
 
 
 @pytest.mark.slow
-def test_corridor_turns_its_corners_by_migrations(simulate):
-    _, _, s = simulate("corridor", "--seed", "1")
-    # three 90-degree corners in a 1.5 m corridor: the paper's Fig. 5 turns them by migrations
+def test_corridor_turns_its_corners_by_migrations_when_turns_are_free(simulate):
+    # three 90-degree corners in a 1.5 m corridor: the paper's Fig. 5 turns them by migrations. At the
+    # default c1 (75) corridor.yaml's planner bends the formation through every corner instead (as
+    # fast: 25.15 s); with c1 = 0 (Table I's first column) it turns on the spot
+    rc, _, s = simulate("corridor", "--seed", "1", "--c1", "0")
+    assert rc == 0
+    _check_clean_arrival(s)
     assert s["maneuvers"] >= 1, "no migration: the planner bent the formation through every corner"
+    assert len(s["migrations"]) == s["maneuvers"]
 
 
 @pytest.mark.slow

@@ -92,12 +92,18 @@ def test_a_mission_file_given_to_load_world_is_refused_with_a_clear_line():
         load_world(ROOT / "config/missions/corridor.yaml")
 
 
-def test_stacked_slots_spawn_apart_inside_the_corridor_and_spaced_slots_spawn_under_them():
+def test_stacked_slots_spawn_in_layers_ahead_inside_the_corridor_and_spaced_slots_spawn_under_them():
     root = ROOT / "config" / "missions"
     m = load_mission(root / "corridor-10.yaml")  # paper-10: five pairs share x, y
     s = m.spawn_positions_map_m()
     d = np.linalg.norm(s[:, None, :2] - s[None, :, :2], axis=-1) + np.eye(len(s)) * 9
-    assert d.min() >= 0.4 - 1e-6 and np.all(s[:, 2] == 0.0)
+    assert d.min() >= 0.47 - 1e-3 and np.all(s[:, 2] == 0.0)  # paper-10's own in-layer grid
     assert np.all((s[:, 1] > 0.35) & (s[:, 1] < 1.85))  # between the corridor walls (0.2, 2.0) + radius
+    # the lower member of each pair under its slot, the upper one the formation's length (0.5 m) + 0.6 m
+    # ahead (+x), so each layer stands as the shape's own grid and the layers 0.6 m apart
+    slots = m.start_slots_map_m()
+    for k, slot in enumerate(m.formation.followers):
+        shift = 0.0 if slot.h_m < 0 else 1.1
+        assert s[k, :2] == pytest.approx(slots[k, :2] + (shift, 0.0), abs=1e-9), slot.id
     m4 = load_mission(root / "corridor.yaml")
     assert m4.spawn_positions_map_m()[:, :2] == pytest.approx(m4.start_slots_map_m()[:, :2])
