@@ -397,7 +397,8 @@ def test_lead_s_commands_the_slot_ahead_while_the_formation_error_stays_against_
     assert out.formation_error_m == pytest.approx(0.0, abs=1e-9)
 
 
-def test_stacked_slots_land_on_spots_apart_along_the_final_heading_the_same_in_every_vehicle():
+def _stacked_landing_spots(*obstacle_args):
+    """Each of a stacked pair's daemons computes its landing spot at the end of a 2 m straight (+x)."""
     stacked = FormationShape.from_slots("stack", 0.15, [(1, 0.5, 0.0, -0.2), (2, 0.5, 0.0, 0.2)])
     spots = {}
     for vid in (1, 2):
@@ -406,7 +407,12 @@ def test_stacked_slots_land_on_spots_apart_along_the_final_heading_the_same_in_e
         assert f.set_trajectory(traj_msg([(4.0, 0.5, 0.0, 0.0)], shape=stacked))
         clk.t = T0 + 5.0
         out = f.step(None)
-        spots[vid] = np.add(out.desired.pos_map_m, f.landing_offset(0.6))
+        spots[vid] = np.add(out.desired.pos_map_m, f.landing_offset(0.6, *obstacle_args))
+    return spots
+
+
+def test_stacked_slots_land_on_spots_apart_along_the_final_heading_the_same_in_every_vehicle():
+    spots = _stacked_landing_spots()
     assert np.linalg.norm(spots[1][:2] - spots[2][:2]) == pytest.approx(0.6, abs=1e-9)
     assert spots[1][0] - spots[2][0] == pytest.approx(0.6, abs=1e-9)  # along the heading (+x)
 
@@ -414,20 +420,12 @@ def test_stacked_slots_land_on_spots_apart_along_the_final_heading_the_same_in_e
 def test_a_landing_spot_is_not_spread_towards_a_wall_in_its_descent_column():
     from swarmpilot.comms.messages import Obstacle
 
-    stacked = FormationShape.from_slots("stack", 0.15, [(1, 0.5, 0.0, -0.2), (2, 0.5, 0.0, 0.2)])
     # final heading +x: spreading would move vehicle 1 forward 0.3 m; a wall 0.35 m ahead of the slot
     # (slot x = 2 + 0.5 * 4 - 0.5 = 3.5) stands in the way, a shelf above the slots does not
     wall = Obstacle(id="wall", source="map", origin="gcs", t_s=T0, box_min_m=(3.85, -1.0, 0.0),
                     box_max_m=(4.05, 3.0, 2.5))
     shelf = Obstacle(id="shelf", source="map", origin="gcs", t_s=T0, box_min_m=(2.6, -1.0, 2.0),
                      box_max_m=(3.0, 3.0, 2.2))
-    spots = {}
-    for vid in (1, 2):
-        clk = Clock()
-        f = FollowerCore(vid, stale_after_s=10.0, clock=clk)
-        assert f.set_trajectory(traj_msg([(4.0, 0.5, 0.0, 0.0)], shape=stacked))
-        clk.t = T0 + 5.0
-        out = f.step(None)
-        spots[vid] = np.add(out.desired.pos_map_m, f.landing_offset(0.6, [wall, shelf], 0.4))
+    spots = _stacked_landing_spots([wall, shelf], 0.4)
     assert spots[1][0] == pytest.approx(3.5, abs=1e-9)  # stays 0.35 m from the wall
     assert spots[2][0] == pytest.approx(2.9, abs=1e-9)  # vehicle 2 moves back the full 0.6 m
