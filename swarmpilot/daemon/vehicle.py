@@ -47,10 +47,6 @@ LAND_SPACING_M = 0.6
 # In FORMATION a vehicle waits above its takeoff point while a neighbour still takes off, at most this (s);
 # a neighbour state older than NEIGHBOUR_STALE_S does not hold it.
 FORMATION_WAIT_S = 30.0
-# Takeoff in turns: a lower-id neighbour (ready or climbing) nearer than TAKEOFF_CLEAR_M horizontally
-# climbs first; at most TAKEOFF_TURN_WAIT_S of waiting.
-TAKEOFF_CLEAR_M = 0.55
-TAKEOFF_TURN_WAIT_S = 30.0
 NEIGHBOUR_STALE_S = 2.0
 # Landing spots are not spread nearer a wall than this (m): r_a plus the 0.1-0.15 m PX4's flow-based
 # LAND hold drifted in the corridor's 1.4 m descent (/tmp/srC6, vehicle 4: 0.11 m into s4-east).
@@ -186,7 +182,6 @@ class VehicleDaemon:
         self.done = threading.Event()  # set when the daemon may exit
         self.wake = threading.Event()
         self.takeoff_retry_s = 2.0  # set by inputs that should not wait for the next period
-        self.takeoff_poll_s = 0.2  # how often a vehicle waiting for its takeoff turn looks again
         self.exit_code = 0
         self._last_state_t = -math.inf
         self._last_log_t = -math.inf
@@ -363,38 +358,7 @@ class VehicleDaemon:
         self.follower.acc_ff_gain = 1.0 + d
         log.info("acceleration feed-forward gain %.2f (1 + MPC_XY_VEL_D_ACC)", 1.0 + d)
 
-    def _takeoff_blocker(self) -> int | None:
-        """A lower-id neighbour standing or climbing within TAKEOFF_CLEAR_M horizontally (ready or
-        takeoff, fresh state): it climbs first. Two vehicles climbing side by side 0.4 m apart drifted
-        together to contact (corridor-10's spawn grid, /tmp/srT4)."""
-        est = self.estimate()
-        if est is None:
-            return None
-        now = self.clock()
-        waiting = (WIRE_NAME[State.READY], WIRE_NAME[State.TAKEOFF])
-        for st in list(self._nb_states.values()):
-            if (st.id < self.vid and st.lifecycle in waiting and now - float(st.t_s) <= NEIGHBOUR_STALE_S
-                    and math.hypot(st.pos_map_m[0] - est.pos_map_m[0],
-                                   st.pos_map_m[1] - est.pos_map_m[1]) < TAKEOFF_CLEAR_M):
-                return int(st.id)
-        return None
-
-    def _wait_takeoff_turn(self) -> None:
-        """Bounded by a count of polls, not the clock (an injected test clock may stand still)."""
-        polls = int(math.ceil(TAKEOFF_TURN_WAIT_S / self.takeoff_poll_s))
-        first = self._takeoff_blocker()
-        if first is None:
-            return
-        log.info("takeoff: waiting for vehicle %d next to this one to climb first", first)
-        self.counters["takeoff_turn_waits"] += 1
-        for _ in range(polls):
-            if self._stop_reason is not None or self._takeoff_blocker() is None:
-                return
-            time.sleep(self.takeoff_poll_s)
-        log.warning("takeoff: neighbours still below after %.0f s; climbing anyway", TAKEOFF_TURN_WAIT_S)
-
     def _job_takeoff(self) -> None:
-        self._wait_takeoff_turn()
         for attempt in (1, 2):
             est = self.estimate()
             try:

@@ -504,30 +504,3 @@ def test_in_formation_a_vehicle_waits_above_its_takeoff_point_while_a_neighbour_
     run(d, clk, 3.0)
     assert bridge.setpoints[-1].pos_map_m == pytest.approx((1.5, 1.4, 1.2), abs=1e-3)
 
-
-def test_a_lower_id_neighbour_standing_or_climbing_next_to_a_vehicle_takes_off_first(monkeypatch):
-    from swarmpilot.comms.messages import VehicleState
-    from swarmpilot.daemon import vehicle as vehicle_mod
-
-    monkeypatch.setattr(vehicle_mod, "TAKEOFF_TURN_WAIT_S", 0.05)
-
-    d, clk, bridge, _, _ = make()
-    run(d, clk, 0.1)
-    d.vid = 3  # neighbours 2 (lower id: first) and 4 (higher: after us)
-    here = d.estimate().pos_map_m
-
-    def nb(vid, lifecycle, dx=0.4, t=None):
-        return VehicleState(id=vid, t_s=clk() if t is None else t, pos_map_m=(here[0] + dx, here[1], 0.0),
-                            vel_map_m_s=(0.0, 0.0, 0.0), yaw_rad=0.0,
-                            pos_cov_m2=((0.01, 0, 0), (0, 0.01, 0), (0, 0, 0.01)), lifecycle=lifecycle,
-                            mode="POSCTL", armed=lifecycle == "takeoff")
-
-    for st, blocker in ((nb(2, "takeoff"), 2), (nb(2, "ready"), 2), (nb(2, "formation"), None),
-                        (nb(2, "takeoff", dx=0.7), None), (nb(4, "takeoff"), None),
-                        (nb(2, "takeoff", t=clk() - 5.0), None)):
-        d._nb_states = {st.id: st}
-        assert d._takeoff_blocker() == blocker, st
-    d._nb_states = {2: nb(2, "takeoff")}
-    d.takeoff_poll_s = 0.01
-    d._wait_takeoff_turn()  # gives up after TAKEOFF_TURN_WAIT_S worth of polls and climbs anyway
-    assert d.counters["takeoff_turn_waits"] == 1
