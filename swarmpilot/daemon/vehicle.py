@@ -423,12 +423,14 @@ class VehicleDaemon:
             self.worker.submit("takeoff", self._job_takeoff)
         if tr.target is State.FORMATION:
             self._formation_since = self.clock()
-            est = self.estimate()
             self._above_takeoff = None
-            if est is not None and self._slot is not None:
-                # above the own takeoff point at the slot's height: off every neighbour's climb
-                self._above_takeoff = Setpoint.hold((est.pos_map_m[0], est.pos_map_m[1],
-                                                     self._slot.pos_map_m[2]), self._slot.yaw_rad)
+            if self._slot is not None:
+                # above the own takeoff point (the frame origin: where the vehicle stood) at the slot's
+                # height, off every neighbour's climb. Not the estimate at this moment: just after the
+                # climb it was 0.11 m off, towards a wall (/tmp/cc6_main2)
+                ox, oy = (float(v) for v in self.cfg.frame.origin_map_m[:2])
+                if math.hypot(ox - self._slot.pos_map_m[0], oy - self._slot.pos_map_m[1]) > 0.05:
+                    self._above_takeoff = Setpoint.hold((ox, oy, self._slot.pos_map_m[2]), self._slot.yaw_rad)
             self.follower.reset_hold(self._formation_target(self.clock()) or self._here())
         if tr.target is State.HOLD:
             self._held = Setpoint.hold(*self._hold_point())

@@ -153,10 +153,10 @@ class FakeGate:
     epoch = 1
 
 
-def vehicle_config(**follower):
+def vehicle_config(origin=ORIGIN, **follower):
     return daemon_config_from_mapping({
         "version": 1, "id": 1, "mavlink": {"url": "udpin:127.0.0.1:15560"},
-        "frame": {"origin_map_m": list(ORIGIN)},
+        "frame": {"origin_map_m": list(origin)},
         "follower": {"stale_after_s": 1.0, "at_target_settle_s": 1.0, **follower},
         "log": {"flight_rate_hz": 100.0}}, "test.yaml")
 

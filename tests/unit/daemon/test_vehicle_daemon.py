@@ -485,8 +485,12 @@ def test_in_formation_a_vehicle_waits_above_its_takeoff_point_while_a_neighbour_
                             pos_cov_m2=((0.01, 0, 0), (0, 0.01, 0), (0, 0, 0.01)), lifecycle=lifecycle,
                             mode="OFFBOARD", armed=True)
 
-    d, clk, bridge, _, _ = make()
-    bridge.move_to_map((2.1, 1.4, 0.0))  # spread 0.6 m from the slot (1.5, 1.4) it shares in xy
+    # it stood 0.6 m ahead of its slot (1.5, 1.4), which it shares in x, y with a stacked partner
+    clk, spot = Clock(), (2.1, 1.4, 0.0)
+    bridge = FakeBridge(clk, origin=spot)
+    d = VehicleDaemon(vehicle_config(origin=spot), bridge=bridge, session=FakeSession(), clock=clk,
+                      worker=Worker(synchronous=True))
+    d.start(gate=FakeGate())
     d.session.cb["mission"](mission_msg())
     run(d, clk, 0.1)
     d._on_state(nb("takeoff", clk()))
