@@ -128,6 +128,11 @@ class EstimationSection(StrictModel):
         description="autopilot_fix: both drift walks times this on z: a rangefinder height does not drift "
                     "like integrated flow, and at 1 the 5 cm fixes and the detections moved the height "
                     "correction by +-0.06 m (est z 0.035 m rms, no better than the autopilot's own, /tmp/srD8)")
+    lag_prior_s: Float = Field(0.0, ge=0.0, le=0.5, description="autopilot_fix: the drift filter's first "
+                               "guess of how far the autopilot's position estimate lags its velocity, s "
+                               "(+-0.15 s). Identify it from a flight log; the filter learns it only where "
+                               "the velocity changes, and unlearned it is lag x speed of error "
+                               "(0.12-0.18 m at 0.7 m/s into the first corner, /tmp/cc6_main3)")
     relative_localization: Bool = Field(True, description="autopilot_fix: fuse the cameras' detections of "
                                         "neighbours (perception channel) with their broadcast states")
     log_kf: Bool = Field(False, description="with source autopilot: run the onboard filter alongside and "

@@ -216,6 +216,7 @@ class VehicleDaemon:
             self.drift = DriftFilter(DriftParams(drift_walk_m2_s=ec.drift_walk_m2_s,
                                                  rate_walk_m2_s3=ec.drift_rate_walk_m2_s3,
                                                  vertical_walk_scale=ec.drift_vertical_scale,
+                                                 init_lag_s=ec.lag_prior_s,
                                                  max_rate_m_s=MAX_DRIFT_RATE_M_S))
         self._land_offset: np.ndarray | None = None  # final slot -> landing spot, once at the target
         self._stalls_seen = 0  # bridge.stall_events already answered by re-entering offboard

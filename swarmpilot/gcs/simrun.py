@@ -375,20 +375,29 @@ class SimRun:
                 # for 75 s drift 1.9 m into the door wall (srU1). The fix gate rejects outliers.
                 # The simulator's camera rings (--cameras) feed the same drift filter through the
                 # neighbours' broadcast states (relative_localization, on by default).
-                data["estimation"] = {"source": "autopilot_fix", "max_correction_m": 10.0}
+                # lag_prior_s: the sitl vehicle's estimate lag, as a real vehicle's would come from its logs
+                data["estimation"] = {"source": "autopilot_fix", "max_correction_m": 10.0,
+                                      "lag_prior_s": self._sim_vehicle_value("est_lag_s")}
             paths[name] = cfg_dir / f"vehicle-{vid}.yaml"
             paths[name].write_text(yaml.safe_dump(data, sort_keys=False))
         return paths
 
-    def _drag_ff_1_s(self) -> float:
-        """The simulated vehicle's drag per mass (the daemon feeds it forward; a real drone's comes from
-        its flight logs): the sitl's --vehicle if given, else its default vehicle file."""
+    def _sim_vehicle(self) -> Any:
+        """The sitl's --vehicle if given, else its default vehicle file."""
         from sitl.vehicle_config import load_vehicle
 
         args = list(self.opt.sitl_args)
         name = args[args.index("--vehicle") + 1] if "--vehicle" in args[:-1] else "sih-quadx"
-        v = load_vehicle(name)
+        return load_vehicle(name)
+
+    def _drag_ff_1_s(self) -> float:
+        """The simulated vehicle's drag per mass (the daemon feeds it forward; a real drone's comes from
+        its flight logs)."""
+        v = self._sim_vehicle()
         return round(float(v.drag_n_per_m_s) / float(v.mass_kg), 4)
+
+    def _sim_vehicle_value(self, name: str) -> float:
+        return round(float(getattr(self._sim_vehicle(), name)), 4)
 
     # processes -------------------------------------------------------------------------------
     def _env(self) -> dict[str, str]:

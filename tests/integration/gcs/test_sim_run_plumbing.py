@@ -68,6 +68,7 @@ def test_sim_run_starts_every_process_stops_them_cleanly_and_writes_the_run_dire
     # feed forward the simulated vehicle's drag (sih-quadx: 1 N/(m/s) / 1 kg)
     assert v3.estimation.source == "autopilot_fix" and v3.estimation.relative_localization
     assert v3.follower.drag_ff_1_s == 1.0
+    assert v3.estimation.lag_prior_s == 0.18  # sih-quadx est_lag_s: the drift filter starts from it
     # Vehicle candidate 1 is a planner-only node v1 beside vehicle 1's daemon (its own process).
     assert load_daemon_config(out / "config" / "vehicle-1.yaml").planner.candidate is False
     v1p = load_daemon_config(out / "config" / "planner-v1.yaml")
