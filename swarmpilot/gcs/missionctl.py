@@ -29,7 +29,6 @@ class StartTimeouts:
     ready_s: float = 60.0  # takeoff accepted by every vehicle (preflight may still run)
     takeoff_s: float = 90.0  # every vehicle hovering at its slot (formation)
     start_s: float = 20.0  # start accepted, every vehicle in mission
-    plan_s: float = 180.0  # the elected planner's first trajectory for this mission (its solver build)
 
 
 def _wait(
@@ -105,19 +104,6 @@ class MissionStarter:
         names = ", ".join(p["id"] for p in self.board.snapshot()["planners"])
         self.say(f"planner candidates: {names}")
 
-    def wait_first_trajectory(self, published_before: int) -> None:
-        """Start only once the elected planner flies this mission: its solver build took 14-61 s on two
-        busy cores, and vehicles started before it held their slots, and then failed the start wait."""
-        def ok() -> bool:
-            self._fault(self.ids)
-            return self.board.trajectories > published_before
-
-        if not _wait(ok, self.timeouts.plan_s, tick=self._republish):
-            raise MissionStartError(f"no leader trajectory within {self.timeouts.plan_s:g} s (planner busy "
-                                    "or unable to plan the mission)")
-        lead = self.board.leader
-        self.say(f"first trajectory from planner {lead.planner_id if lead else '?'}")
-
     def _fault(self, ids: list[int]) -> None:
         bad = [v for v in ids if self.board.lifecycles().get(v) == "fault"]
         if bad:
@@ -160,7 +146,6 @@ class MissionStarter:
 
     def run(self, takeoff: bool = True) -> None:
         t = self.timeouts
-        seen = self.board.trajectories
         self.publish()
         self.say(f"mission {self.msg.name!r} published ({len(self.msg.obstacles)} known obstacles)")
         self.wait_vehicles()
@@ -168,6 +153,5 @@ class MissionStarter:
         if takeoff:
             self.command_all("takeoff", t.ready_s)
             self.wait_lifecycle({"formation"}, t.takeoff_s, "in formation at the slots")
-        self.wait_first_trajectory(seen)
         self.command_all("start", t.start_s)
         self.wait_lifecycle({"mission", "landing", "landed"}, t.start_s, "flying the mission")
