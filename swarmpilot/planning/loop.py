@@ -124,7 +124,7 @@ class MissionPlannerLoop:
                  obstacles: dict[str, Any], target_pos_m: Any, target_radius_m: float,
                  start_pos_map_m: Any, start_heading_rad: float, *, planner: Planner | None = None,
                  stop_speed_m_s: float = 0.05, stop_slot_error_m: float = 0.15,
-                 turn_wait_timeout_s: float = 10.0, lateral_rate_m_s: float = 0.25,
+                 turn_wait_timeout_s: float = 10.0, lateral_rate_m_s: float | None = None,
                  hold_decel_m_s2: float | None = None, stall_s: float = 3.0,
                  separation_margin_m: float | None = None, block_check_s: float = 3.0) -> None:
         self.params = params
@@ -135,6 +135,8 @@ class MissionPlannerLoop:
             raise InputError("mission loop: start and target must be finite")
         if not (math.isfinite(target_radius_m) and target_radius_m > 0.0):
             raise InputError(f"mission loop: target radius must be > 0, got {target_radius_m!r}")
+        if lateral_rate_m_s is None:
+            lateral_rate_m_s = params.lateral_rate_m_s
         for name, v in (("stop_speed_m_s", stop_speed_m_s), ("stop_slot_error_m", stop_slot_error_m),
                         ("turn_wait_timeout_s", turn_wait_timeout_s), ("lateral_rate_m_s", lateral_rate_m_s),
                         ("stall_s", stall_s), ("block_check_s", block_check_s)):

@@ -28,6 +28,8 @@ class PlannerParams(StrictModel):
     shape_separation_margin_m: Float = Field(0.1, ge=0.0, le=1.0, description="the loop never narrows "
                                              "the shape below the formation's minimum separation plus "
                                              "this (tracking and estimation errors), m")
+    lateral_rate_m_s: Float = Field(0.25, gt=0.0, le=5.0, description="the loop changes the followers' "
+                                    "lateral offsets (narrowing or restoring the shape) at most this fast, m/s")
     lambda_min: Float = Field(0.5, gt=0.0, le=1.0, description="smallest lateral scale of the shape")
     v_h_max_m_s: Float = Field(1.0, gt=0.0, description="maximum horizontal leader speed, m/s")
     v_v_min_m_s: Float = Field(-0.5, le=0.0, description="minimum vertical leader speed, m/s")

@@ -47,7 +47,8 @@ def test_corridor_mission_loads_world_formation_and_poses():
     assert m.sensing_range_m == 2.0
     assert m.global_fix is not None and m.global_fix.rate_hz == 1.0 and m.global_fix.sigma_m == 0.05
     # the mission's real-flight planner settings over the defaults, the rest untouched
-    assert m.planner == PlannerParams(w_lambda=200.0, v_h_max_m_s=0.7, a_max_m_s2=0.35, r_a_m=0.3)
+    assert m.planner == PlannerParams(w_lambda=200.0, v_h_max_m_s=0.7, a_max_m_s2=0.35, r_a_m=0.3,
+                                     lateral_rate_m_s=0.1)
 
 
 def test_start_slots_are_behind_the_leader_and_spawn_points_are_on_the_floor_below_them():
