@@ -15,6 +15,7 @@ class MapStore:
         self._lock = threading.Lock()
         self._obstacles: dict[str, Obstacle] = {}
         self._tombstones: dict[str, ObstacleRemoval] = {}
+        self.revision = 0  # counts changes: a reader rebuilds what it derived from the map only then
 
     def put(self, ob: Obstacle) -> bool:
         """Apply a put; True if it changed the map."""
@@ -27,6 +28,7 @@ class MapStore:
                 return False
             self._obstacles[ob.id] = ob
             self._tombstones.pop(ob.id, None)
+            self.revision += 1
             return True
 
     def remove(self, rem: ObstacleRemoval) -> bool:
@@ -38,7 +40,9 @@ class MapStore:
             old = self._tombstones.get(rem.id)
             if old is None or old.t_s < rem.t_s:
                 self._tombstones[rem.id] = rem
-            return self._obstacles.pop(rem.id, None) is not None
+            removed = self._obstacles.pop(rem.id, None) is not None
+            self.revision += int(removed)
+            return removed
 
     def merge(self, other: MapStore) -> None:
         obstacles, tombstones = other.snapshot()

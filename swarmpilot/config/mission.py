@@ -16,7 +16,7 @@ from swarmpilot.config.world import World, check_version, world_from_mapping
 from swarmpilot.config.yamlio import display_path, load_yaml_mapping
 from swarmpilot.errors import ConfigError
 from swarmpilot.formation import FormationShape, spread_apart_xy, straight_slots_map_m
-from swarmpilot.geometry import Sphere, gjk_distance
+from swarmpilot.geometry import Sphere, box_distances_m, gjk_distance
 from swarmpilot.planning.params import PlannerParams
 from swarmpilot.schema import Float, Str, StrictModel, Vec3, first_error_line
 
@@ -94,19 +94,16 @@ class Mission:
         on one spot, all ten collided at t = 0.05 s, /tmp/srY2). They climb where they stand and then
         fly to their slots."""
         spawn = self.start_slots_map_m().copy()
-        top = float(spawn[:, 2].max())
-        boxes = []  # footprints of what a climb to the slots could touch
-        for ob in self.world.obstacles:
-            v = np.asarray(ob.polytope.vertices_m, dtype=float)
-            if v[:, 2].min() < top and v[:, 2].max() > self.world.bounds.min_m[2]:
-                boxes.append((v.min(axis=0)[:2], v.max(axis=0)[:2]))
+        top, floor = float(spawn[:, 2].max()), float(self.world.bounds.min_m[2])
+        climb = [o.polytope for o in self.world.obstacles  # what a climb to the slots could touch
+                 if o.polytope.aabb_min_m[2] < top and o.polytope.aabb_max_m[2] > floor]
+        lo = np.array([p.aabb_min_m[:2] for p in climb]).reshape(-1, 2)
+        hi = np.array([p.aabb_max_m[:2] for p in climb]).reshape(-1, 2)
         lo_b, hi_b = np.asarray(self.world.bounds.min_m[:2]), np.asarray(self.world.bounds.max_m[:2])
 
         def clearance(xy: np.ndarray) -> float:
-            c = float(min(np.min(xy - lo_b), np.min(hi_b - xy)))
-            for lo, hi in boxes:
-                c = min(c, float(np.linalg.norm(np.maximum(np.maximum(lo - xy, 0.0), xy - hi))))
-            return c
+            walls = float(min(np.min(xy - lo_b), np.min(hi_b - xy)))
+            return min([walls, *box_distances_m(lo, hi, xy)])
 
         # Stacked slots (same x, y): the lowest member spawns under the slot, each one above it a whole
         # formation length + SPAWN_LAYER_GAP_M further ahead, so every layer stands as the shape's own

@@ -21,6 +21,7 @@ from swarmpilot.formation import (
     follower_desired_states,
     spread_apart_xy,
 )
+from swarmpilot.geometry import box_distances_m
 
 HOLD_REASONS = ("no_trajectory", "stale", "ended", "leader_lost", "not_in_shape", "command")
 # A neighbour state this uncertain (1-sigma, m) is no position: the safety filter ignores it.
@@ -133,32 +134,21 @@ class SafetyFilter:
         self.vehicle_id = vehicle_id
         self.min_separation_m = float(min_separation_m)
         self.neighbour_timeout_s = float(neighbour_timeout_s)
-        # id -> (received at, pos, vel, how old the state was on arrival)
+        # id -> (received at, pos, vel, stamp: the state's time, no later than its arrival)
         self._neighbours: dict[int, tuple[float, np.ndarray, np.ndarray, float]] = {}
         self.interventions = 0
         self.wall_limited = 0  # push-outs shortened because they led towards an obstacle
         self.wall_clearance_m = WALL_CLEARANCE_M
-        self._obstacles: list[Obstacle] = []
-        self._boxes: list[tuple[np.ndarray, np.ndarray]] = []
+        self._boxes = ObstacleBoxes.of(())
+        self.map_revision = -1  # of the map the boxes were made from (the daemon's MapStore.revision)
 
-    def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
-        """The mapped obstacles push-outs must not lead towards (boxes around each, recomputed only
-        when the map changed)."""
-        obstacles = list(obstacles)
-        if obstacles == self._obstacles:
-            return
-        self._obstacles = obstacles
-        boxes = []
-        for ob in obstacles:
-            v = np.asarray(ob.vertices_map_m(), dtype=float)
-            boxes.append((v.min(axis=0), v.max(axis=0)))
-        self._boxes = boxes
+    def set_obstacles(self, obstacles: Sequence[Obstacle], revision: int = -1) -> None:
+        """The mapped obstacles push-outs must not lead towards (revision: of the map they came from)."""
+        self._boxes = ObstacleBoxes.of(obstacles)
+        self.map_revision = revision
 
     def _wall_clearance(self, pos: np.ndarray) -> float:
-        best = math.inf
-        for lo, hi in self._boxes:
-            best = min(best, float(np.linalg.norm(np.maximum(np.maximum(lo - pos, 0.0), pos - hi))))
-        return best
+        return self._boxes.clearance_m(pos)
 
     def update(self, state: VehicleState, now_s: float) -> None:
         if state.id == self.vehicle_id:
@@ -167,9 +157,8 @@ class SafetyFilter:
         if "no_estimate" in state.health or sigma2 > MAX_NEIGHBOUR_SIGMA_M ** 2:
             self._neighbours.pop(state.id, None)
             return
-        age = min(max(now_s - state.t_s, 0.0), MAX_EXTRAPOLATION_S)
         self._neighbours[state.id] = (now_s, np.array(state.pos_map_m, dtype=float),
-                                      np.array(state.vel_map_m_s, dtype=float), age)
+                                      np.array(state.vel_map_m_s, dtype=float), min(float(state.t_s), now_s))
 
     def neighbours(self, now_s: float) -> dict[int, np.ndarray]:
         """Fresh neighbours' positions carried forward to now with their velocity (at most
@@ -177,9 +166,9 @@ class SafetyFilter:
         while the shape narrows were 0.05-0.1 m nearer than their last states said (/tmp/mainD7: a
         pair at 0.4 m spacing met at 0.306 m, contact at 0.30 m)."""
         out = {}
-        for i, (t, p, v, age) in self._neighbours.items():
+        for i, (t, p, v, stamp) in self._neighbours.items():
             if now_s - t <= self.neighbour_timeout_s:
-                out[i] = p + v * min(age + max(now_s - t, 0.0), MAX_EXTRAPOLATION_S)
+                out[i] = p + v * min(max(now_s - stamp, 0.0), MAX_EXTRAPOLATION_S)
         return out
 
     def apply(self, sp: Setpoint, now_s: float, own_pos_map_m=None) -> tuple[Setpoint, SafetyReport]:
@@ -212,7 +201,7 @@ class SafetyFilter:
                 moved = active = True
             if not moved:
                 break
-        if active and self._boxes:
+        if active and self._boxes.ids:
             pos = self._keep_off_walls(np.array(sp.pos_map_m, dtype=float), pos)
         if own_pos_map_m is not None:
             pos, cut = self._clip_path(np.asarray(own_pos_map_m, dtype=float), pos, near, vel, acc)
@@ -290,28 +279,37 @@ class SafetyFilter:
         return pos, cut
 
 
-def column_boxes(obstacles: Sequence[Obstacle], top_z_m: float,
-                 floor_z_m: float = 0.0) -> list[tuple[str, np.ndarray, np.ndarray]]:
-    """(id, min, max) bounding boxes of the obstacles reaching into heights floor_z_m..top_z_m: what a
-    vertical descent from top_z_m could touch. Conservative (boxes around any convex shape)."""
-    out = []
-    for ob in obstacles:
-        v = np.asarray(ob.vertices_map_m(), dtype=float)
-        lo, hi = v.min(axis=0), v.max(axis=0)
-        if lo[2] < top_z_m and hi[2] > floor_z_m:
-            out.append((ob.id, lo, hi))
-    return out
+@dataclass(frozen=True)
+class ObstacleBoxes:
+    """Axis-aligned bounding boxes of mapped obstacles (conservative for any convex shape), m."""
 
+    ids: tuple[str, ...]
+    min_m: np.ndarray  # (k, 3)
+    max_m: np.ndarray  # (k, 3)
 
-def column_clearance_m(boxes: Sequence[tuple[str, np.ndarray, np.ndarray]], xy) -> float:
-    """Horizontal distance from xy to the nearest box footprint, m (0 inside one, inf with none)."""
-    x, y = float(xy[0]), float(xy[1])
-    best = math.inf
-    for _, lo, hi in boxes:
-        dx = max(lo[0] - x, 0.0, x - hi[0])
-        dy = max(lo[1] - y, 0.0, y - hi[1])
-        best = min(best, math.hypot(dx, dy))
-    return best
+    @classmethod
+    def of(cls, obstacles: Sequence[Obstacle]) -> ObstacleBoxes:
+        vs = [np.asarray(ob.vertices_map_m(), dtype=float) for ob in obstacles]
+        lo = np.array([v.min(axis=0) for v in vs]).reshape(-1, 3)
+        hi = np.array([v.max(axis=0) for v in vs]).reshape(-1, 3)
+        return cls(tuple(ob.id for ob in obstacles), lo, hi)
+
+    def column(self, top_z_m: float, floor_z_m: float = 0.0) -> ObstacleBoxes:
+        """The boxes reaching into heights floor_z_m..top_z_m: what a vertical descent from top_z_m, or a
+        climb to it, could touch."""
+        keep = (self.min_m[:, 2] < top_z_m) & (self.max_m[:, 2] > floor_z_m)
+        return ObstacleBoxes(tuple(i for i, k in zip(self.ids, keep, strict=True) if k), self.min_m[keep],
+                             self.max_m[keep])
+
+    def distances_m(self, point_m) -> np.ndarray:
+        """(k,) distances to each box: 3D for a 3D point, horizontal (footprints) for an (x, y) one."""
+        p = np.asarray(point_m, dtype=float)
+        d = p.shape[-1]
+        return box_distances_m(self.min_m[:, :d], self.max_m[:, :d], p)
+
+    def clearance_m(self, point_m) -> float:
+        """Distance to the nearest box, m (inf with none)."""
+        return float(self.distances_m(point_m).min()) if self.ids else math.inf
 
 
 def leash(sp: Setpoint, own_pos_map_m, max_lead_m: float) -> tuple[Setpoint, bool]:
@@ -557,8 +555,8 @@ class FollowerCore:
         if shape is None or path is None or self.vehicle_id not in shape.ids:
             return push
         slots = np.asarray(follower_desired_states(shape, path, 0.0, 0.0).pos_map_m, dtype=float)
-        boxes = column_boxes(obstacles, float(slots[:, 2].max()))
-        clear = (lambda xy: column_clearance_m(boxes, xy)) if boxes else None
+        boxes = ObstacleBoxes.of(obstacles).column(float(slots[:, 2].max()))
+        clear = (lambda xy: boxes.clearance_m(xy)) if boxes.ids else None
         # stacked slots (paper-10's pairs share x, y) separate along the final heading
         spots = spread_apart_xy(slots[:, :2], spacing_m, float(path.end_heading_rad),
                                 clearance_fn=clear, min_clearance_m=wall_clearance_m)

@@ -20,14 +20,7 @@ from typing import Any, Literal
 import numpy as np
 
 from swarmpilot.comms.messages import Command, CommandAck, LeaderTrajectory, Mission, Obstacle, VehicleState
-from swarmpilot.daemon.follower import (
-    Estimate,
-    FollowerCore,
-    FollowerOutput,
-    Setpoint,
-    column_boxes,
-    column_clearance_m,
-)
+from swarmpilot.daemon.follower import Estimate, FollowerCore, FollowerOutput, ObstacleBoxes, Setpoint
 from swarmpilot.daemon.lifecycle import AIRBORNE, WIRE_NAME, Event, Lifecycle, State, Transition
 from swarmpilot.errors import InputError
 
@@ -125,9 +118,10 @@ def column_blocked(obstacles: list[Obstacle], pos_map_m, radius_m: float,
                    floor_z_m: float = 0.0) -> str | None:
     """The id of a mapped obstacle inside the vertical column a landing would descend through, or None.
     Conservative: obstacles are taken as their axis-aligned bounding boxes."""
-    for box in column_boxes(obstacles, float(pos_map_m[2]), floor_z_m):
-        if column_clearance_m((box,), pos_map_m) <= radius_m:
-            return box[0]
+    boxes = ObstacleBoxes.of(obstacles).column(float(pos_map_m[2]), floor_z_m)
+    for oid, d in zip(boxes.ids, boxes.distances_m(np.asarray(pos_map_m, dtype=float)[:2]), strict=True):
+        if d <= radius_m:
+            return oid
     return None
 
 
@@ -804,7 +798,9 @@ class VehicleDaemon:
             self.counters["kf_error"] += 1
             self._kf_est = None
         est = self.estimate()
-        self.follower.safety.set_obstacles(self.map.obstacles())
+        rev = self.map.revision  # read first: a change while the obstacles are read shows next tick
+        if rev != self.follower.safety.map_revision:
+            self.follower.safety.set_obstacles(self.map.obstacles(), rev)
         out = self._control(est, now)
         self.last_output = out
         if now - self._last_state_t >= 1.0 / self.cfg.follower.state_rate_hz:

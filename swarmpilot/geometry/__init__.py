@@ -24,9 +24,18 @@ from swarmpilot.geometry.frames import (
     yaw_ned_to_enu,
 )
 from swarmpilot.geometry.gjk import Shape, gjk_distance, intersects
-from swarmpilot.geometry.shapes import Capsule, ConvexPolytope, GeometryError, Point, Segment, Sphere
+from swarmpilot.geometry.shapes import (
+    Capsule,
+    ConvexPolytope,
+    GeometryError,
+    Point,
+    Segment,
+    Sphere,
+    box_distances_m,
+)
 
 __all__ = [
+    "box_distances_m",
     "GeometryError",
     "Point",
     "Sphere",

@@ -19,6 +19,13 @@ class GeometryError(InputError):
     """Degenerate or invalid geometric input (NaN, wrong shape, flat hull, negative radius...)."""
 
 
+def box_distances_m(box_min_m: ArrayLike, box_max_m: ArrayLike, point_m: ArrayLike) -> NDArray[np.float64]:
+    """(k,) distances from a point to k axis-aligned boxes (k, d) in d dimensions (0 inside a box)."""
+    lo, hi = np.asarray(box_min_m, dtype=np.float64), np.asarray(box_max_m, dtype=np.float64)
+    p = np.asarray(point_m, dtype=np.float64)
+    return np.linalg.norm(np.maximum(np.maximum(lo - p, 0.0), p - hi), axis=-1)
+
+
 def as_vec3(value: ArrayLike, name: str) -> Vec3:
     """A read-only float64 (3,) copy of `value`, or GeometryError naming `name`."""
     try:

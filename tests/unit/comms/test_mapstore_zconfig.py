@@ -89,3 +89,14 @@ def test_bad_files_and_overrides_give_one_line_config_errors(tmp_path):
 def test_free_ports_are_distinct_and_in_range():
     ports = free_tcp_ports(3)
     assert len(set(ports)) == 3 and all(17400 <= p < 17500 for p in ports)
+
+
+def test_the_map_revision_counts_changes_and_not_ignored_updates():
+    m = MapStore()
+    assert m.revision == 0
+    assert m.put(box("a", 10.0))
+    assert not m.put(box("a", 10.0)) and not m.put(box("a", 9.0))  # the same, older: no change
+    assert m.revision == 1
+    assert m.remove(ObstacleRemoval(id="a", origin="gcs", t_s=12.0))
+    assert not m.remove(ObstacleRemoval(id="b", origin="gcs", t_s=12.0))  # nothing there to remove
+    assert m.revision == 2

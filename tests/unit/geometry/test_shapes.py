@@ -113,3 +113,14 @@ def test_support_functions_return_extreme_points():
     cap = Capsule([0, 0, 0], [0, 5, 0], 1.0)
     np.testing.assert_allclose(cap.support(d), [0, 5, 0] + d / np.linalg.norm(d))
     np.testing.assert_array_equal(Point([4, 5, 6]).support(d), [4, 5, 6])
+
+
+def test_box_distances_are_zero_inside_and_euclidean_outside_in_two_and_three_dimensions():
+    from swarmpilot.geometry import box_distances_m
+
+    lo, hi = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]]), np.array([[1.0, 1.0, 1.0], [3.0, 1.0, 2.0]])
+    np.testing.assert_allclose(box_distances_m(lo, hi, [0.5, 0.5, 0.5]), [0.0, 1.5], atol=1e-12)
+    np.testing.assert_allclose(box_distances_m(lo, hi, [1.3, 1.4, 3.0]), [np.sqrt(0.09 + 0.16 + 4.0),
+                                                                          np.sqrt(0.49 + 0.16 + 1.0)])
+    np.testing.assert_allclose(box_distances_m(lo[:, :2], hi[:, :2], [1.5, -0.5]), [np.hypot(0.5, 0.5)] * 2)
+    assert box_distances_m(np.zeros((0, 3)), np.zeros((0, 3)), [0.0, 0.0, 0.0]).shape == (0,)
