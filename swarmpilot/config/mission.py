@@ -27,6 +27,11 @@ _TARGET_HEADINGS = 72
 # corridor-10's 1.8 m the pairwise spread to 0.5-0.6 m scatters its ten spawn points up to 1.2-1.5 m from
 # their slots (then flown across the others), against a 0.4 m grid at 0.4.
 SPAWN_SPACING_M = 0.4
+# between spawn points of slots at different heights: the lower one hovers while the other climbs past
+# it, and a vehicle just up drifts 0.1-0.15 m (1 Hz fixes); at paper-4's 0.4 m rows vehicle 4 climbed
+# past vehicle 2 at 0.29 m (the planner-kill drill)
+SPAWN_CLIMB_SPACING_M = 0.6
+SPAWN_CLIMB_DZ_M = 0.05  # slots whose heights differ by more than this count as climbing past
 SPAWN_LAYER_GAP_M = 0.6  # between the spawn grids of stacked layers, along the start heading, m
 SPAWN_WALL_CLEARANCE_M = 0.35  # a spawn point is not moved nearer a wall than this (centre to wall), m
 
@@ -123,7 +128,9 @@ class Mission:
                     layer[i] = max(layer[i], layer[j] + 1)
         spawn[:, :2] += layer[:, None] * shift * fwd
         # moved apart, but never nearer a wall than SPAWN_WALL_CLEARANCE_M (or the slot's own clearance)
-        spawn[:, :2] = spread_apart_xy(spawn[:, :2], SPAWN_SPACING_M, self.start_yaw_rad,
+        dz = np.abs(spawn[:, 2][:, None] - spawn[:, 2][None, :])
+        spacing = np.where(dz > SPAWN_CLIMB_DZ_M, SPAWN_CLIMB_SPACING_M, SPAWN_SPACING_M)
+        spawn[:, :2] = spread_apart_xy(spawn[:, :2], spacing, self.start_yaw_rad,
                                        clearance_fn=clearance, min_clearance_m=SPAWN_WALL_CLEARANCE_M)
         spawn[:, 2] = self.world.bounds.min_m[2]
         return spawn

@@ -200,20 +200,26 @@ def check_singularity(shape: FormationShape, kappa_1_m) -> bool:
     return bool(np.all(follower_speed_factors(shape, kappa_1_m) > 0.0))
 
 
-def spread_apart_xy(points_xy, spacing_m: float, heading_rad: float = 0.0, max_passes: int = 100,
+def spread_apart_xy(points_xy, spacing_m: float | np.ndarray, heading_rad: float = 0.0, max_passes: int = 100,
                     clearance_fn: Callable[[np.ndarray], float] | None = None,
                     min_clearance_m: float = 0.0) -> np.ndarray:
     """(n, 2) points moved apart until every pair is >= spacing_m apart horizontally: each close pair
     moves apart by half its deficit, repeated (at most max_passes). Coincident points (stacked slots)
     separate along the heading, the lower index forward. Deterministic, so every vehicle computes the
-    same result from the same slots (landing spots, spawn points).
+    same result from the same slots (landing spots, spawn points). spacing_m is one distance or an
+    (n, n) symmetric matrix of them, one per pair.
 
     clearance_fn (a point's distance to the nearest obstacle, m) keeps points off walls: a move that
     leaves a point nearer than min(its starting clearance, min_clearance_m) is not made, and its
     partner takes the whole deficit instead (or, blocked too, the pair stays close). Spacing is the
     wish; the wall is the limit (a landing spot pushed 0.16 m towards a corridor wall, /tmp/srC6)."""
     p = np.array(points_xy, dtype=float).reshape(-1, 2)
-    sp = _finite(spacing_m, "spacing_m")
+    if np.ndim(spacing_m) == 0:
+        sp_ij = np.full((len(p), len(p)), _finite(spacing_m, "spacing_m"))
+    else:
+        sp_ij = np.asarray(spacing_m, dtype=float)
+        if sp_ij.shape != (len(p), len(p)) or not np.all(np.isfinite(sp_ij)):
+            raise FormationError(f"spacing_m: must be a number or a finite ({len(p)}, {len(p)}) matrix")
     u = np.array([math.cos(heading_rad), math.sin(heading_rad)])
     floor = None
     if clearance_fn is not None:
@@ -228,6 +234,7 @@ def spread_apart_xy(points_xy, spacing_m: float, heading_rad: float = 0.0, max_p
             for j in range(i + 1, len(p)):
                 d = p[i] - p[j]
                 n = float(np.hypot(d[0], d[1]))
+                sp = float(sp_ij[i, j])
                 if n >= sp - 1e-9:
                     continue
                 e = d / n if n > 1e-6 else u

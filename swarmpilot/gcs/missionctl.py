@@ -3,17 +3,23 @@
 Used by `swarmpilot mission start` and `swarmpilot sim run`. The sequence follows the daemon's
 lifecycle (docs/daemon.md): `takeoff` is accepted in ready/landed once the vehicle knows the mission,
 `start` in formation. A rejected command is retried (the vehicle may still be in preflight or not have
-the mission yet) until the step's deadline; a vehicle in `fault` fails the start at once.
+the mission yet) until the step's deadline; a vehicle in `fault` fails the start at once. Takeoff waits
+until every vehicle is ready and then goes to all of them at once: one vehicle climbing early and
+hovering off its slot was climbed past by a neighbour at 0.29 m (the planner-kill drill).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
 from swarmpilot.errors import InputError
+
+
+READY_STATES = frozenset({"ready", "landed"})  # lifecycles that accept takeoff
 
 
 class MissionStartError(InputError):
@@ -109,16 +115,25 @@ class MissionStarter:
         if bad:
             raise MissionStartError(f"vehicle(s) {bad} in fault (preflight failed or link lost)")
 
+    def _send_each(self, kind: str, ids: list[int]) -> dict[int, Any]:
+        """Send `kind` to each of `ids` at the same time (one query each, in parallel, so that a silent
+        vehicle's ack timeout delays nobody); returns each vehicle's ack or None."""
+
+        def one(vid: int) -> Any:
+            acks = self.session.send_command(kind, vid, timeout_s=self.ack_timeout_s)
+            return next((a for a in acks if a.vehicle_id == vid), None)
+
+        with ThreadPoolExecutor(max_workers=max(1, min(len(ids), 16))) as pool:
+            return dict(zip(ids, pool.map(one, ids), strict=True))
+
     def command_all(self, kind: str, deadline_s: float) -> None:
-        """Send `kind` to every vehicle (one by one) until each accepted; retries rejections."""
+        """Send `kind` to every vehicle at once until each accepted; retries rejections."""
         pending = list(self.ids)
         reasons: dict[int, str] = {}
         deadline = time.monotonic() + deadline_s
         while pending:
             self._fault(pending)
-            for vid in list(pending):
-                acks = self.session.send_command(kind, vid, timeout_s=self.ack_timeout_s)
-                ack = next((a for a in acks if a.vehicle_id == vid), None)
+            for vid, ack in self._send_each(kind, pending).items():
                 if ack is not None and ack.accepted:
                     pending.remove(vid)
                 else:
@@ -128,9 +143,14 @@ class MissionStarter:
             if time.monotonic() >= deadline:
                 why = "; ".join(f"{v}: {reasons.get(v, '?')}" for v in pending)
                 raise MissionStartError(f"{kind} not accepted within {deadline_s:g} s by vehicle(s) {why}")
+            self.say(f"{kind}: vehicle(s) {pending} not yet ({'; '.join(reasons[v] for v in pending)}), retrying")
             self._republish()
             time.sleep(0.5)
         self.say(f"{kind}: accepted by {self.ids}")
+
+    def wait_ready(self, timeout_s: float) -> None:
+        """Every vehicle through preflight (ready or landed), so the takeoff reaches all at once."""
+        self.wait_lifecycle(set(READY_STATES), timeout_s, "ready for takeoff")
 
     def wait_lifecycle(self, states: set[str], timeout_s: float, what: str) -> None:
         def ok() -> bool:
@@ -151,7 +171,9 @@ class MissionStarter:
         self.wait_vehicles()
         self.wait_planner()
         if takeoff:
-            self.command_all("takeoff", t.ready_s)
+            started = time.monotonic()
+            self.wait_ready(t.ready_s)
+            self.command_all("takeoff", max(5.0, t.ready_s - (time.monotonic() - started)))
             self.wait_lifecycle({"formation"}, t.takeoff_s, "in formation at the slots")
         self.command_all("start", t.start_s)
         self.wait_lifecycle({"mission", "landing", "landed"}, t.start_s, "flying the mission")

@@ -51,13 +51,16 @@ def test_corridor_mission_loads_world_formation_and_poses():
                                      lateral_rate_m_s=0.1)
 
 
-def test_start_slots_are_behind_the_leader_and_spawn_points_are_on_the_floor_below_them():
+def test_start_slots_are_behind_the_leader_and_rows_at_different_heights_spawn_0_6_m_apart_on_the_floor():
     m = load_mission(ROOT / "config/missions/corridor.yaml")
     slots = m.start_slots_map_m()
     expected = np.array([[1.1, 1.4, 1.2], [1.1, 0.6, 1.2], [0.7, 1.4, 1.4], [0.7, 0.6, 1.4]])
     np.testing.assert_allclose(slots, expected, atol=1e-12)
     spawn = m.spawn_positions_map_m()
-    np.testing.assert_allclose(spawn[:, :2], expected[:, :2], atol=1e-12)
+    # the rear row (0.2 m higher) climbs past the front row: 0.6 m between the rows instead of 0.4,
+    # each row moved 0.1 m along the start heading, the lateral offsets kept
+    np.testing.assert_allclose(spawn[:, :2], expected[:, :2] + [[0.1, 0], [0.1, 0], [-0.1, 0], [-0.1, 0]],
+                               atol=1e-9)
     np.testing.assert_allclose(spawn[:, 2], 0.0)
 
 
@@ -106,5 +109,6 @@ def test_stacked_slots_spawn_in_layers_ahead_inside_the_corridor_and_spaced_slot
     for k, slot in enumerate(m.formation.followers):
         shift = 0.0 if slot.h_m < 0 else 1.1
         assert s[k, :2] == pytest.approx(slots[k, :2] + (shift, 0.0), abs=1e-9), slot.id
-    m4 = load_mission(root / "corridor.yaml")
-    assert m4.spawn_positions_map_m()[:, :2] == pytest.approx(m4.start_slots_map_m()[:, :2])
+    m4 = load_mission(root / "corridor.yaml")  # paper-4's slots are 0.4 m apart at one height per row
+    same_row = m4.spawn_positions_map_m()[[0, 1], :2]
+    assert same_row == pytest.approx(m4.start_slots_map_m()[[0, 1], :2] + (0.1, 0.0))

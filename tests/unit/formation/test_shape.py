@@ -164,3 +164,16 @@ def test_spread_apart_never_moves_a_point_nearer_a_wall_and_its_partner_takes_th
     both = spread_apart_xy(pts, 0.6, clearance_fn=lambda xy: min(clearance(xy), float(xy[0]) - 0.6),
                            min_clearance_m=0.4)
     np.testing.assert_allclose(both, pts)  # both hemmed in: the pair stays as it was
+
+
+def test_spread_apart_takes_one_spacing_per_pair_and_refuses_a_matrix_of_the_wrong_size():
+    from swarmpilot.formation import FormationError, spread_apart_xy
+
+    pts = np.array([[0.0, 0.0], [0.4, 0.0], [0.0, 0.5]])
+    spacing = np.array([[0.0, 0.6, 0.4], [0.6, 0.0, 0.4], [0.4, 0.4, 0.0]])
+    out = spread_apart_xy(pts, spacing)
+    d = np.linalg.norm(out[:, None] - out[None, :], axis=-1)
+    assert d[0, 1] == pytest.approx(0.6, abs=1e-6)  # the pair that asked for 0.6
+    assert d[0, 2] >= 0.4 - 1e-9 and d[1, 2] >= 0.4 - 1e-9
+    with pytest.raises(FormationError, match="spacing_m"):
+        spread_apart_xy(pts, np.ones((2, 2)))
