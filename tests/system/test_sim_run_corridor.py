@@ -1,6 +1,6 @@
 """`swarmpilot sim run` on the corridor: simulator, one swarmpilotd per vehicle, planner candidates and
 the ground station as separate processes over MAVLink and Zenoh on loopback (sitl instances 30-33).
-The mission is corridor.yaml itself: paper-4, the simulated camera rings' detections of the neighbours
+The mission is corridor.yaml itself: paper-4-checker, the simulated camera rings' detections of the neighbours
 fused by every daemon, a 1 Hz / 5 cm absolute fix, the mission's real-flight planner settings.
 
 This flies in real time (about 1.5 minutes of wall clock). It needs the CPU to keep the simulator in

@@ -54,11 +54,11 @@ def test_corridor_mission_loads_world_formation_and_poses():
 def test_start_slots_are_behind_the_leader_and_rows_at_different_heights_spawn_0_6_m_apart_on_the_floor():
     m = load_mission(ROOT / "config/missions/corridor.yaml")
     slots = m.start_slots_map_m()
-    expected = np.array([[1.1, 1.4, 1.2], [1.1, 0.6, 1.2], [0.7, 1.4, 1.4], [0.7, 0.6, 1.4]])
+    expected = np.array([[1.1, 1.4, 1.2], [1.1, 0.6, 1.55], [0.7, 1.4, 1.55], [0.7, 0.6, 1.2]])
     np.testing.assert_allclose(slots, expected, atol=1e-12)
     spawn = m.spawn_positions_map_m()
-    # the rear row (0.2 m higher) climbs past the front row: 0.6 m between the rows instead of 0.4,
-    # each row moved 0.1 m along the start heading, the lateral offsets kept
+    # each same-side pair differs in height (one climbs past the other): 0.6 m between the rows instead
+    # of 0.4, each row moved 0.1 m along the start heading, the lateral offsets kept
     np.testing.assert_allclose(spawn[:, :2], expected[:, :2] + [[0.1, 0], [0.1, 0], [-0.1, 0], [-0.1, 0]],
                                atol=1e-9)
     np.testing.assert_allclose(spawn[:, 2], 0.0)
@@ -109,6 +109,6 @@ def test_stacked_slots_spawn_in_layers_ahead_inside_the_corridor_and_spaced_slot
     for k, slot in enumerate(m.formation.followers):
         shift = 0.0 if slot.h_m < 0 else 1.1
         assert s[k, :2] == pytest.approx(slots[k, :2] + (shift, 0.0), abs=1e-9), slot.id
-    m4 = load_mission(root / "corridor.yaml")  # paper-4's slots are 0.4 m apart at one height per row
-    same_row = m4.spawn_positions_map_m()[[0, 1], :2]
-    assert same_row == pytest.approx(m4.start_slots_map_m()[[0, 1], :2] + (0.1, 0.0))
+    m4 = load_mission(root / "tight-corner.yaml")  # paper-4: rows 0.4 m apart, one height per row
+    front_row = m4.spawn_positions_map_m()[[0, 1], :2]
+    assert front_row == pytest.approx(m4.start_slots_map_m()[[0, 1], :2] + (0.1, 0.0))
