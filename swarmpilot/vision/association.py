@@ -97,7 +97,35 @@ def _centre(dets: list[list[tuple[float, F64, F64]]], tol_m: float) -> tuple[F64
     Which face a detection shows is ambiguous from its position (0.14 m between the two hypotheses of an
     oblique view: more than the prediction error tells apart), but the faces of one cube seen in the
     same frame agree on its centre only under the right assignment. The hypothesis with the most
-    detections within tol_m wins (ties: the best prior fit); its supporters are averaged."""
+    detections within tol_m wins (ties: the best prior fit); its supporters (each detection's option
+    nearest the hypothesis) are averaged."""
+    if len(dets) == 1:  # one detection: its best-fitting face (what the general rule comes to)
+        d2_1, c_1, r_1 = min(dets[0], key=lambda o: o[0])
+        return np.asarray(c_1, float), r_1, 1
+    opts = [o for d in dets for o in d]
+    owner = np.repeat(np.arange(len(dets)), [len(d) for d in dets])
+    c = np.array([o[1] for o in opts], float).reshape(-1, 3)
+    dist = np.linalg.norm(c[:, None] - c[None, :], axis=-1)  # (m, m) between all options
+    d2 = np.array([o[0] for o in opts], float)
+    count = np.zeros(len(opts), int)
+    picks = []  # per detection: for each hypothesis, its option nearest to it (-1: none within tol_m)
+    for j in range(len(dets)):
+        idx = np.flatnonzero(owner == j)
+        sub = np.where(dist[:, idx] <= tol_m, dist[:, idx], np.inf)
+        near = np.isfinite(sub).any(axis=1)
+        count += near
+        picks.append(np.where(near, idx[np.argmin(sub, axis=1)], -1))
+    # the most supporters, then the best prior fit, then the first (as a strict > over the options)
+    a = int(np.lexsort((np.arange(len(opts)), d2, -count))[0])
+    best_sup = [int(pk[a]) for pk in picks if pk[a] >= 0]
+    rel_c = np.mean(c[best_sup], axis=0)
+    # averaged views of one pattern share most of their error: the covariance is not divided by n
+    r_obs = min((opts[i][2] for i in best_sup), key=lambda r: float(np.trace(r)))
+    return rel_c, r_obs, len(best_sup)
+
+
+def _centre_reference(dets: list[list[tuple[float, F64, F64]]], tol_m: float) -> tuple[F64, F64, int]:
+    """_centre one option at a time (associate_reference's)."""
     best: tuple[tuple[int, float], list] = ((0, 0.0), [])
     for opts in dets:
         for d2, c, _r in opts:
@@ -112,7 +140,6 @@ def _centre(dets: list[list[tuple[float, F64, F64]]], tol_m: float) -> tuple[F64
                 best = (key, sup)
     sup = best[1]
     rel_c = np.mean([x[1] for x in sup], axis=0)
-    # averaged views of one pattern share most of their error: the covariance is not divided by n
     r_obs = min((x[2] for x in sup), key=lambda r: float(np.trace(r)))
     return rel_c, r_obs, len(sup)
 
@@ -125,7 +152,79 @@ def _gate(probability: float) -> float:
 def associate(detections: Sequence[RelativePosition], t_s: float, own_pos_map_m: ArrayLike,
               own_pos_cov_m2: ArrayLike, neighbours: Sequence[NeighbourEstimate],
               params: AssociationParams | None = None) -> Association:
-    """Match detections (with rel_pos_map_m set) to neighbours; one observation per neighbour at most."""
+    """Match detections (with rel_pos_map_m set) to neighbours; one observation per neighbour at most.
+
+    Every neighbour and cube face of a detection is gated in one batch (the rules are
+    associate_reference's): on corridor-10, nine neighbours x ~20 detections a frame one at a time cost
+    a daemon 30 % of a core with three neighbours and starved ten daemons on two cores."""
+    p = params or AssociationParams()
+    gate = _gate(p.gate_probability)
+    own = np.asarray(own_pos_map_m, float).reshape(3)
+    own_cov = np.asarray(own_pos_cov_m2, float).reshape(3, 3)
+    res = Association([])
+    per_nb: dict[int, list[list[tuple[float, F64, F64]]]] = {}
+    if not neighbours:
+        for det in detections:
+            res.rejected["no_map_frame" if det.rel_pos_map_m is None or det.rel_cov_map_m2 is None
+                         else "unassociated"] += 1
+        return res
+    preds = [nb.predicted(t_s) for nb in neighbours]
+    rel_nb = np.array([pp for pp, _c in preds]) - own  # (K, 3) predicted centres relative to own
+    cov_nb = np.array([c for _pp, c in preds]) + own_cov  # (K, 3, 3)
+    k = np.arange(4) * (math.pi / 2)
+    ang = np.array([nb.yaw_rad for nb in neighbours], float)[:, None] + k  # (K, 4) face normals' angles
+    nx, ny = np.cos(ang), np.sin(ang)
+    normal = np.stack([nx, ny, np.zeros_like(nx)], axis=-1)  # (K, 4, 3)
+    side = np.stack([-ny, nx, np.zeros_like(nx)], axis=-1)  # z x normal
+    c_off = (p.face_offset_m * p.yaw_sigma_rad) ** 2 * side[..., :, None] * side[..., None, :]
+    base = c_off + cov_nb[:, None]  # (K, 4, 3, 3) everything of S but the detection's covariance
+    off = -p.face_offset_m * normal
+    mapped = [i for i, det in enumerate(detections)
+              if det.rel_pos_map_m is not None and det.rel_cov_map_m2 is not None]
+    if len(mapped) < len(detections):
+        res.rejected["no_map_frame"] += len(detections) - len(mapped)
+    if not mapped:
+        return res
+    rel = np.array([detections[i].rel_pos_map_m for i in mapped], float)  # (D, 3)
+    r_det = np.array([detections[i].rel_cov_map_m2 for i in mapped], float)  # (D, 3, 3)
+    turn = nx * -rel[:, None, None, 0] + ny * -rel[:, None, None, 1]  # (D, K, 4) faces turned to us
+    order = np.argsort(-turn, axis=2, kind="stable")  # most turned first, as face_offsets
+    turn_s = np.take_along_axis(turn, order, axis=2)
+    visible = (turn_s > 0) | (turn_s == turn_s[..., :1])
+    kk = np.arange(len(neighbours))[None, :, None]
+    rel_c = rel[:, None, None] + off[kk, order]  # (D, K, 4, 3)
+    r_obs = r_det[:, None, None] + c_off[kk, order]
+    y = rel_c - rel_nb[None, :, None]
+    d2 = np.einsum("dkfi,dkfi->dkf", y, np.linalg.solve(r_det[:, None, None] + base[kk, order],
+                                                          y[..., None])[..., 0])
+    d2 = np.where(visible, d2, np.inf)
+    best = d2.min(axis=2)  # (D, K)
+    rank = np.argsort(best, axis=1, kind="stable")
+    for di in range(len(mapped)):
+        b0 = best[di, rank[di, 0]]
+        if b0 > gate:
+            res.rejected["unassociated"] += 1
+            continue
+        if rank.shape[1] > 1:
+            b1 = best[di, rank[di, 1]]
+            if b1 <= gate and b1 - b0 < p.ambiguity_margin:
+                res.rejected["ambiguous"] += 1
+                continue
+        ni = int(rank[di, 0])
+        per_nb.setdefault(ni, []).append([(float(d2[di, ni, f]), rel_c[di, ni, f], r_obs[di, ni, f])
+                                          for f in range(4) if visible[di, ni, f] and d2[di, ni, f] <= gate])
+    for ni, dets in per_nb.items():
+        rel_c, r_obs, n_used = _centre(dets, p.consistency_m)
+        res.rejected["duplicate"] += len(dets) - n_used  # faces that did not agree, or extra views
+        res.observations.append(NeighbourObservation(t_s, neighbours[ni].id, tuple(rel_c), r_obs))
+    return res
+
+
+def associate_reference(detections: Sequence[RelativePosition], t_s: float, own_pos_map_m: ArrayLike,
+              own_pos_cov_m2: ArrayLike, neighbours: Sequence[NeighbourEstimate],
+              params: AssociationParams | None = None) -> Association:
+    """associate() one detection, neighbour and face at a time: the plain statement of the rules, kept to
+    test the vectorised version against."""
     p = params or AssociationParams()
     gate = _gate(p.gate_probability)
     own = np.asarray(own_pos_map_m, float).reshape(3)
@@ -161,7 +260,7 @@ def associate(detections: Sequence[RelativePosition], t_s: float, own_pos_map_m:
         _d2, ni, faces = scored[0]
         per_nb.setdefault(ni, []).append([f for f in faces if f[0] <= gate])
     for ni, dets in per_nb.items():
-        rel_c, r_obs, n_used = _centre(dets, p.consistency_m)
+        rel_c, r_obs, n_used = _centre_reference(dets, p.consistency_m)
         res.rejected["duplicate"] += len(dets) - n_used  # faces that did not agree, or extra views
         res.observations.append(NeighbourObservation(t_s, neighbours[ni].id, tuple(rel_c), r_obs))
     return res

@@ -104,3 +104,35 @@ def test_camera_ring_localizes_a_neighbour_in_the_map_frame_through_each_camera(
     res = associate(dets, 0.0, own, np.eye(3) * 0.02**2, [_nb(3, centre + [0.03, -0.02, 0.0], nb_yaw)])
     (obs,) = res.observations
     assert np.linalg.norm(np.asarray(obs.rel_pos_map_m) - (centre - own)) < 0.04  # 2 % of 1.8 m
+
+
+def test_the_batched_association_decides_exactly_as_the_one_at_a_time_reference_on_random_crowds():
+    from swarmpilot.vision.association import associate_reference
+
+    rng = np.random.default_rng(7)
+    decided = 0
+    for trial in range(60):
+        k = int(rng.integers(0, 10))
+        sig = float(rng.choice([0.01, 0.05, 0.12]))
+        nbs = [_nb(i + 1, OWN + rng.uniform([-2.5, -2.5, -0.5], [2.5, 2.5, 0.5]), float(rng.uniform(-4, 4)),
+                   sigma=sig) for i in range(k)]
+        dets = []
+        for nb in nbs:  # each neighbour shows one or two faces (noisy), plus clutter and unmapped ones
+            for _ in range(int(rng.integers(1, 3))):
+                dets.append(_det(_pattern_seen_from_own(nb.pos_map_m, nb.yaw_rad + rng.normal(0, 0.2))
+                                 + rng.normal(size=3) * 0.02, sigma=float(rng.choice([0.01, 0.03]))))
+        dets += [_det(rng.uniform(-2.5, 2.5, 3)) for _ in range(int(rng.integers(0, 4)))]
+        if trial % 5 == 0:
+            dets.append(RelativePosition("front", 0.0, 0.0, (0, 0, 1), np.eye(3), (1, 0, 0), np.eye(3)))
+        order = rng.permutation(len(dets))
+        dets = [dets[i] for i in order]
+        own_cov = np.eye(3) * float(rng.choice([0.01, 0.05])) ** 2
+        fast = associate(dets, 0.0, OWN, own_cov, nbs)
+        ref = associate_reference(dets, 0.0, OWN, own_cov, nbs)
+        assert fast.rejected == ref.rejected, trial
+        assert [o.neighbour_id for o in fast.observations] == [o.neighbour_id for o in ref.observations]
+        for a, b in zip(fast.observations, ref.observations, strict=True):
+            np.testing.assert_allclose(a.rel_pos_map_m, b.rel_pos_map_m, atol=1e-12)
+            np.testing.assert_allclose(a.rel_cov_map_m2, b.rel_cov_map_m2, atol=1e-15)
+        decided += len(ref.observations) + sum(ref.rejected.values())
+    assert decided > 300  # the crowds gave both versions plenty to decide
