@@ -40,6 +40,10 @@ LAND_SPACING_M = 0.6
 # In FORMATION a vehicle waits above its takeoff point while a neighbour still takes off, at most this (s);
 # a neighbour state older than NEIGHBOUR_STALE_S does not hold it.
 FORMATION_WAIT_S = 30.0
+# `start` is refused in formation until the vehicle is this close to its slot (and no longer waiting
+# above its takeoff point): a start while corridor-10's upper layer still waited ahead made each vehicle
+# fly from there into the mission, one through another's slot (/tmp/s10b: vehicles 3 and 9), m
+START_AT_SLOT_M = 0.25
 NEIGHBOUR_STALE_S = 2.0
 # Landing spots are not spread nearer a wall than this (m): r_a plus the 0.1-0.15 m PX4's flow-based
 # LAND hold drifted in the corridor's 1.4 m descent (/tmp/srC6, vehicle 4: 0.11 m into s4-east).
@@ -166,6 +170,8 @@ class VehicleDaemon:
         self._above_takeoff: Setpoint | None = None  # FORMATION while a neighbour still climbs
         self._formation_since = -math.inf
         self._waited_for_climb = False
+        self._slot_error_m: float | None = None  # distance to the slot at the last formation tick, m
+        self._waiting_above_takeoff = False  # at the last formation tick
         self._slot_z: float | None = None
         self.gate: Any = None  # comms TrajectoryFollower, set in start()
         self._hold_cause: str | None = None  # "command" or "trajectory" while in HOLD
@@ -290,6 +296,8 @@ class VehicleDaemon:
             reason = "no mission yet (the slot height comes from it)"
         elif cmd.kind == "takeoff" and self.worker.busy is not None:
             reason = f"busy ({self.worker.busy})"
+        elif cmd.kind == "start" and state is State.FORMATION:
+            reason = self._not_at_slot()
         result: Literal["accepted", "rejected"] = "rejected" if reason else "accepted"
         if not reason:
             self._commands.put(cmd)
@@ -417,6 +425,7 @@ class VehicleDaemon:
         if tr.target is State.TAKEOFF:
             self.worker.submit("takeoff", self._job_takeoff)
         if tr.target is State.FORMATION:
+            self._slot_error_m, self._waiting_above_takeoff = None, False  # until the first formation tick
             self._formation_since = self.clock()
             self._above_takeoff = None
             if self._slot is not None:
@@ -470,6 +479,16 @@ class VehicleDaemon:
             self._waited_for_climb = True
             self.counters["formation_waits"] += 1
         return self._above_takeoff
+
+    def _not_at_slot(self) -> str:
+        """Why `start` must wait in formation ("" when it need not): from the main loop's last tick."""
+        if self._waiting_above_takeoff:
+            return "not at its slot yet (waiting above its takeoff point while a neighbour climbs)"
+        err = self._slot_error_m
+        if err is None or err > START_AT_SLOT_M:
+            where = "no estimate" if err is None else f"{err:.2f} m away"
+            return f"not at its slot yet ({where}; start needs <= {START_AT_SLOT_M:g} m)"
+        return ""
 
     def _here(self) -> Setpoint:
         est = self.estimate()
@@ -893,13 +912,16 @@ class VehicleDaemon:
         if state is State.FORMATION:
             out = self.follower.step(est, leader_lost=False, hold_at=self._slot)
             # waiting for start: hold the slot whatever the trajectory says
-            hold = self._formation_target(now) or out.cmd
+            target = self._formation_target(now)
+            self._waiting_above_takeoff = target is not None and target is not self._slot
+            hold = target or out.cmd
             if hold is not None:
                 sp, rep = self.follower.safety.apply(hold, now, est.pos_map_m if est else None)
                 self.follower.reset_hold(sp)  # what was really sent: a later start blends from it
                 self._send(sp)
                 out = FollowerOutput(sp, self._slot, "command", safety=rep,
                                      formation_error_m=_dist(est, self._slot))
+            self._slot_error_m = _dist(est, self._slot)
             return out
         if state is State.MISSION or state is State.HOLD:
             out = self.follower.step(est, leader_lost=leader_lost, hold_at=self._slot)

@@ -90,6 +90,23 @@ def test_takeoff_climbs_to_the_slot_height_then_holds_the_slot_until_start():
     assert session.states[-1].lifecycle == "formation" and session.states[-1].armed
 
 
+def test_start_is_refused_in_formation_until_the_vehicle_is_at_its_slot():
+    d, clk, bridge, session, _ = make()
+    d.session.cb["mission"](mission_msg())
+    run(d, clk, 0.1)
+    assert command(d, "takeoff").accepted
+    bridge.follow = False  # the vehicle does not get there: it hangs 0.6 m off its slot
+    bridge.move_to_map((2.1, 1.4, 1.2))
+    run(d, clk, 0.2)
+    assert d.lifecycle.state is State.FORMATION
+    ack = command(d, "start")
+    assert ack.result == "rejected" and ack.reason.startswith("not at its slot yet (")
+    assert 0.55 <= float(ack.reason.split("(")[1].split(" m away")[0]) <= 0.75
+    bridge.move_to_map((1.55, 1.4, 1.2))  # now 0.05 m off
+    run(d, clk, 0.1)
+    assert command(d, "start").accepted
+
+
 def test_a_takeoff_that_fails_on_the_ground_is_retried_once_then_it_lands():
     d, clk, bridge, _, _ = make()
     d.takeoff_retry_s = 0.0
