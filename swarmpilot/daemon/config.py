@@ -238,6 +238,18 @@ class DaemonConfig:
         return CommsConfig(swarm=self.swarm, zenoh_config=self.zenoh_config_file,
                            zenoh_overrides=self.zenoh_overrides(), roster=roster)
 
+    def telemetry_rates_hz(self) -> tuple[tuple[str, float], ...]:
+        """The bridge's SET_MESSAGE_INTERVAL requests: its defaults, but the IMU and flow streams (and
+        a slower rangefinder) only for the onboard filter that reads them. With the autopilot's estimate
+        they were ~80 of ~190 messages a second that each daemon parsed and the simulator packed: ten
+        daemons on two cores ran their 25 Hz loop at 7-10 Hz (/tmp/s10c)."""
+        from firmware_bridge.config import DEFAULT_RATES_HZ
+
+        if self.estimation.source == "onboard_kf":
+            return DEFAULT_RATES_HZ
+        unused = {"HIGHRES_IMU": 0.0, "RAW_IMU": 0.0, "OPTICAL_FLOW_RAD": 0.0, "DISTANCE_SENSOR": 5.0}
+        return tuple((name, unused.get(name, hz)) for name, hz in DEFAULT_RATES_HZ)
+
     def bridge_config(self) -> Any:
         from firmware_bridge import BridgeConfig, MapLocalFrame
 
@@ -250,7 +262,7 @@ class DaemonConfig:
                             heartbeat_timeout_s=m.heartbeat_timeout_s, stream_rate_hz=m.stream_rate_hz,
                             watchdog_s=m.watchdog_s, offboard_loss_action=m.offboard_loss_action,
                             climb_speed_m_s=m.climb_speed_m_s, signing_key_hex=m.signing_key_hex,
-                            frame=frame)
+                            frame=frame, rates_hz=self.telemetry_rates_hz())
 
 
 def daemon_config_from_mapping(data: dict[str, Any], name: str, path: Path | None = None) -> DaemonConfig:

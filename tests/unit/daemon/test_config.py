@@ -87,3 +87,17 @@ def test_check_also_builds_the_zenoh_configuration_and_reports_a_bad_endpoint(tm
     assert main(["--config", str(bad), "--check"]) == 2
     err = capsys.readouterr().err.strip()
     assert "z.yaml: zenoh: " in err and len(err.splitlines()) == 1
+
+
+def test_imu_and_flow_streams_are_requested_only_for_the_onboard_filter_that_reads_them():
+    def rates(source):
+        cfg = daemon_config_from_mapping({**VEHICLE, "estimation": {"source": source}}, "v.yaml")
+        return dict(cfg.bridge_config().rates_hz)
+
+    kf = rates("onboard_kf")
+    assert kf["HIGHRES_IMU"] == 50.0 and kf["OPTICAL_FLOW_RAD"] == 20.0 and kf["DISTANCE_SENSOR"] == 20.0
+    for source in ("autopilot", "autopilot_fix"):
+        r = rates(source)
+        assert r["HIGHRES_IMU"] == 0.0 and r["RAW_IMU"] == 0.0 and r["OPTICAL_FLOW_RAD"] == 0.0
+        assert r["DISTANCE_SENSOR"] == 5.0
+        assert r["LOCAL_POSITION_NED"] == kf["LOCAL_POSITION_NED"] and r["ATTITUDE"] == kf["ATTITUDE"]
