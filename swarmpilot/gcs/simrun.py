@@ -197,7 +197,8 @@ class GroundTruthTail:
 
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=3.0)
+        if self._thread.ident is not None:  # started (a run that failed before it never was)
+            self._thread.join(timeout=3.0)
         self._read_available(final=True)
 
     def latest(self) -> Any | None:
@@ -503,7 +504,12 @@ class SimRun:
         codes: dict[str, int | None] = {}
         t_start = time.monotonic()
         try:
-            session.open()
+            try:
+                session.open()
+            except Exception as exc:  # e.g. the port is taken by another run: one line, not a traceback
+                first = str(exc).split(" at /")[0].splitlines()[0] if str(exc) else type(exc).__name__
+                raise InputError(f"the ground station's Zenoh session did not open ({first}); "
+                                 f"--zenoh-port picks other ports") from None
             board = StatusBoard().attach(session)
             board.listen(self._on_bus)
             self.start_processes(cfgs)

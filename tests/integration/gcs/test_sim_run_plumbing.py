@@ -86,3 +86,18 @@ def test_sim_run_starts_every_process_stops_them_cleanly_and_writes_the_run_dire
     z = [float(r["z_m"]) for r in rows if r["vehicle_id"] != "0"]
     assert max(z) < 0.05  # the stand-ins never armed the simulated vehicles
     assert (out / "ground_truth.jsonl").stat().st_size > 0 and (out / "bus.jsonl").stat().st_size > 0
+
+
+def test_a_zenoh_port_in_use_aborts_sim_run_with_one_line_and_no_traceback(tmp_path, capsys):
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        rc = main(["sim", "run", "config/missions/corridor.yaml", "--out", str(tmp_path / "run"),
+                   "--first-instance", "70", "--zenoh-port", str(port), "--no-plots", "--quiet"])
+    err = capsys.readouterr()
+    assert rc == 2
+    assert "the ground station's Zenoh session did not open (" in err.out + err.err
+    assert "Address already in use" in err.out + err.err and "Traceback" not in err.out + err.err
