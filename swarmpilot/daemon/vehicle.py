@@ -458,7 +458,9 @@ class VehicleDaemon:
             log.error("failed on the ground (%s): exiting with status 1", tr.event.value)
             self.exit_code = 1
             self.done.set()
-        if tr.target is State.LANDED and self._stop_reason is not None:
+        if tr.target in (State.LANDED, State.FAILED) and self._stop_reason is not None:
+            # stopping (SIGTERM) and now on the ground, or crashed on the way down (landing onto a
+            # crashed neighbour, /tmp/s10d): nothing is left to wait for
             self.done.set()
 
     def _formation_target(self, now: float) -> Setpoint | None:

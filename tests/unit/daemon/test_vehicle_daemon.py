@@ -403,6 +403,27 @@ def test_a_crash_reported_by_the_autopilot_faults_the_daemon_publishes_it_and_st
     assert any(r["type"] == "transition" and r["event"] == "crash" for r in recs)
 
 
+def test_a_crash_while_landing_on_sigterm_ends_the_daemon_instead_of_waiting_for_a_landing():
+    from firmware_bridge.telemetry import ArmedMode, StatusText
+
+    d, clk, bridge, _, _ = make()
+    bridge.streamer = StoppableStreamer()
+    to_mission(d, clk)
+    fly(d, clk, 1.0, traj([(30.0, 0.5, 0.0, 0.0)], t0=clk.t))
+    bridge.land = lambda: bridge.calls.append("land")  # the descent is under way, not yet landed
+    def not_yet(timeout_s=30.0):
+        raise TimeoutError("still descending")
+
+    bridge.wait_landed = not_yet
+    d.request_stop()
+    run(d, clk, 0.1)
+    assert not d.done.is_set()  # landing: the daemon waits for the ground
+    bridge.telemetry.put(StatusText(7010.0, 0, "Crash detected: vehicle 43"))  # onto a crashed neighbour
+    bridge.telemetry.put(ArmedMode(7010.0, False, "AUTO.LAND", 0, 0, 6, "HEARTBEAT"))
+    run(d, clk, 0.1)
+    assert d.lifecycle.state is State.FAILED and d.done.is_set()  # /tmp/s10d: hung 30 s until SIGKILL
+
+
 def test_an_emergency_heartbeat_alone_also_counts_as_a_crash_in_the_air_but_not_on_the_ground():
     from firmware_bridge.telemetry import ArmedMode
 
