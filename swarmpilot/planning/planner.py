@@ -26,6 +26,8 @@ from swarmpilot.planning.types import LeaderState, Plan, PlannedTurn, PlanStatus
 _TURN_MIN_RAD = math.radians(1.0)
 #: Hysteresis of the clearance-pair selection in a warm re-solve, m.
 _PAIR_HYST_M = 0.03
+# a measured follower this much beyond its radius from an obstacle still lets the plan start, m
+MEASURED_START_MARGIN_M = 0.05
 _IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
@@ -248,7 +250,13 @@ class Planner:
         # --- start check: followers' positions now ---
         fol = (np.asarray(follower_pos_map_m, float).reshape(-1, 3) if follower_pos_map_m is not None
                else straight_slots_map_m(self.shape, leader.pos_map_m, leader.heading_rad))
-        why = self._start_problem(fol, obstacles)
+        # Measured followers (flying vehicles) are refused only when about to touch: one that tracking
+        # took 0.08 m inside r_a in office's door made the loop hold there and re-plan cold (43 s,
+        # two migrations, /tmp/sOa), though its slot, which the plan starts from, was clear.
+        limit = prm.r_a_m - 0.05
+        if follower_pos_map_m is not None:
+            limit = min(limit, self.shape.vehicle_radius_m + MEASURED_START_MARGIN_M)
+        why = self._start_problem(fol, obstacles, limit)
         if why:
             return failed(PlanStatus.INFEASIBLE_START, now_s, elapsed(), why)
         fingerprint = self._fingerprint(obstacles, target, target_radius_m)
@@ -395,7 +403,7 @@ class Planner:
             turn_now_rad=first.alpha_rad if first is not None and first.alpha_rad != 0.0 else 0.0,
             min_clearance_m=clear, iterations=0, candidates=0, inputs=_inputs_of(rest), diagnostics=diag)
 
-    def _start_problem(self, fol: np.ndarray, obstacles: list[ConvexPolytope]) -> str:
+    def _start_problem(self, fol: np.ndarray, obstacles: list[ConvexPolytope], limit_m: float) -> str:
         prm = self.params
         lo, hi = self.bounds_min_m, self.bounds_max_m
         for k, p in enumerate(fol):
@@ -404,9 +412,9 @@ class Planner:
         if obstacles:
             d = batch_signed_point_distances(fol, obstacles)
             i, j = np.unravel_index(int(np.argmin(d)), d.shape)
-            if d[i, j] < prm.r_a_m - 0.05:
+            if d[i, j] < limit_m:
                 return (f"follower {self.shape.followers[i].id} is {d[i, j]:.2f} m from an obstacle, "
-                        f"inside r_a = {prm.r_a_m:.2f} m")
+                        f"closer than {limit_m:.2f} m (r_a = {prm.r_a_m:.2f} m)")
         return ""
 
     def _lateral_ceiling(self, fol, leader, obs_all, info: _ShapeInfo, warm: Plan | None) -> float:
