@@ -372,7 +372,7 @@ class MissionPlannerLoop:
             nominal_new = real
         # after a turn the lateral axis is another one: the scale continues on the new shape, never
         # below what keeps its slots apart (the residual carries the real positions meanwhile)
-        self._lam_floor = lambda_floor(nominal_new, self._sep, 1e-6)
+        self._lam_floor = lambda_floor(nominal_new, self._sep, 1e-6, lam_ref=self._lam)
         self._lam = max(self._lam, self._lam_floor)
         self._lam_goal = max(self._lam_goal, self._lam_floor)
         try:

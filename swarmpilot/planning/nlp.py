@@ -73,7 +73,7 @@ def param_sizes(lay: Layout) -> list[tuple[str, int]]:
         ("pair_obs", sk * lay.n_faces * 4),     # per pair: F faces [nx ny nz b]
         ("pair_act", sk), ("seg_on", lay.n_samples),
         ("pair_ref", sk),                       # per pair: the face slack the log-sum-exp is centred on
-
+        ("turn_on", lay.n_steps),               # per step: 1 for a turn step (C_acc into it uses dt)
     ]
 
 
@@ -216,12 +216,17 @@ def build(lay: Layout, beta: float, solver: str = "ipopt", opts: dict | None = N
     for k in range(lay.n_steps):
         leq(W[k][2] * P["r_min"][0] - W[k][1])
         leq(-W[k][2] * P["r_min"][0] - W[k][1])
-    # C_acc with the corrected indexing: the change into step k is bounded by a_max * tau_k.
+    # C_acc with the corrected indexing: the change into step k is bounded by a_max * tau_k. Into a
+    # turn step it is bounded by a_max * dt: the leader stands still during the turn, so a long turn
+    # step would otherwise let it stop dead from up to a_max * delta_max, and the followers
+    # overshot their stopped slots (towards the corner's wall) by their braking distance.
     prev = P["v_now"][0]
     for k in range(lay.n_steps):
         dv = W[k][1] - prev
-        leq(dv - P["a_max"][0] * taus[k])
-        leq(-dv - P["a_max"][0] * taus[k])
+        on = P["turn_on"][k]
+        tau_acc = on * P["dt"][0] + (1 - on) * taus[k]
+        leq(dv - P["a_max"][0] * tau_acc)
+        leq(-dv - P["a_max"][0] * tau_acc)
         prev = W[k][1]
     # C_target.
     d_end = states[-1][0:3] - P["target"]

@@ -24,6 +24,8 @@ from swarmpilot.planning.params import PlannerParams
 from swarmpilot.planning.types import LeaderState, Plan, PlannedTurn, PlanStatus, failed
 
 _TURN_MIN_RAD = math.radians(1.0)
+#: A cumulative turn below this is no turn (solver states carry ~1e-9 of gap-constraint noise), rad.
+_A_ZERO_RAD = 1e-6
 #: Hysteresis of the clearance-pair selection in a warm re-solve, m.
 _PAIR_HYST_M = 0.03
 _IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -77,6 +79,11 @@ class _ShapeInfo:
         self.o = slots[:, :2] - c[:2]          # body offsets from the envelope centre
         self.h = slots[:, 2].copy()
         self.p = shape.p_m.copy()
+        # Before any turn the lateral offsets are the shape's own q. They equal o_y only when the
+        # envelope centre lies on the leader's axis; a shape re-expressed from positions (not
+        # re-placed by migrate) may have it off by the followers' tracking error, and a plan
+        # checked with o_y then put a slot 3 cm nearer a wall than checked (corridor, c1 0, seed 1).
+        self.q0 = shape.q_m.copy()
         if params.r_min_m is not None:
             self.r_min = params.r_min_m
         else:  # DESIGN 4's speed bound, raised until no two followers come closer on a steady arc
@@ -88,14 +95,15 @@ class _ShapeInfo:
     def q_of(self, A: np.ndarray, lam: float) -> np.ndarray:
         """(S, n) lateral offsets after a cumulative turn A (S,) at lateral scale lam."""
         A = np.asarray(A)[:, None]
-        return lam * (-np.sin(A) * self.o[None, :, 0] + np.cos(A) * self.o[None, :, 1])
+        turned = -np.sin(A) * self.o[None, :, 0] + np.cos(A) * self.o[None, :, 1]
+        return lam * np.where(np.abs(A) < _A_ZERO_RAD, self.q0[None, :], turned)
 
     def p_of(self, A: np.ndarray) -> np.ndarray:
         """(S, n) arc length behind the leader after a cumulative turn A."""
         A = np.asarray(A)[:, None]
         along = np.cos(A) * self.o[None, :, 0] + np.sin(A) * self.o[None, :, 1]
         p_turned = self.r_mig - along
-        return np.where(np.abs(A) < 1e-9, self.p[None, :], p_turned)
+        return np.where(np.abs(A) < _A_ZERO_RAD, self.p[None, :], p_turned)
 
 
 def _arc_separation(shape: FormationShape, radius_m: float) -> float:
@@ -118,8 +126,10 @@ def _separation_r_min(shape: FormationShape, r0_m: float, margin_m: float = 0.0)
     """r0_m, or the smallest larger radius (within 1 cm) at which steady arcs keep the shape's
     minimum separation plus margin_m (paper-10 at R = 1.0 m brings followers 5 and 7 to 0.297 m <
     0.30 m)."""
-    sep = float(shape.min_separation_m or 0.0) + float(margin_m)
-    if shape.n < 2 or _arc_separation(shape, r0_m) >= sep - 1e-9:
+    # 1e-6 m of tolerance: pairs that no curvature moves (paper-10's stacked pairs, 0.4 m apart) sit
+    # exactly at a separation of 0.30 + 0.10 up to rounding, which otherwise read as "never" (128 m)
+    sep = float(shape.min_separation_m or 0.0) + float(margin_m) - 1e-6
+    if shape.n < 2 or _arc_separation(shape, r0_m) >= sep:
         return r0_m
     lo, hi = r0_m, 2.0 * r0_m
     while _arc_separation(shape, hi) < sep and hi < 100.0 * r0_m:
@@ -130,24 +140,35 @@ def _separation_r_min(shape: FormationShape, r0_m: float, margin_m: float = 0.0)
     return hi
 
 
-def lambda_floor(shape: FormationShape, min_separation_m: float, tol_m: float = 0.0) -> float:
-    """Smallest lateral scale at which every pair of slots is >= min_separation_m + tol_m apart
-    (1.0 when even the full shape is not)."""
+def lambda_floor(shape: FormationShape, min_separation_m: float, tol_m: float = 0.0,
+                 lam_ref: float = 1.0) -> float:
+    """Smallest lateral scale (<= lam_ref) at which no pair of slots is closer than
+    min_separation_m + tol_m, or than it already is at lam_ref if that is less.
+
+    Narrowing only brings slots closer. A pair that is already nearer than the separation at
+    lam_ref (the bent shape a migration leaves: the pairs of one side on a 1 m arc, 0.31 m) limits
+    the narrowing but never forces a widening: with a plain "1.0 when even the full shape is not"
+    the loop widened the narrowed formation towards the corridor's walls after a migration
+    (corridor, c1 0, seed 1: a follower from 0.43 m to 0.23 m of the wall while holding)."""
     pts = shape.slots_leader_frame_m()
     if len(pts) < 2:
         return 0.0
+    lam_ref = float(min(max(lam_ref, 0.0), 1.0))
 
-    def ok(lam: float) -> bool:
+    def dist(lam: float) -> np.ndarray:
         s = pts * np.array([1.0, lam, 1.0])
         d = np.linalg.norm(s[:, None] - s[None], axis=-1)
         d[np.diag_indices(len(s))] = np.inf
-        return bool(d.min() >= min_separation_m + tol_m)
+        return d
+
+    need = np.minimum(dist(lam_ref) - 1e-9, min_separation_m + tol_m)
+
+    def ok(lam: float) -> bool:
+        return bool(np.all(dist(lam) >= need))
 
     if ok(0.0):
         return 0.0
-    if not ok(1.0):
-        return 1.0
-    lo, hi = 0.0, 1.0
+    lo, hi = 0.0, lam_ref
     for _ in range(30):
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if ok(mid) else (mid, hi)
@@ -377,6 +398,14 @@ class Planner:
         rest = _remainder(traj, now_s)
         if self._verify(rest, leader, target, r_target, info):
             return None
+        # Inside the control horizon the NLP changes speed by at most a_max * dt per step; a speed
+        # step the planning steps allowed (up to a_max * delta) that has come this near is re-solved
+        # (spread over control steps), not flown as a jump the followers would overshoot.
+        vh = np.array([sg.v_h_m_s for sg in rest.segments])
+        dv = np.abs(np.diff(np.concatenate([[leader.v_h_m_s], vh])))
+        near = rest.knot_times_s[:-1] < now_s + prm.n_steps * prm.dt_s
+        if np.any(near & (dv > prm.a_max_m_s2 * prm.dt_s + 1e-3)):
+            return None
         clear = self._check_clearance(rest, obstacles + self._slabs, info, warm.lambda_lateral)
         if clear < prm.r_a_m - prm.check_tol_m:
             return None
@@ -416,7 +445,7 @@ class Planner:
         widen beyond its present scale (the warm plan's) until they are out."""
         prm = self.params
         left = np.array([-math.sin(leader.heading_rad), math.cos(leader.heading_rad), 0.0])
-        slot = leader.pos_map_m[None, :] + info.o[:, 1:2] * left[None, :]
+        slot = leader.pos_map_m[None, :] + info.q0[:, None] * left[None, :]
         slot[:, 2] += info.h
         if len(fol) != len(slot):
             return 1.0
@@ -537,6 +566,7 @@ class Planner:
                                1.0)
         vals = self._values(leader, target, r_target, info)
         vals["seg_on"] = self._seg_on(lay, flags)
+        vals["turn_on"] = np.asarray(flags, dtype=float)
         # the guess's sample points, from the same model as the NLP (states are x0's own)
         sp, sphi, sA = self._samples_of(lay, W, Xs, taus, leader, info)
         act = self._activity(lay, Xs, flags, sp, sA, info, leader)
@@ -700,7 +730,8 @@ class Planner:
             blk[:, :, :nf, 3] = bsel
             pair_obs[:, :kk] = np.where(valid[..., None, None], blk, pair_obs[:, :kk])
             pair_fol[:, :kk, 0] = info.o[fi, 0]
-            pair_fol[:, :kk, 1] = info.o[fi, 1]
+            # the NLP's offset lam * (-sin A o_x + cos A o_y) is lam * o_y at A = 0: give it q there
+            pair_fol[:, :kk, 1] = np.where(np.abs(sA)[:, None] < _A_ZERO_RAD, info.q0[fi], info.o[fi, 1])
             pair_fol[:, :kk, 2] = info.h[fi]
             pair_act[:, :kk] = valid
             ids[:, :kk] = np.where(valid, self._obs_keys[oj] * 1024 + fi, -1)
@@ -802,7 +833,10 @@ class Planner:
         if np.any(np.abs(om) * info.r_min > vh + tol):
             return "check: turning radius below R_min"
         dv = np.diff(np.concatenate([[leader.v_h_m_s], vh]))
-        if np.any(np.abs(dv) > prm.a_max_m_s2 * tau + tol):
+        # the leader stands during a turn: it must have slowed to a stop before it (as the NLP)
+        turning = np.array([s.alpha_rad != 0.0 for s in traj.segments])
+        tau_acc = np.where(turning, prm.dt_s, tau)
+        if np.any(np.abs(dv) > prm.a_max_m_s2 * tau_acc + tol):
             return "check: acceleration limit exceeded"
         miss = float(np.linalg.norm(traj.knots[-1] - target)) - r_target
         if miss > 1e-3:

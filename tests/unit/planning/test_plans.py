@@ -77,7 +77,7 @@ def check_plan(plan: Plan, prm: PlannerParams, shape: FormationShape, leader: Le
         assert abs(sg.v_h_m_s - v_prev) <= prm.a_max_m_s2 * sg.duration_s + TOL, f"segment {k}: C_acc"
         if sg.alpha_rad != 0.0:
             assert sg.v_h_m_s == 0.0 and sg.omega_rad_s == 0.0, "a turn only while stopped"
-            assert v_prev <= prm.a_max_m_s2 * sg.duration_s + TOL
+            assert v_prev <= prm.a_max_m_s2 * prm.dt_s + TOL, "no stop from speed into a turn"
         v_prev = sg.v_h_m_s
     assert np.linalg.norm(traj.knots[-1] - np.asarray(target)) <= r_target + TOL
     assert plan.n_maneuvers == sum(1 for sg in traj.segments if abs(sg.alpha_rad) > math.radians(1.0))

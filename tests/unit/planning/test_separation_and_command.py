@@ -24,6 +24,25 @@ def test_paper_10_needs_a_larger_radius_than_the_speed_bound_to_keep_its_separat
     assert _arc_separation(shape, r) >= shape.min_separation_m
 
 
+def test_a_margin_up_to_the_stacked_pairs_spacing_gives_a_finite_radius_on_the_migrated_shape():
+    # paper-10's stacked pairs are 0.40 m apart whatever the curvature: a margin of 0.10 over the
+    # 0.30 m minimum is reachable (R ~ 2.03 m), also for the shape re-placed at the start pose,
+    # whose heights carry rounding (1.45 - 1.25); a margin of 0.12 is not (no radius keeps 0.42 m)
+    from swarmpilot.formation import migrate, straight_slots_map_m
+
+    shape = load_mission(MISSIONS / "corridor-10.yaml").formation
+    slots = straight_slots_map_m(shape, [1.8, 1.1, 1.25], 0.0)
+    _, placed = migrate(slots, shape.ids, 1.25, 0.0, None, shape.vehicle_radius_m,
+                        min_separation_m=shape.min_separation_m)
+    r0 = r_min_m(placed, 1.4)
+    for s in (shape, placed):
+        r = _separation_r_min(s, r0, 0.10)
+        assert 1.9 < r < 2.2
+        assert _arc_separation(s, r) >= 0.40 - 1e-6
+        assert _arc_separation(s, r - 0.05) < 0.40 - 1e-6
+    assert _separation_r_min(placed, r0, 0.12) >= 100.0 * r0
+
+
 def test_paper_4_keeps_the_speed_bound_radius():
     shape = load_mission(MISSIONS / "corridor.yaml").formation
     r0 = r_min_m(shape, 1.4)
