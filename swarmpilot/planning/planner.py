@@ -91,6 +91,8 @@ class _ShapeInfo:
                                            params.arc_separation_margin_m)
         self.q_abs_max = float(np.max(np.abs(shape.q_m)))
         self.lam_lb = max(params.lambda_min, lambda_floor(shape, float(shape.min_separation_m or 0.0), -1e-9))
+        if params.r_min_m is None:
+            self.lam_lb = _arc_lambda_floor(shape, self.r_min, self.lam_lb, params.arc_separation_margin_m)
 
     def q_of(self, A: np.ndarray, lam: float) -> np.ndarray:
         """(S, n) lateral offsets after a cumulative turn A (S,) at lateral scale lam."""
@@ -106,10 +108,10 @@ class _ShapeInfo:
         return np.where(np.abs(A) < _A_ZERO_RAD, self.p[None, :], p_turned)
 
 
-def _arc_separation(shape: FormationShape, radius_m: float) -> float:
+def _arc_separation(shape: FormationShape, radius_m: float, lam: float = 1.0) -> float:
     """Smallest 3D distance between two followers while the leader turns steadily on radius_m
-    (left and right): follower i sits at arc -p_i on the leader's circle, q_i along its normal."""
-    p, q, h = shape.p_m, shape.q_m, shape.h_m
+    (left and right): follower i sits at arc -p_i on the leader's circle, lam * q_i along its normal."""
+    p, q, h = shape.p_m, lam * shape.q_m, shape.h_m
     best = math.inf
     for r in (radius_m, -radius_m):
         th = -p / r
@@ -137,6 +139,22 @@ def _separation_r_min(shape: FormationShape, r0_m: float, margin_m: float = 0.0)
     while hi - lo > 0.01:
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if _arc_separation(shape, mid) < sep else (lo, mid)
+    return hi
+
+
+def _arc_lambda_floor(shape: FormationShape, r_min: float, lam_lb: float, margin_m: float) -> float:
+    """lam_lb, raised until arcs of r_min keep the narrowed shape as far apart as R_min keeps the
+    full one (the shape's minimum separation plus margin_m). R_min is derived for lambda = 1, but
+    the NLP bends and narrows at once: corridor-10 (margin 0.10, w_lambda 20) planned slots 0.364 m
+    apart on its last arc. Unchanged when even the full shape does not keep it on those arcs."""
+    sep = float(shape.min_separation_m or 0.0) + float(margin_m) - 1e-6
+    if shape.n < 2 or lam_lb >= 1.0 or _arc_separation(shape, r_min, lam_lb) >= sep \
+            or _arc_separation(shape, r_min, 1.0) < sep:
+        return lam_lb
+    lo, hi = lam_lb, 1.0
+    while hi - lo > 1e-3:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _arc_separation(shape, r_min, mid) < sep else (lo, mid)
     return hi
 
 
@@ -330,6 +348,17 @@ class Planner:
                     outcomes.append(f"{name}: skipped (c1 * turns >= best cost {best:.2f})")
                     continue
                 run(name, steps)
+            if not results and leader.v_h_m_s <= prm.a_max_m_s2 * prm.dt_s:
+                # Stopped and nothing flies from this heading: the shape a migration left (set by
+                # where the followers stood) may not fit the corridor along it, while it fits once
+                # turned onto the path. Turns on the spot by less than corner_min_deg are tried
+                # only now (corridor, c1 0, seed 1: a -32 degree migration left a skewed shape that
+                # held for 20 s, every later replan infeasible).
+                for name, steps, _n, _est in self._cold_candidates(leader, poly, target, corners, info,
+                                                                   only_start_turns=True):
+                    if n_cand >= 2 * prm.max_candidates + n_warm:
+                        break
+                    run(name, steps)
         if not results:
             return failed(PlanStatus.SOLVER_FAILED, now_s, elapsed(),
                           "no turn pattern gave a safe solution (" + "; ".join(outcomes[:4]) + ")",
@@ -474,19 +503,25 @@ class Planner:
             self._ctg_key = key
         return self._ctg
 
-    def _cold_candidates(self, leader, poly, target, corners, info):
+    def _cold_candidates(self, leader, poly, target, corners, info, only_start_turns: bool = False):
         """(name, steps, turns, estimated cost) of each turn pattern that fits the horizon, cheapest
-        estimate first (c1 * turns + the guess's flight time)."""
+        estimate first (c1 * turns + the guess's flight time). only_start_turns: just the patterns
+        that begin with a turn on the spot onto the path, for any misalignment above 1 degree."""
         prm = self.params
         out = []
         idx = list(range(len(corners)))
         # A turn on the spot first, when the path leaves in another direction than the heading
         # (a target behind the formation) and the leader is (nearly) stopped.
-        starts: list[tuple[str, np.ndarray, list[Step]]] = [("", leader.pos_map_m, [])]
+        starts: list[tuple[str, np.ndarray, list[Step]]] = []
+        if not only_start_turns:
+            starts.append(("", leader.pos_map_m, []))
         d0 = poly[min(1, len(poly) - 1)] - poly[0]
         psi = math.atan2(d0[1], d0[0]) if np.hypot(*d0) > 1e-6 else leader.heading_rad
         alpha0 = math.remainder(psi - leader.heading_rad, 2 * math.pi)
-        if abs(alpha0) > math.radians(prm.corner_min_deg) and leader.v_h_m_s <= prm.a_max_m_s2 * prm.dt_s:
+        big = abs(alpha0) > math.radians(prm.corner_min_deg)
+        if only_start_turns:  # the ones the normal enumeration left out
+            big = not big and abs(alpha0) > _TURN_MIN_RAD
+        if big and leader.v_h_m_s <= prm.a_max_m_s2 * prm.dt_s:
             c = leader.pos_map_m[:2] - info.r_mig * np.array([math.cos(leader.heading_rad),
                                                               math.sin(leader.heading_rad)])
             p_new = np.array([*(c + info.r_mig * np.array([math.cos(psi), math.sin(psi)])),
