@@ -2,7 +2,8 @@
 # formation (paper-10), start and target as corridor-10.yaml with corridor-uwb's flight settings: a
 # 10 Hz / 2 cm absolute fix standing in for the relative localization (with corridor-10.yaml's 1 Hz /
 # 5 cm fix the corrected estimate is ~5.5 cm rms, too coarse for paper-10's 0.3-0.4 m spacing),
-# w_lambda 200, 0.7 m/s and 0.35 m/s^2. Fly it with `sim run --camera-rate 0`: ten daemons fusing camera
+# w_lambda 200, 0.7 m/s and 0.35 m/s^2, and corridor-10.yaml's arc_separation_margin_m 0.10 (planned slots
+# >= 0.40 m apart on arcs). Fly it with `sim run --camera-rate 0`: ten daemons fusing camera
 # frames on two cores were starved (ticks 0.3-0.7 s apart, frame fusion up to 0.98 s, /tmp/srT1, srT2).
 version: 1
 name: corridor-10
@@ -12,4 +13,4 @@ start: {position_m: [1.8, 1.1, 1.25], yaw_deg: 0}
 target: {position_m: [12.6, 5.1, 1.25], radius_m: 0.4}
 sensing_range_m: 2.0
 global_fix: {rate_hz: 10.0, sigma_m: 0.02}
-planner: {w_lambda: 200.0, v_h_max_m_s: 0.7, a_max_m_s2: 0.35}
+planner: {w_lambda: 200.0, v_h_max_m_s: 0.7, a_max_m_s2: 0.35, arc_separation_margin_m: 0.10}

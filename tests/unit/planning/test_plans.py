@@ -4,6 +4,7 @@ the plan; warm starts keep the optimum; failures hold without a trajectory."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -14,6 +15,8 @@ from swarmpilot.config import load_mission
 from swarmpilot.formation import (
     FormationShape,
     LeaderPath,
+    LeaderSegment,
+    LeaderTrajectory,
     follower_desired_states,
     migrate,
     r_min_m,
@@ -22,6 +25,7 @@ from swarmpilot.formation import (
 )
 from swarmpilot.geometry import ConvexPolytope, batch_signed_point_distances
 from swarmpilot.planning import LeaderState, Plan, Planner, PlannerParams, PlanStatus
+from swarmpilot.planning.planner import _arc_separation, _ShapeInfo, lambda_floor
 
 MISSIONS = Path(__file__).resolve().parents[3] / "config" / "missions"
 SHAPE = FormationShape.from_slots("paper-4", 0.15, [(1, 0.5, 0.4, 0.0), (2, 0.5, -0.4, 0.0),
@@ -274,3 +278,78 @@ def test_the_shape_does_not_widen_while_followers_are_still_in_the_door_and_a_la
     clear = check_plan(nxt, prm, shape, now, every, m.target_pos_m, m.target_radius_m,
                        (m.world.bounds.min_m, m.world.bounds.max_m))
     assert clear >= prm.r_a_m - prm.check_tol_m - 0.02
+
+
+# --- shapes a migration leaves (set by where the followers stood), the narrowed shape on arcs ---
+
+def _pair_distances(shape: FormationShape, lam: float) -> np.ndarray:
+    pts = shape.slots_leader_frame_m() * np.array([1.0, lam, 1.0])
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    return d[np.triu_indices(len(pts), 1)]
+
+
+def test_a_shape_whose_envelope_centre_is_off_the_leader_axis_is_checked_where_it_flies():
+    # The leader 0.15 m left of the followers' centre line, as after a migration from real
+    # positions. With the offsets from the envelope centre (+-0.4 m instead of +0.25 / -0.55) the
+    # exact check saw the right-hand followers 0.15 m farther from a wall on the right than the
+    # formation model flies them (corridor, c1 0, seed 1: 0.282 m checked, 0.252 m flown).
+    slots = straight_slots_map_m(SHAPE, np.array([2.0, 3.0, 1.2]), 0.0)
+    lead = np.array([2.2, 3.15, 1.2])
+    shape = reframe_shape(slots, SHAPE.ids, lead, 0.0, 0.15, min_separation_m=SHAPE.min_separation_m)
+    c, _ = shape.envelope()
+    assert abs(c[1]) > 0.14  # the precondition of the old model is really broken
+    wall = [ConvexPolytope.from_box(np.array([0.0, 0.0, 0.0]), np.array([12.0, 2.3, 3.0]))]
+    prm = PlannerParams()
+    pl = Planner(prm, shape, [0, 0, 0], [12, 6, 3])
+    info = _ShapeInfo(shape, prm)
+    traj = LeaderTrajectory(0.0, tuple(lead), 0.0, (LeaderSegment(6.0, 0.5, 0.0, 0.0),),
+                            migration_radius_m=info.r_mig)
+    plan = Plan(status=PlanStatus.OK, t0_s=0.0, solve_time_s=0.0, trajectory=traj, pieces=(traj,),
+                lambda_lateral=1.0)
+    for lam in (1.0, 0.7):
+        flown = batch_signed_point_distances(
+            follower_positions(dataclasses.replace(plan, lambda_lateral=lam), shape).reshape(-1, 3),
+            wall).min()
+        assert pl._check_clearance(traj, wall, info, lam) == pytest.approx(flown, abs=0.01)
+    assert flown == pytest.approx(3.15 - 0.55 * 0.7 - 2.3, abs=0.01)
+
+
+def test_the_lateral_offsets_before_a_turn_are_the_shapes_own():
+    slots = straight_slots_map_m(SHAPE, np.array([2.0, 3.0, 1.2]), 0.0)
+    shape = reframe_shape(slots, SHAPE.ids, [2.2, 3.1, 1.2], 0.0, 0.15, min_separation_m=0.3)
+    info = _ShapeInfo(shape, PlannerParams())
+    assert np.allclose(info.q_of(np.zeros(1), 0.7)[0], 0.7 * shape.q_m)
+    assert np.allclose(info.p_of(np.zeros(1))[0], shape.p_m)
+
+
+def test_narrowing_after_a_migration_never_widens_the_shape_and_never_brings_a_pair_closer():
+    # a bent shape: followers 1 and 3 (one side) 0.32 m apart, below the 0.40 m separation floor
+    bent = FormationShape.from_slots("bent", 0.15, [(1, 0.5, 0.4, 0.0), (2, 0.5, -0.4, 0.0),
+                                                   (3, 0.75, 0.35, 0.2), (4, 0.9, -0.4, 0.2)], 0.3)
+    sep = 0.40
+    assert _pair_distances(bent, 1.0).min() < sep
+    for lam_ref in (0.6, 0.8, 1.0):
+        lam = lambda_floor(bent, sep, 1e-6, lam_ref=lam_ref)
+        assert lam <= lam_ref + 1e-9
+        need = np.minimum(_pair_distances(bent, lam_ref), sep)
+        assert np.all(_pair_distances(bent, lam) >= need - 1e-6)
+        if lam > 0.01:
+            assert np.any(_pair_distances(bent, lam - 0.01) < need - 1e-6)
+    # a shape that keeps the separation: the floor is where the side-by-side pairs reach it
+    assert lambda_floor(SHAPE, sep, 1e-6) == pytest.approx(0.5, abs=1e-5)
+    assert lambda_floor(SHAPE, sep, 1e-6, lam_ref=0.8) == pytest.approx(0.5, abs=1e-5)
+
+
+def test_narrowing_is_limited_to_what_keeps_the_arc_separation_at_r_min():
+    shape = load_mission(MISSIONS / "corridor-10.yaml").formation
+    prm = PlannerParams(arc_separation_margin_m=0.10)
+    info = _ShapeInfo(shape, prm)
+    plain = lambda_floor(shape, shape.min_separation_m, -1e-9)
+    assert info.lam_lb > plain + 0.02
+    assert _arc_separation(shape, info.r_min, info.lam_lb) >= 0.40 - 1e-6
+    assert _arc_separation(shape, info.r_min, info.lam_lb - 0.01) < 0.40 - 1e-6
+    # paper-4 narrows to 0.5 (side by side pairs 0.4 m apart), which its arcs allow: unchanged
+    p4 = load_mission(MISSIONS / "corridor.yaml").formation
+    info4 = _ShapeInfo(p4, PlannerParams(lambda_min=0.5))
+    assert info4.lam_lb == pytest.approx(0.5)
+    assert info4.r_min >= r_min_m(p4, 1.4)
