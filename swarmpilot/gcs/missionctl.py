@@ -176,4 +176,7 @@ class MissionStarter:
             self.command_all("takeoff", max(5.0, t.ready_s - (time.monotonic() - started)))
             self.wait_lifecycle({"formation"}, t.takeoff_s, "in formation at the slots")
         self.command_all("start", t.start_s)
-        self.wait_lifecycle({"mission", "landing", "landed"}, t.start_s, "flying the mission")
+        # hold counts: a started vehicle holds its slot until the planner's first trajectory, which on
+        # corridor-10 came a minute after the start (a 64 s solver warm-up on a loaded machine, /tmp/s10f)
+        self.wait_lifecycle({"mission", "hold", "landing", "landed"}, t.start_s,
+                            "started (flying the mission, or holding for its first trajectory)")
