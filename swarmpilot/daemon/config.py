@@ -137,7 +137,7 @@ class EstimationSection(StrictModel):
                                         "neighbours (perception channel) with their broadcast states")
     log_kf: Bool = Field(False, description="with source autopilot: run the onboard filter alongside and "
                                             "log it (comparison); always on with onboard_kf")
-    max_correction_m: Float = Field(1.0, ge=0.0, le=10.0, description="onboard_kf, autopilot_fix: largest "
+    max_correction_m: Float = Field(1.0, ge=0.0, le=100.0, description="onboard_kf, autopilot_fix: largest "
                                     "offset between our and the autopilot's position applied to setpoints, m")
     init_sigma_m: Float = Field(0.05, gt=0.0, le=10.0, description="position 1-sigma of the filter at "
                                                                     "rest before takeoff, m")

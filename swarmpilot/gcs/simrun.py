@@ -373,11 +373,14 @@ class SimRun:
                 # max_correction_m: the sitl's flow estimate drifts ~0.9 m (1 sigma) in 40 s of flight
                 # and ~2.5 m in 80 s (bias walk 0.006 m/s/sqrt(s), 2 % scale); the 1 m default clamp let
                 # a vehicle fly 0.4 m off its slot into a wall (/tmp/srK7), a 3 m clamp let one holding
-                # for 75 s drift 1.9 m into the door wall (srU1). The fix gate rejects outliers.
+                # for 75 s drift 1.9 m into the door wall (srU1), and a 10 m clamp was reached after 2.5
+                # minutes of hovering while corridor-10's planner warmed up on a loaded machine: the
+                # clamped part of the drift became motion, into a neighbour (/tmp/s10g). ~T^1.5 growth:
+                # 50 m covers ~8 minutes. The fix gate rejects outliers.
                 # The simulator's camera rings (--cameras) feed the same drift filter through the
                 # neighbours' broadcast states (relative_localization, on by default).
                 # lag_prior_s: the sitl vehicle's estimate lag, as a real vehicle's would come from its logs
-                data["estimation"] = {"source": "autopilot_fix", "max_correction_m": 10.0,
+                data["estimation"] = {"source": "autopilot_fix", "max_correction_m": 50.0,
                                       "lag_prior_s": self._sim_vehicle_value("est_lag_s")}
             paths[name] = cfg_dir / f"vehicle-{vid}.yaml"
             paths[name].write_text(yaml.safe_dump(data, sort_keys=False))
