@@ -37,7 +37,7 @@ def test_office_passes_the_door_and_avoids_the_late_panel_a_follower_published(t
 
 def test_corridor_10_flies_ten_vehicles_to_the_target(tmp_path):
     rc, s = sim_run(tmp_path / "c10", "corridor-10-uwb", "--max-time", "300", "--camera-rate", "0",
-                    first_instance=30)
+                    "--candidates", "gcs", first_instance=30)
     check_clean_arrival(rc, s)
     assert len(s["vehicles"]) == 10
 
