@@ -172,6 +172,7 @@ def main() -> int:
     with SwarmSession(conf, "bench") as s:
         board = StatusBoard().attach(s)
         node = ElectionNode(s, Candidate(0, "bench"), ElectionParams(settle_s=0.3)).start()
+        s.declare_planner_ready("bench", mission.name)  # its hover plan needs no solver
         procs["sitl"] = Supervised(
             "sitl",
             [

@@ -23,6 +23,12 @@ def check_chunk(value: str, what: str) -> str:
     return value
 
 
+def mission_chunk(name: str) -> str:
+    """A mission name as one key chunk: characters a chunk may not hold become '_' (64 at most)."""
+    text = re.sub(r"[^A-Za-z0-9_.+-]", "_", str(name))[:64] or "_"
+    return text if text[0].isalnum() else "m" + text[:63]
+
+
 def check_vehicle_id(vid: int) -> int:
     if type(vid) is not int or not 1 <= vid <= MAX_VEHICLE_ID:
         raise InputError(f"vehicle id: must be an integer in [1, {MAX_VEHICLE_ID}], got {vid!r}")
@@ -45,12 +51,13 @@ class ParsedKey:
     """What a concrete key names: kind plus the ids it carries (vehicle, obstacle, target, node)."""
 
     kind: str  # vehicle_state, leader_trajectory, obstacle, mission, cmd, alive_vehicle, alive_planner,
-    # election_epoch
+    # alive_ready, election_epoch
     vehicle_id: int | None = None
     obstacle_id: str | None = None
     target: str | None = None  # cmd target: "all" or a vehicle id as text
     node_id: str | None = None
     priority: int | None = None
+    mission: str | None = None  # alive_ready: the mission (its key chunk) the planner's solver is built for
 
 
 class Keys:
@@ -97,6 +104,13 @@ class Keys:
     def alive_planners(self) -> str:
         return f"{self.root}/alive/planner/**"
 
+    def alive_ready(self, node_id: str, mission: str) -> str:
+        """A planner candidate whose solver for this mission is built (it can plan it now)."""
+        return f"{self.root}/alive/ready/{check_chunk(node_id, 'planner id')}/{mission_chunk(mission)}"
+
+    def alive_readies(self) -> str:
+        return f"{self.root}/alive/ready/**"
+
     def election_epoch(self, node_id: str) -> str:
         """Queryable of each election participant (not in DESIGN 7's table: an addition)."""
         return f"{self.root}/election/epoch/{check_chunk(node_id, 'node id')}"
@@ -140,6 +154,9 @@ class Keys:
                 return ParsedKey("alive_vehicle", vehicle_id=_parse_vid(vid))
             case ["election", "epoch", nid]:
                 return ParsedKey("election_epoch", node_id=check_chunk(nid, "node id"))
+            case ["alive", "ready", nid, mission]:
+                return ParsedKey("alive_ready", node_id=check_chunk(nid, "planner id"),
+                                 mission=check_chunk(mission, "mission"))
             case ["alive", "planner", nid, prio]:
                 if not prio.isdigit():
                     return None

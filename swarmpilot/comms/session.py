@@ -464,6 +464,24 @@ class SwarmSession:
         return self._keep(self.zenoh.liveliness().declare_token(
             self.keys.alive_planner(cand.id, cand.priority)))
 
+    def declare_planner_ready(self, node_id: str, mission: str) -> Subscription:
+        """This planner can plan `mission` now (its solver is built): close() when it no longer can."""
+        return self._keep(self.zenoh.liveliness().declare_token(self.keys.alive_ready(node_id, mission)))
+
+    def watch_ready(self, cb: Callable[[str, str, bool], None]) -> Subscription:
+        """cb(planner id, mission key chunk, ready) for alive/ready tokens, now and on every change."""
+        import zenoh
+
+        def on_sample(sample: Any) -> None:
+            p = self.keys.parse(str(sample.key_expr))
+            if p is None or p.kind != "alive_ready" or p.node_id is None or p.mission is None:
+                self.counters.drop("alive", KEY_MISMATCH)
+                return
+            self._guarded("alive", cb, p.node_id, p.mission, sample.kind == zenoh.SampleKind.PUT)
+
+        return self._keep(self.zenoh.liveliness().declare_subscriber(
+            self.keys.alive_readies(), on_sample, history=True))
+
     def watch_vehicles(self, cb: Callable[[int, bool], None]) -> Subscription:
         """cb(vehicle_id, alive) for every token present now (history) and every change."""
         import zenoh
@@ -501,11 +519,25 @@ class Membership:
         self._lock = threading.Lock()
         self._vehicles: set[int] = set()
         self._planners: dict[str, Candidate] = {}
+        self._ready: set[tuple[str, str]] = set()  # (planner id, mission key chunk)
 
     def attach(self, session: SwarmSession) -> Membership:
         session.watch_vehicles(self.on_vehicle)
         session.watch_planners(self.on_planner)
+        session.watch_ready(self.on_ready)
         return self
+
+    def on_ready(self, node_id: str, mission: str, ready: bool) -> None:
+        with self._lock:
+            (self._ready.add if ready else self._ready.discard)((node_id, mission))
+
+    def ready_planners(self, mission: str) -> list[str]:
+        """Alive planner candidates whose solver for this mission (its name) is built."""
+        from swarmpilot.comms.keys import mission_chunk
+
+        chunk = mission_chunk(mission)
+        with self._lock:
+            return sorted(n for n, m in self._ready if m == chunk and n in self._planners)
 
     def on_vehicle(self, vid: int, alive: bool) -> None:
         with self._lock:

@@ -180,6 +180,7 @@ class PlannerService:
         self._warm: dict[int, Any] = {}  # id(mission) -> warmed Planner
         self._warming: dict[int, threading.Event] = {}  # id(mission) -> set when the warm-up ended
         self._to_warm: Mission | None = None  # the mission whose solver the planner thread builds next
+        self._ready_token: Any = None  # alive/ready/<id>/<mission>: this node can plan that mission now
         self._term_ended = False
         self.republished = 0
         self._standing: tuple[np.ndarray, float, Any] = (np.zeros(3), 0.0, None)
@@ -212,6 +213,7 @@ class PlannerService:
 
     def stop(self) -> None:
         self._stop.set()
+        self._drop_ready()
         for th, wait_s in ((self._thread, 30.0), (self._beat, 5.0)):  # a solver build is not interruptible
             if th is not None:
                 th.join(timeout=wait_s)
@@ -229,8 +231,27 @@ class PlannerService:
             self.map.put(ob)
         log.info("planner: mission %s from %s", m.name, m.issuer)
         if self.warm and self.loop_factory is default_loop_factory:
+            self._drop_ready()  # ready again once this mission's solver is built
             self._warming[id(m)] = threading.Event()
             self._to_warm = m  # built by the planner thread, see _CasadiThreadGC
+        else:
+            self._declare_ready(m)  # nothing to build ahead
+
+    def _declare_ready(self, m: Mission) -> None:
+        """Tell the ground station this node can plan m now: it takes off only then (a planner building
+        its solver while ten vehicles took off on two cores starved their setpoint streams, /tmp/s10l)."""
+        self._drop_ready()
+        declare = getattr(self.session, "declare_planner_ready", None)
+        if callable(declare):
+            try:
+                self._ready_token = declare(self.candidate.id, m.name)
+            except Exception as exc:  # a missing token only delays starts; never the planner
+                log.warning("planner: ready token for %s not declared: %s", m.name, exc)
+
+    def _drop_ready(self) -> None:
+        tok, self._ready_token = self._ready_token, None
+        if tok is not None:
+            tok.close()
 
     def _warm_pending(self) -> None:
         # Building a solver takes seconds of CPU: not during the host vehicle's link, preflight,
@@ -251,6 +272,10 @@ class PlannerService:
         finally:
             self._warming[id(m)].set()
         log.info("planner: solver for mission %s ready in %.1f s", m.name, time.monotonic() - t)
+        with self._lock:
+            current = self.mission is m
+        if current:
+            self._declare_ready(m)
 
     def _on_state(self, st: VehicleState) -> None:
         with self._lock:

@@ -48,6 +48,7 @@ class StatusBoard:
         session.subscribe_trajectory(self.on_trajectory)
         session.watch_vehicles(self.on_vehicle)
         session.watch_planners(self.on_planner)
+        session.watch_ready(self.members.on_ready)
         return self
 
     def listen(self, cb: Callable[[str, Any], None]) -> None:
@@ -89,6 +90,10 @@ class StatusBoard:
     def vehicle_ids(self) -> list[int]:
         with self._lock:
             return sorted(set(self.states) | set(self.members.vehicles()))
+
+    def ready_planners(self, mission: str) -> list[str]:
+        """Alive planner candidates that can plan this mission now (alive/ready tokens)."""
+        return self.members.ready_planners(mission)
 
     def lifecycles(self) -> dict[int, str]:
         with self._lock:

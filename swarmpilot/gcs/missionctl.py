@@ -103,12 +103,21 @@ class MissionStarter:
         self.say(f"vehicles on the bus: {sorted(want)}")
 
     def wait_planner(self) -> None:
+        """A planner candidate alive, and one whose solver for this mission is built: no takeoff before
+        the mission can be planned (a 60-90 s solver build beside ten vehicles taking off on two cores
+        starved their setpoint streams into the autopilots' hold, /tmp/s10l)."""
+        started = time.monotonic()
         if not _wait(
             lambda: bool(self.board.snapshot()["planners"]), self.timeouts.planner_s, tick=self._republish
         ):
             raise MissionStartError(f"no planner candidate alive after {self.timeouts.planner_s:g} s")
         names = ", ".join(p["id"] for p in self.board.snapshot()["planners"])
         self.say(f"planner candidates: {names}")
+        left = max(1.0, self.timeouts.planner_s - (time.monotonic() - started))
+        if not _wait(lambda: bool(self.board.ready_planners(self.msg.name)), left, tick=self._republish):
+            raise MissionStartError(f"no planner candidate ready for mission {self.msg.name!r} after "
+                                    f"{self.timeouts.planner_s:g} s (its solver still building?)")
+        self.say(f"planner ready for {self.msg.name!r}: {', '.join(self.board.ready_planners(self.msg.name))}")
 
     def _fault(self, ids: list[int]) -> None:
         bad = [v for v in ids if self.board.lifecycles().get(v) == "fault"]

@@ -167,6 +167,14 @@ def run_candidate(s: SwarmSession, args: dict) -> None:
 
     node = ElectionNode(s, me, ElectionParams(settle_s=float(args.get("settle_s", 0.3))), on_change)
     node.start()
+    ready_for: set[str] = set()
+
+    def on_mission(m) -> None:  # no solver to build: ready for every mission at once
+        if m.name not in ready_for:
+            ready_for.add(m.name)
+            s.declare_planner_ready(me.id, m.name)
+
+    s.subscribe_mission(on_mission)
     emit("ready")
     try:
         while not STOP.is_set():

@@ -62,3 +62,15 @@ def test_vehicle_ids_and_priorities_are_range_checked():
     with pytest.raises(InputError, match="priority"):
         Keys("lab").alive_planner("gcs", 1000)
     assert vehicle_node_id(7) == "7"
+
+
+def test_planner_ready_tokens_name_the_planner_and_the_mission_as_one_safe_chunk():
+    from swarmpilot.comms.keys import mission_chunk
+
+    k = Keys("lab")
+    assert k.alive_ready("gcs", "corridor-10") == "swarmpilot/lab/alive/ready/gcs/corridor-10"
+    assert k.parse(k.alive_ready("v1", "office")) == ParsedKey("alive_ready", node_id="v1", mission="office")
+    assert mission_chunk("my mission/2*") == "my_mission_2_" and mission_chunk("_x") == "m_x"
+    assert k.parse(k.alive_ready("gcs", "a b")) == ParsedKey("alive_ready", node_id="gcs", mission="a_b")
+    assert k.alive_planners() == "swarmpilot/lab/alive/planner/**"  # ready tokens are not candidates
+    assert k.parse("swarmpilot/lab/alive/ready/gcs") is None

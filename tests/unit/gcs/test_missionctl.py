@@ -22,6 +22,7 @@ class FakeFleet:
     node_id = "gcs"
 
     def __init__(self, lifecycles: dict[int, str], answer_delay_s: dict[int, float] | None = None) -> None:
+        self.ready: list[str] = ["gcs"]  # planners whose solver for the mission is built
         self.lc = dict(lifecycles)
         self.delay = answer_delay_s or {}
         self.sent: list[tuple[float, str, int]] = []
@@ -57,6 +58,11 @@ class FakeFleet:
 
     def snapshot(self) -> dict:
         return {"planners": [{"id": "gcs"}]}
+
+    def ready_planners(self, mission: str) -> list[str]:
+        assert mission == "corridor"
+        with self.lock:
+            return list(self.ready)
 
 
 def starter(fleet: FakeFleet, ready_s: float = 5.0) -> MissionStarter:
@@ -96,3 +102,24 @@ def test_a_vehicle_that_never_gets_ready_fails_the_start_without_any_takeoff() -
     with pytest.raises(MissionStartError, match="ready for takeoff.*2"):
         starter(fleet, ready_s=0.5).run()
     assert takeoffs(fleet) == []
+
+
+def test_no_takeoff_is_sent_before_a_planner_can_plan_the_mission():
+    fleet = FakeFleet({1: "ready", 2: "ready", 3: "ready", 4: "ready"})
+    fleet.ready = []
+
+    def solver_built() -> None:
+        time.sleep(0.6)
+        with fleet.lock:
+            fleet.ready = ["gcs"]
+
+    t0 = time.monotonic()
+    threading.Thread(target=solver_built, daemon=True).start()
+    starter(fleet).run()
+    assert min(t for t, _ in takeoffs(fleet)) - t0 >= 0.6
+    fleet2 = FakeFleet({1: "ready", 2: "ready", 3: "ready", 4: "ready"})
+    fleet2.ready = []
+    with pytest.raises(MissionStartError, match="no planner candidate ready for mission 'corridor'"):
+        MissionStarter(fleet2, fleet2, load_mission(MISSION), StartTimeouts(5, 0.5, 5, 5, 5),
+                       say=lambda m: None).run()
+    assert takeoffs(fleet2) == []
