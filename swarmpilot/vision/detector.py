@@ -211,6 +211,16 @@ def _model_residual(roi_f: NDArray, sel: NDArray[np.bool_], outer: tuple[float, 
     res = roi_f[ys[near], xs[near]] - model
     return float(np.sqrt(np.mean(res * res))) / max(white - black, 1e-6)
 
+_SHIFT = 4  # cv2 drawing: sub-pixel bits
+_ONE = 1 << _SHIFT
+
+
+def _fill_ellipse(img: NDArray, cu: float, cv: float, a: float, b: float, ang_deg: float,
+                  value: float) -> None:
+    """A filled ellipse (window coordinates, sub-pixel centre and axes) drawn into img."""
+    cv2.ellipse(img, (int(round(cu * _ONE)), int(round(cv * _ONE))),
+                (max(int(round(a * _ONE)), 1), max(int(round(b * _ONE)), 1)), ang_deg, 0.0, 360.0, value, -1,
+                cv2.LINE_8, _SHIFT)
 
 class PatternDetector:
     """Stateful detector: call detect(frame) per frame; it tracks between calls. Not thread-safe."""
@@ -235,7 +245,11 @@ class PatternDetector:
         lost = False
         if track and self._tracks:
             for tr in self._tracks:
-                det = self._track_one(gray, tr)
+                det = None
+                if not (tr.from_inner or tr.border_cut):
+                    det = self._refine(gray, tr, passes=4)
+                if det is None:
+                    det = self._track_one(gray, tr)
                 if det is None:
                     lost = True
                 elif not any(self._same(det, f) for f in found):
@@ -303,6 +317,8 @@ class PatternDetector:
             x1, y1 = min(x + cw + mx, w), min(y + ch + my, h)
             ring = (labels[y0:y1, x0:x1] == i + 1).astype(np.uint8)
             det = self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch))
+            if det is not None and not det.from_inner:
+                det = self._refine(gray, det, check=False) or det  # what tracking measures
             if det is not None and not any(self._same(det, o) for o in out):
                 out.append(det)
         return out
@@ -385,6 +401,106 @@ class PatternDetector:
             return False
         dark = roi_f.ravel()[ann] < 0.5 * (white + black)
         return float(dark.mean()) >= need
+
+    # --- refinement on drawn masks -----------------------------------------------------------
+    def _refine(self, gray: NDArray[np.uint8], seed: PatternDetection, passes: int = 3,
+                check: bool = True) -> PatternDetection | None:
+        """Gray-level moments with masks drawn from an ellipse already known (the last detection, or the
+        one the segmentation just verified) instead of a new segmentation: no connected components, a
+        lookup table and a few cv2 calls on a window just larger than the ring. The masks' edges lie
+        where the weights are flat (background, mid-ring), so the result hardly depends on the seed and
+        tracking reproduces a full search. Iterates until the centre moves < 0.01 px.
+
+        Levels: the means of the ring's and the hole's cores. Small rings have no clean core; they keep
+        the seed's levels (fitted to the ring model at acquisition): refitting them to each new geometry
+        feeds back (a larger ellipse wants a lighter black, which makes the ellipse larger).
+        None when the window leaves the image or (check=True) the new moments fail the ring tests."""
+        p = self.params
+        h, w = gray.shape
+        var_c = 1.0 / 12.0 + p.psf_sigma_px**2
+        s_o = np.array(seed.outer_shape_px2, dtype=np.float64) / 4.0  # covariance of the outer disc
+        cuo, cvo = seed.outer_center_px
+        cui, cvi = seed.inner_center_px
+        white, black = seed.white_level, seed.black_level
+        mo = mi = None
+        ax_o = _axes(s_o)
+        if ax_o is None:
+            return None
+        for _ in range(passes):
+            a_o, b_o, ang = ax_o
+            small = b_o <= SMALL_RING_PX
+            t_out = 1.2 if small else min(1.5, 0.28 * b_o)  # mask reach past the edge, px (blur: 2 sigma)
+            hx = (a_o + 3.0) + 1.0
+            x0, y0 = int(cuo - hx), int(cvo - hx)
+            x1, y1 = int(cuo + hx) + 2, int(cvo + hx) + 2
+            if x0 < 0 or y0 < 0 or x1 > w or y1 > h:
+                return None
+            roi = gray[y0:y1, x0:x1]
+            lu, lv, iu, iv = cuo - x0, cvo - y0, cui - x0, cvi - y0
+            deg = math.degrees(ang)
+            t_hole = min(1.0, 0.5 * (1.0 - RHO) * b_o)  # the hole's mask: 1 px past its edge, at most mid-ring
+            if not small:
+                core = np.zeros(roi.shape, np.uint8)
+                _fill_ellipse(core, lu, lv, 0.82 * a_o, 0.82 * b_o, deg, 1)
+                _fill_ellipse(core, lu, lv, 0.66 * a_o, 0.66 * b_o, deg, 0)
+                hcore = np.zeros(roi.shape, np.uint8)
+                _fill_ellipse(hcore, iu, iv, 0.6 * RHO * a_o, 0.6 * RHO * b_o, deg, 1)
+                if cv2.countNonZero(core) >= 4 and cv2.countNonZero(hcore) >= 4:
+                    black, white = cv2.mean(roi, core)[0], cv2.mean(roi, hcore)[0]
+            if white - black < 5.0:
+                return None
+            kd = 1.0 / (white - black)
+            lut = np.clip((white - np.arange(256, dtype=np.float32)) * kd, -0.3, 1.3).astype(np.float32)
+            dark = cv2.LUT(roi, lut)
+            wlut = np.clip(np.float32(1.0) - lut, 0.0, 1.3)
+            # dark pixels off this ring (a neighbouring face's ring, the background past the face) and a
+            # pixel of their blur leave the mask
+            _, foreign = cv2.threshold(roi, 0.5 * (white + black), 1.0, cv2.THRESH_BINARY_INV)
+            _fill_ellipse(foreign, lu, lv, a_o + 0.7, b_o + 0.7, deg, 0)
+            out = np.zeros(roi.shape, np.float32)
+            _fill_ellipse(out, lu, lv, a_o + t_out, b_o + t_out, deg, 1.0)
+            out[cv2.dilate(foreign, _K3).view(bool)] = 0.0
+            outer_w = cv2.multiply(dark, out)
+            hole = np.zeros(roi.shape, np.float32)
+            _fill_ellipse(hole, iu, iv, RHO * a_o + t_hole, RHO * b_o + t_hole, deg, 1.0)
+            _fill_ellipse(outer_w, iu, iv, RHO * a_o + t_hole, RHO * b_o + t_hole, deg, 1.0)
+            inner_w = cv2.multiply(cv2.LUT(roi, wlut), hole)
+            mo, mi = _moments(outer_w, x0, y0), _moments(inner_w, x0, y0)
+            if mo is None or mi is None:
+                return None
+            s_new = mo[3] - var_c * np.eye(2)
+            ax_new = _axes(s_new)
+            if ax_new is None:
+                return None
+            shift = math.hypot(mo[1] - cuo, mo[2] - cvo) + abs(ax_new[0] - a_o) + abs(ax_new[1] - b_o)
+            cuo, cvo, cui, cvi, s_o, ax_o = mo[1], mo[2], mi[1], mi[2], s_new, ax_new
+            if shift < 0.01:
+                break
+        assert mo is not None and mi is not None
+        ax_i = _axes(mi[3] - var_c * np.eye(2))
+        if ax_i is None:
+            return None
+        a_o, b_o, ang_o = ax_o
+        if check:
+            a_i, b_i, _ = ax_i
+            tol = p.ratio_tolerance + p.ratio_tolerance_px / max(b_i, 0.5)
+            tol_neg = p.ratio_tolerance_thick + p.ratio_tolerance_thick_px / max(b_i, 0.5)
+            ea, eb = a_i / (a_o * RHO) - 1, b_i / (b_o * RHO) - 1
+            if (white - black < p.min_contrast
+                    or not (b_i < 2.0 or (-tol_neg <= ea <= tol and -tol_neg <= eb <= tol))
+                    or math.hypot(mo[1] - mi[1], mo[2] - mi[2]) > p.concentricity_tolerance * a_o + 0.6
+                    or abs(mo[0] / (math.pi * a_o * b_o) - 1.0) > p.roundness_tolerance
+                    or a_o / b_o > p.max_aspect
+                    or not (p.min_outer_diameter_px <= 2 * a_o <= p.max_outer_diameter_frac * h)):
+                return None
+        k = 1.0 / (1.0 - RHO2)  # perspective shift: ellipse centres move ~ radius^2, extrapolate to 0
+        cu, cv = cuo - (cuo - cui) * k, cvo - (cvo - cvi) * k
+        if math.hypot(cu - cuo, cv - cvo) > 0.1 * a_o + 0.5:  # noise, not perspective
+            cu, cv = cuo, cvo
+        s = ((float(s_o[0, 0]) * 4, float(s_o[0, 1]) * 4), (float(s_o[1, 0]) * 4, float(s_o[1, 1]) * 4))
+        return PatternDetection(float(cu), float(cv), (float(cuo), float(cvo)), s, (float(cui), float(cvi)),
+                                (float(a_o), float(b_o)), float(ang_o), float(black), float(white),
+                                False, seed.border_cut, check, seed.pattern_id)
 
     # --- verification and measurement ---------------------------------------------------------
     def _verify(self, gray: NDArray[np.uint8], ring: NDArray[np.uint8], x0: int, y0: int,
