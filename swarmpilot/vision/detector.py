@@ -213,14 +213,16 @@ def _model_residual(roi_f: NDArray, sel: NDArray[np.bool_], outer: tuple[float, 
 
 _SHIFT = 4  # cv2 drawing: sub-pixel bits
 _ONE = 1 << _SHIFT
+_AR256 = np.arange(256, dtype=np.float32)
 
 
-def _fill_ellipse(img: NDArray, cu: float, cv: float, a: float, b: float, ang_deg: float,
-                  value: float) -> None:
-    """A filled ellipse (window coordinates, sub-pixel centre and axes) drawn into img."""
-    cv2.ellipse(img, (int(round(cu * _ONE)), int(round(cv * _ONE))),
-                (max(int(round(a * _ONE)), 1), max(int(round(b * _ONE)), 1)), ang_deg, 0.0, 360.0, value, -1,
-                cv2.LINE_8, _SHIFT)
+def _axes3(sxx: float, sxy: float, syy: float) -> tuple[float, float, float] | None:
+    """_axes for a covariance given as three floats."""
+    disc = math.sqrt(max(0.25 * (sxx - syy) ** 2 + sxy * sxy, 0.0))
+    l1, l2 = 0.5 * (sxx + syy) + disc, 0.5 * (sxx + syy) - disc
+    if l2 <= 0:
+        return None
+    return 2 * math.sqrt(l1), 2 * math.sqrt(l2), 0.5 * math.atan2(2 * sxy, sxx - syy)
 
 class PatternDetector:
     """Stateful detector: call detect(frame) per frame; it tracks between calls. Not thread-safe."""
@@ -418,66 +420,80 @@ class PatternDetector:
         p = self.params
         h, w = gray.shape
         var_c = 1.0 / 12.0 + p.psf_sigma_px**2
-        s_o = np.array(seed.outer_shape_px2, dtype=np.float64) / 4.0  # covariance of the outer disc
+        (sxx, sxy), (_, syy) = seed.outer_shape_px2
+        ax_o = _axes3(sxx / 4.0, sxy / 4.0, syy / 4.0)  # of the outer disc, from its covariance
         cuo, cvo = seed.outer_center_px
         cui, cvi = seed.inner_center_px
         white, black = seed.white_level, seed.black_level
-        mo = mi = None
-        ax_o = _axes(s_o)
         if ax_o is None:
             return None
+        mo = mi = None
         for _ in range(passes):
             a_o, b_o, ang = ax_o
             small = b_o <= SMALL_RING_PX
             t_out = 1.2 if small else min(1.5, 0.28 * b_o)  # mask reach past the edge, px (blur: 2 sigma)
-            hx = (a_o + 3.0) + 1.0
+            hx = a_o + 4.0
             x0, y0 = int(cuo - hx), int(cvo - hx)
             x1, y1 = int(cuo + hx) + 2, int(cvo + hx) + 2
             if x0 < 0 or y0 < 0 or x1 > w or y1 > h:
                 return None
             roi = gray[y0:y1, x0:x1]
-            lu, lv, iu, iv = cuo - x0, cvo - y0, cui - x0, cvi - y0
+            shape = roi.shape
+            # drawing arguments in 1/16 px
+            oc = (int((cuo - x0) * _ONE + 0.5), int((cvo - y0) * _ONE + 0.5))
+            ic = (int((cui - x0) * _ONE + 0.5), int((cvi - y0) * _ONE + 0.5))
             deg = math.degrees(ang)
-            t_hole = min(1.0, 0.5 * (1.0 - RHO) * b_o)  # the hole's mask: 1 px past its edge, at most mid-ring
+            ao, bo = a_o * _ONE, b_o * _ONE
+            t_hole = min(1.0, 0.5 * (1.0 - RHO) * b_o)  # hole mask: 1 px past its edge, at most mid-ring
+            hole_ax = (int(RHO * ao + t_hole * _ONE + 0.5), max(int(RHO * bo + t_hole * _ONE + 0.5), 1))
             if not small:
-                core = np.zeros(roi.shape, np.uint8)
-                _fill_ellipse(core, lu, lv, 0.82 * a_o, 0.82 * b_o, deg, 1)
-                _fill_ellipse(core, lu, lv, 0.66 * a_o, 0.66 * b_o, deg, 0)
-                hcore = np.zeros(roi.shape, np.uint8)
-                _fill_ellipse(hcore, iu, iv, 0.6 * RHO * a_o, 0.6 * RHO * b_o, deg, 1)
+                core = np.zeros(shape, np.uint8)
+                for frac, val in ((0.82, 1), (0.66, 0)):  # the middle of the ring
+                    cv2.ellipse(core, oc, (int(frac * ao), int(frac * bo)), deg, 0, 360, val, -1, cv2.LINE_8,
+                                _SHIFT)
+                hcore = np.zeros(shape, np.uint8)
+                cv2.ellipse(hcore, ic, (int(0.6 * RHO * ao), int(0.6 * RHO * bo)), deg, 0, 360, 1, -1,
+                            cv2.LINE_8, _SHIFT)
                 if cv2.countNonZero(core) >= 4 and cv2.countNonZero(hcore) >= 4:
                     black, white = cv2.mean(roi, core)[0], cv2.mean(roi, hcore)[0]
             if white - black < 5.0:
                 return None
-            kd = 1.0 / (white - black)
-            lut = np.clip((white - np.arange(256, dtype=np.float32)) * kd, -0.3, 1.3).astype(np.float32)
-            dark = cv2.LUT(roi, lut)
-            wlut = np.clip(np.float32(1.0) - lut, 0.0, 1.3)
+            lut = (np.float32(white) - _AR256) * np.float32(1.0 / (white - black))
+            np.maximum(lut, -0.3, out=lut)
+            np.minimum(lut, 1.3, out=lut)
+            wlut = np.float32(1.0) - lut
+            np.maximum(wlut, 0.0, out=wlut)
             # dark pixels off this ring (a neighbouring face's ring, the background past the face) and a
             # pixel of their blur leave the mask
-            _, foreign = cv2.threshold(roi, 0.5 * (white + black), 1.0, cv2.THRESH_BINARY_INV)
-            _fill_ellipse(foreign, lu, lv, a_o + 0.7, b_o + 0.7, deg, 0)
-            out = np.zeros(roi.shape, np.float32)
-            _fill_ellipse(out, lu, lv, a_o + t_out, b_o + t_out, deg, 1.0)
-            out[cv2.dilate(foreign, _K3).view(bool)] = 0.0
-            outer_w = cv2.multiply(dark, out)
-            hole = np.zeros(roi.shape, np.float32)
-            _fill_ellipse(hole, iu, iv, RHO * a_o + t_hole, RHO * b_o + t_hole, deg, 1.0)
-            _fill_ellipse(outer_w, iu, iv, RHO * a_o + t_hole, RHO * b_o + t_hole, deg, 1.0)
-            inner_w = cv2.multiply(cv2.LUT(roi, wlut), hole)
-            mo, mi = _moments(outer_w, x0, y0), _moments(inner_w, x0, y0)
-            if mo is None or mi is None:
+            _, foreign = cv2.threshold(roi, 0.5 * (white + black), 1, cv2.THRESH_BINARY_INV)
+            cv2.ellipse(foreign, oc, (int(ao + 0.7 * _ONE), int(bo + 0.7 * _ONE)), deg, 0, 360, 0, -1,
+                        cv2.LINE_8, _SHIFT)
+            out = np.zeros(shape, np.uint8)
+            cv2.ellipse(out, oc, (int(ao + t_out * _ONE), int(bo + t_out * _ONE)), deg, 0, 360, 1, -1,
+                        cv2.LINE_8, _SHIFT)
+            out = cv2.subtract(out, cv2.dilate(foreign, _K3))
+            outer_w = cv2.multiply(cv2.LUT(roi, lut), out, dtype=cv2.CV_32F)
+            cv2.ellipse(outer_w, ic, hole_ax, deg, 0, 360, 1.0, -1, cv2.LINE_8, _SHIFT)
+            hole = np.zeros(shape, np.uint8)
+            cv2.ellipse(hole, ic, hole_ax, deg, 0, 360, 1, -1, cv2.LINE_8, _SHIFT)
+            inner_w = cv2.multiply(cv2.LUT(roi, wlut), hole, dtype=cv2.CV_32F)
+            mo, mi = cv2.moments(outer_w), cv2.moments(inner_w)
+            if mo["m00"] <= 1e-6 or mi["m00"] <= 1e-6:
                 return None
-            s_new = mo[3] - var_c * np.eye(2)
-            ax_new = _axes(s_new)
+            m0 = mo["m00"]
+            ax_new = _axes3(mo["mu20"] / m0 - var_c, mo["mu11"] / m0, mo["mu02"] / m0 - var_c)
             if ax_new is None:
                 return None
-            shift = math.hypot(mo[1] - cuo, mo[2] - cvo) + abs(ax_new[0] - a_o) + abs(ax_new[1] - b_o)
-            cuo, cvo, cui, cvi, s_o, ax_o = mo[1], mo[2], mi[1], mi[2], s_new, ax_new
+            nu, nv = mo["m10"] / m0 + x0, mo["m01"] / m0 + y0
+            shift = math.hypot(nu - cuo, nv - cvo) + abs(ax_new[0] - a_o) + abs(ax_new[1] - b_o)
+            cuo, cvo, ax_o = nu, nv, ax_new
+            cui, cvi = mi["m10"] / mi["m00"] + x0, mi["m01"] / mi["m00"] + y0
             if shift < 0.01:
                 break
         assert mo is not None and mi is not None
-        ax_i = _axes(mi[3] - var_c * np.eye(2))
+        m0, mi0 = mo["m00"], mi["m00"]
+        sxx, sxy, syy = mo["mu20"] / m0 - var_c, mo["mu11"] / m0, mo["mu02"] / m0 - var_c
+        ax_i = _axes3(mi["mu20"] / mi0 - var_c, mi["mu11"] / mi0, mi["mu02"] / mi0 - var_c)
         if ax_i is None:
             return None
         a_o, b_o, ang_o = ax_o
@@ -488,8 +504,8 @@ class PatternDetector:
             ea, eb = a_i / (a_o * RHO) - 1, b_i / (b_o * RHO) - 1
             if (white - black < p.min_contrast
                     or not (b_i < 2.0 or (-tol_neg <= ea <= tol and -tol_neg <= eb <= tol))
-                    or math.hypot(mo[1] - mi[1], mo[2] - mi[2]) > p.concentricity_tolerance * a_o + 0.6
-                    or abs(mo[0] / (math.pi * a_o * b_o) - 1.0) > p.roundness_tolerance
+                    or math.hypot(cuo - cui, cvo - cvi) > p.concentricity_tolerance * a_o + 0.6
+                    or abs(m0 / (math.pi * a_o * b_o) - 1.0) > p.roundness_tolerance
                     or a_o / b_o > p.max_aspect
                     or not (p.min_outer_diameter_px <= 2 * a_o <= p.max_outer_diameter_frac * h)):
                 return None
@@ -497,10 +513,9 @@ class PatternDetector:
         cu, cv = cuo - (cuo - cui) * k, cvo - (cvo - cvi) * k
         if math.hypot(cu - cuo, cv - cvo) > 0.1 * a_o + 0.5:  # noise, not perspective
             cu, cv = cuo, cvo
-        s = ((float(s_o[0, 0]) * 4, float(s_o[0, 1]) * 4), (float(s_o[1, 0]) * 4, float(s_o[1, 1]) * 4))
-        return PatternDetection(float(cu), float(cv), (float(cuo), float(cvo)), s, (float(cui), float(cvi)),
-                                (float(a_o), float(b_o)), float(ang_o), float(black), float(white),
-                                False, seed.border_cut, check, seed.pattern_id)
+        s = ((4.0 * sxx, 4.0 * sxy), (4.0 * sxy, 4.0 * syy))
+        return PatternDetection(cu, cv, (cuo, cvo), s, (cui, cvi), (a_o, b_o), ang_o, float(black),
+                                float(white), False, seed.border_cut, check, seed.pattern_id)
 
     # --- verification and measurement ---------------------------------------------------------
     def _verify(self, gray: NDArray[np.uint8], ring: NDArray[np.uint8], x0: int, y0: int,
