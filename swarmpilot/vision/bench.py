@@ -47,13 +47,16 @@ def opencv_baseline(gray: NDArray[np.uint8]) -> list[tuple]:
     return out
 
 
-def _median_ms(fn: Callable[[], object], frames: int) -> float:
-    times = []
+def _interleaved_median_ms(fns: list[Callable[[], object]], frames: int) -> list[float]:
+    """Median ms per call of each function, called in turn frame by frame, so that the load of a shared
+    machine (which varies over seconds) weighs on all of them alike and their ratios hold."""
+    times: list[list[float]] = [[] for _ in fns]
     for _ in range(frames):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)) * 1e3
+        for fn, ts in zip(fns, times, strict=True):
+            t0 = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t0)
+    return [float(np.median(ts)) * 1e3 for ts in times]
 
 
 @dataclass(frozen=True)
@@ -66,20 +69,19 @@ class SpeedResult:
 
 
 def speed(frames: int = 300, seed: int = 1) -> SpeedResult:
-    """Median per-frame times on one core (cv2 threads = 1)."""
+    """Median per-frame times on one core (cv2 threads = 1), the three pipelines interleaved."""
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
         img = bench_scene(seed=seed)
-        det = PatternDetector()
-        found = len(det.detect(img, track=False))
-        full = _median_ms(lambda: det.detect(img, track=False), frames)
-        det.reset()
-        det.detect(img)
-        before = det.stats.tracked_frames
-        track = _median_ms(lambda: det.detect(img), frames * 3)
-        tracked = (det.stats.tracked_frames - before) / (frames * 3)
-        base = _median_ms(lambda: opencv_baseline(img), frames)
+        full_det, track_det = PatternDetector(), PatternDetector()
+        found = len(full_det.detect(img, track=False))
+        track_det.detect(img)
+        before = track_det.stats.tracked_frames
+        track, full, base = _interleaved_median_ms(
+            [lambda: track_det.detect(img), lambda: full_det.detect(img, track=False),
+             lambda: opencv_baseline(img)], frames)
+        tracked = (track_det.stats.tracked_frames - before) / frames
     finally:
         cv2.setNumThreads(threads)
     return SpeedResult(track, full, base, found, tracked)

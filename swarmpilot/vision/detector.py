@@ -150,45 +150,44 @@ def _axes(cov_true: NDArray[np.float64]) -> tuple[float, float, float] | None:
 def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, cv: float,
                 cov: NDArray[np.float64], sigma_px: float) -> tuple[float, float] | None:
     """Least-squares white and black levels for the ring model with this geometry (window coords)."""
-    try:
-        s_inv = np.linalg.inv(4.0 * cov)
-    except np.linalg.LinAlgError:
-        return None
     ys, xs = np.nonzero(sel)
-    dx, dy = xs - cu, ys - cv
-    q = s_inv[0, 0] * dx * dx + 2 * s_inv[0, 1] * dx * dy + s_inv[1, 1] * dy * dy
-    r = np.sqrt(np.maximum(q, 1e-12))
-    gx = (s_inv[0, 0] * dx + s_inv[0, 1] * dy) / r
-    gy = (s_inv[0, 1] * dx + s_inv[1, 1] * dy) / r
-    grad = np.maximum(np.hypot(gx, gy), 1e-9)
+    e = _ellipse_coords(cu, cv, cov, xs, ys)
+    if e is None:
+        return None
+    r, dist_out, inv_grad = e  # dist_out: px outside the outer edge
     k = 1.0 / (sigma_px * math.sqrt(2.0))
-    dist_out = (r - 1.0) / grad  # px outside the outer edge
     near = dist_out < 1.2  # the face margin can be thinner than the mask: leave the background out
-    cov_out = 0.5 * (1.0 - erf(dist_out[near] * k))
-    cov_in = 0.5 * (1.0 - erf((r[near] - RHO) / grad[near] * k))
+    dn = dist_out[near]
+    cov_out = 0.5 * (1.0 - erf(dn * k))
+    cov_in = 0.5 * (1.0 - erf((r[near] - RHO) * inv_grad[near] * k))
     d = cov_out - cov_in
-    a = np.stack([1.0 - d, d], axis=1)
-    sol, *_ = np.linalg.lstsq(a, roi_f[ys[near], xs[near]], rcond=None)
-    w, b = float(sol[0]), float(sol[1])
+    # least squares of I = w (1 - d) + b d: the 2x2 normal equations
+    img = roi_f[ys[near], xs[near]].astype(np.float64)
+    u = 1.0 - d
+    suu, sud, sdd = float(u @ u), float(u @ d), float(d @ d)
+    det = suu * sdd - sud * sud
+    if not det > 1e-9:
+        return None
+    su, sd = float(u @ img), float(d @ img)
+    w, b = (sdd * su - sud * sd) / det, (suu * sd - sud * su) / det
     if not (math.isfinite(w) and math.isfinite(b)) or w - b < 5.0:
         return None
     return w, b
 
 
 def _ellipse_coords(cu: float, cv: float, cov: NDArray[np.float64], xs: NDArray, ys: NDArray
-                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
     """Normalized radius r (1 on the edge of the uniform ellipse with this covariance) of pixels, and their
-    signed distance outside the edge in pixels (first order)."""
-    try:
-        s_inv = np.linalg.inv(4.0 * cov)
-    except np.linalg.LinAlgError:
+    signed distance outside the edge in pixels (first order), and the pixels per unit of r there."""
+    det = 16.0 * (cov[0, 0] * cov[1, 1] - cov[0, 1] * cov[1, 0])
+    if not det > 1e-12:
         return None
+    ia, ib, ic = 4.0 * cov[1, 1] / det, -4.0 * cov[0, 1] / det, 4.0 * cov[0, 0] / det  # (4 cov)^-1
     dx, dy = xs - cu, ys - cv
-    q = s_inv[0, 0] * dx * dx + 2 * s_inv[0, 1] * dx * dy + s_inv[1, 1] * dy * dy
-    r = np.sqrt(np.maximum(q, 1e-12))
-    gx = (s_inv[0, 0] * dx + s_inv[0, 1] * dy) / r
-    gy = (s_inv[0, 1] * dx + s_inv[1, 1] * dy) / r
-    return r, (r - 1.0) / np.maximum(np.hypot(gx, gy), 1e-9)
+    gx, gy = ia * dx + ib * dy, ib * dx + ic * dy
+    r = np.sqrt(np.maximum(dx * gx + dy * gy, 1e-12))
+    inv_grad = r / np.maximum(np.hypot(gx, gy), 1e-9)  # px per unit of r
+    return r, (r - 1.0) * inv_grad, inv_grad
 
 
 def _model_residual(roi_f: NDArray, sel: NDArray[np.bool_], outer: tuple[float, float, NDArray],
@@ -306,13 +305,17 @@ class PatternDetector:
         idx = np.nonzero(ok)[0]
         if len(idx) > p.max_candidates:
             idx = idx[np.argsort(-area[idx])[: p.max_candidates]]
+        self.stats.candidates += len(idx)
+        keep = self._encloses(labels, idx, st[idx], w, h)
+        if (~keep).any():
+            self.stats.rejected["no_hole"] = self.stats.rejected.get("no_hole", 0) + int((~keep).sum())
         out: list[PatternDetection] = []
-        for i in idx:
-            self.stats.candidates += 1
+        for i in idx[keep]:
             x, y, cw, ch = (int(v) for v in st[i, :4])
-            inside = x > 0 and y > 0 and x + cw < w and y + ch < h
-            if inside and not self._encloses(labels, int(i) + 1, x, y, cw, ch):
-                self.stats.reject("no_hole")
+            # a ring's hole centre is much lighter than its darkest pixel; noise specks are not
+            if (int(gray[min(y + ch // 2, h - 1), min(x + cw // 2, w - 1)])
+                    - cv2.minMaxLoc(gray[y:y + ch, x:x + cw])[0] < p.min_contrast):
+                self.stats.reject("contrast")
                 continue
             mx, my = cw // 3 + 3, ch // 3 + 3
             x0, y0 = max(x - mx, 0), max(y - my, 0)
@@ -320,20 +323,34 @@ class PatternDetector:
             ring = (labels[y0:y1, x0:x1] == i + 1).astype(np.uint8)
             det = self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch))
             if det is not None and not det.from_inner:
-                det = self._refine(gray, det, check=False) or det  # what tracking measures
+                # what tracking measures (two passes; tracking converges further)
+                det = self._refine(gray, det, passes=2, check=False) or det
             if det is not None and not any(self._same(det, o) for o in out):
                 out.append(det)
         return out
 
     @staticmethod
-    def _encloses(labels: NDArray, lab: int, x: int, y: int, cw: int, ch: int) -> bool:
-        """Cheap pre-test of a ring: the component lies on both sides of its box centre along the centre
-        row and column (a ring does; bars, blobs cut in L shapes and noise mostly do not)."""
+    def _encloses(labels: NDArray, idx: NDArray, st: NDArray, w: int, h: int) -> NDArray[np.bool_]:
+        """Cheap pre-test of a ring, all candidates at once: the component lies on both sides of its box
+        centre along the centre row and column (a ring does; bars, blobs cut in L shapes and noise mostly
+        do not). Components touching the image border pass (a cut ring may not)."""
+        if len(idx) == 0:
+            return np.zeros(0, bool)
+        lab = (idx + 1)[:, None]
+        x, y, cw, ch = st[:, 0], st[:, 1], st[:, 2], st[:, 3]
         cx, cy = x + cw // 2, y + ch // 2
-        row = labels[cy, x:x + cw] == lab
-        col = labels[y:y + ch, cx] == lab
-        lx, ly = cx - x, cy - y
-        return bool(row[:lx].any() and row[lx:].any() and col[:ly].any() and col[ly:].any())
+        at_border = (x <= 0) | (y <= 0) | (x + cw >= w) | (y + ch >= h)
+
+        def both_sides(start: NDArray, length: NDArray, centre: NDArray, fixed: NDArray, row: bool
+                       ) -> NDArray[np.bool_]:
+            k = np.arange(int(length.max()))[None, :]
+            pos = np.minimum(start[:, None] + k, (w if row else h) - 1)
+            hit = (labels[fixed[:, None], pos] if row else labels[pos, fixed[:, None]]) == lab
+            hit &= k < length[:, None]
+            before = k < (centre - start)[:, None]
+            return (hit & before).any(axis=1) & (hit & ~before).any(axis=1)
+
+        return at_border | (both_sides(x, cw, cx, cy, True) & both_sides(y, ch, cy, cx, False))
 
     def _track_one(self, gray: NDArray[np.uint8], tr: PatternDetection) -> PatternDetection | None:
         h, w = gray.shape
