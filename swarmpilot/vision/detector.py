@@ -323,8 +323,8 @@ class PatternDetector:
             ring = (labels[y0:y1, x0:x1] == i + 1).astype(np.uint8)
             det = self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch))
             if det is not None and not det.from_inner:
-                # what tracking measures (two passes; tracking converges further)
-                det = self._refine(gray, det, passes=2, check=False) or det
+                # what tracking measures (one pass; tracking converges further)
+                det = self._refine(gray, det, passes=1, check=False) or det
             if det is not None and not any(self._same(det, o) for o in out):
                 out.append(det)
         return out
