@@ -191,24 +191,37 @@ def _ellipse_coords(cu: float, cv: float, cov: NDArray[np.float64], xs: NDArray,
 
 
 def _model_residual(roi_f: NDArray, sel: NDArray[np.bool_], outer: tuple[float, float, NDArray],
-                    inner: tuple[float, float, NDArray], sigma_px: float, white: float, black: float
-                    ) -> float:
+                    inner: tuple[float, float, NDArray], sigma_px: float, white: float, black: float,
+                    max_px: int = 600) -> float:
     """RMS difference between the window and the ideal blurred ring (measured outer and inner ellipses,
     measured levels), relative to the contrast. Letters and squares that pass the moment tests (a bold
-    'o' has the right axis ratio) leave residuals at their flat sides and corners that a ring does not."""
+    'o' has the right axis ratio) leave residuals at their flat sides and corners that a ring does not.
+    Large windows are subsampled to about max_px pixels (a regular stride keeps the mix of edge and flat
+    pixels); both ellipses are evaluated in one stacked pass."""
     ys, xs = np.nonzero(sel)
-    eo = _ellipse_coords(outer[0], outer[1], outer[2], xs, ys)
-    ei = _ellipse_coords(inner[0], inner[1], inner[2], xs, ys)
-    if eo is None or ei is None:
+    if len(xs) > max_px:
+        step = len(xs) // max_px + 1
+        ys, xs = ys[::step], xs[::step]
+    cs = np.array([[outer[0], inner[0]], [outer[1], inner[1]]])[:, :, None]  # (2 coords, 2 ellipses, 1)
+    covs = np.array([outer[2], inner[2]])
+    det = 16.0 * (covs[:, 0, 0] * covs[:, 1, 1] - covs[:, 0, 1] ** 2)
+    if not (det > 1e-12).all():
         return math.inf
-    near = eo[1] < 1.2  # leave the background beyond the face out
+    ia, ib, ic = (4.0 * covs[:, 1, 1] / det)[:, None], (-4.0 * covs[:, 0, 1] / det)[:, None], \
+        (4.0 * covs[:, 0, 0] / det)[:, None]
+    dx, dy = xs - cs[0], ys - cs[1]  # (2, N)
+    gx, gy = ia * dx + ib * dy, ib * dx + ic * dy
+    r = np.sqrt(np.maximum(dx * gx + dy * gy, 1e-12))
+    dist = (r - 1.0) * r / np.maximum(np.hypot(gx, gy), 1e-9)  # px outside each edge
+    near = dist[0] < 1.2  # leave the background beyond the face out
     if near.sum() < 8:
         return math.inf
     k = 1.0 / (max(sigma_px, 0.3) * math.sqrt(2.0))
-    d = 0.5 * (erf(-eo[1][near] * k) - erf(-ei[1][near] * k))
-    model = white - (white - black) * d
+    e = erf(dist[:, near] * -k)
+    model = white - (white - black) * 0.5 * (e[0] - e[1])
     res = roi_f[ys[near], xs[near]] - model
     return float(np.sqrt(np.mean(res * res))) / max(white - black, 1e-6)
+
 
 _SHIFT = 4  # cv2 drawing: sub-pixel bits
 _ONE = 1 << _SHIFT
