@@ -242,6 +242,8 @@ class PatternDetector:
     def __init__(self, params: DetectorParams | None = None,
                  clock: Callable[[], float] = time.perf_counter) -> None:
         self.params = params or DetectorParams()
+        # moments of a blurred, pixel-sampled disc exceed the disc's by this covariance
+        self._corr = (1.0 / 12.0 + self.params.psf_sigma_px**2) * np.eye(2)
         self.stats = DetectorStats()
         self._tracks: list[PatternDetection] = []
         self._clock = clock
@@ -400,15 +402,18 @@ class PatternDetector:
         return replace(det, tracked=True)
 
     @staticmethod
-    def _disc_moments(roi_f, white, black, hole_d, inner_sel, out1, x0, y0):
+    def _disc_moments(roi, white, black, hole_d, inner_sel, out1, x0, y0):
         """Moments of the outer disc (1 inside the dilated hole, normalized darkness elsewhere in the
-        mask) and of the hole (normalized whiteness inside the ring)."""
-        dark = (np.float32(white) - roi_f) * np.float32(1.0 / max(white - black, 1e-6))
-        np.clip(dark, -0.3, 1.3, out=dark)
-        outer_w = np.where(hole_d, np.float32(1.0), dark)
-        outer_w *= out1
-        inner_w = np.where(inner_sel, np.float32(1.0) - dark, np.float32(0.0))
-        np.clip(inner_w, 0.0, 1.3, out=inner_w)
+        mask) and of the hole (normalized whiteness inside the ring). uint8 0/1 masks, hole_d inside
+        out1; the weights come from lookup tables of the 256 gray levels."""
+        lut = (np.float32(white) - _AR256) * np.float32(1.0 / max(white - black, 1e-6))
+        np.maximum(lut, -0.3, out=lut)
+        np.minimum(lut, 1.3, out=lut)
+        wlut = np.float32(1.0) - lut
+        np.maximum(wlut, 0.0, out=wlut)
+        outer_w = cv2.multiply(cv2.LUT(roi, lut), cv2.subtract(out1, hole_d), dtype=cv2.CV_32F)
+        outer_w = cv2.add(outer_w, hole_d, dtype=cv2.CV_32F)
+        inner_w = cv2.multiply(cv2.LUT(roi, wlut), inner_sel, dtype=cv2.CV_32F)
         return _moments(outer_w, x0, y0), _moments(inner_w, x0, y0)
 
     def _cut_ring_ok(self, roi_f: NDArray, hole: NDArray[np.uint8], inner: tuple[float, float, NDArray],
@@ -597,13 +602,13 @@ class PatternDetector:
         if white - black < p.min_contrast or white_in - black < p.min_contrast:
             self.stats.reject("contrast")
             return None
-        hole_d = cv2.dilate(hole, _K3, iterations=1).astype(bool)
-        inner_sel = hole_d & filled.astype(bool)
+        hole_d = cv2.dilate(hole, _K3, iterations=1)
+        inner_sel = cv2.bitwise_and(hole_d, filled)
         roi_f = roi.astype(np.float32)
-        corr = (1.0 / 12.0 + p.psf_sigma_px**2) * np.eye(2)
+        corr = self._corr
         mask = out1
         for it in range(3):
-            mo, mi = self._disc_moments(roi_f, white, black, hole_d, inner_sel, mask, x0, y0)
+            mo, mi = self._disc_moments(roi, white, black, hole_d, inner_sel, mask, x0, y0)
             if mo is None or mi is None:
                 self.stats.reject("moments")
                 return None
