@@ -313,10 +313,8 @@ class PatternDetector:
         fill = area / (bw * bh)
         ok = ((big >= dmin) & (big <= dmax) & (area >= 8) & (big / small <= p.max_aspect * 1.3)
               & (fill >= 0.12) & (fill <= 0.9))
-        # a ring has a hole: its bounding-box centre is not dark
-        ccx = (st[:, 0] + st[:, 2] // 2).clip(0, w - 1)
-        ccy = (st[:, 1] + st[:, 3] // 2).clip(0, h - 1)
-        ok &= dark[ccy, ccx] == 0
+        # a ring has a hole: its bounding-box centre (always inside the image) is not dark
+        ok &= dark[st[:, 1] + st[:, 3] // 2, st[:, 0] + st[:, 2] // 2] == 0
         idx = np.nonzero(ok)[0]
         if len(idx) > p.max_candidates:
             idx = idx[np.argsort(-area[idx])[: p.max_candidates]]
@@ -325,8 +323,7 @@ class PatternDetector:
         if (~keep).any():
             self.stats.rejected["no_hole"] = self.stats.rejected.get("no_hole", 0) + int((~keep).sum())
         out: list[PatternDetection] = []
-        for i in idx[keep]:
-            x, y, cw, ch = (int(v) for v in st[i, :4])
+        for i, (x, y, cw, ch) in zip(idx[keep].tolist(), st[idx[keep], :4].tolist(), strict=True):
             # a ring's hole centre is much lighter than its darkest pixel; noise specks are not
             if (int(gray[min(y + ch // 2, h - 1), min(x + cw // 2, w - 1)])
                     - cv2.minMaxLoc(gray[y:y + ch, x:x + cw])[0] < p.min_contrast):
@@ -335,7 +332,7 @@ class PatternDetector:
             mx, my = cw // 3 + 3, ch // 3 + 3
             x0, y0 = max(x - mx, 0), max(y - my, 0)
             x1, y1 = min(x + cw + mx, w), min(y + ch + my, h)
-            ring = (labels[y0:y1, x0:x1] == i + 1).astype(np.uint8)
+            ring = np.equal(labels[y0:y1, x0:x1], i + 1).view(np.uint8)
             det = self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch))
             if det is not None and not det.from_inner:
                 # what tracking measures (one pass; tracking converges further)
@@ -561,7 +558,7 @@ class PatternDetector:
         h, w = gray.shape
         rh, rw = ring.shape
         roi = gray[y0:y0 + rh, x0:x0 + rw]
-        ring_area = int(ring.sum())
+        ring_area = cv2.countNonZero(ring)
         # the hole: background pixels of the window not connected to the window border
         nh, hl, hst, _ = cv2.connectedComponentsWithStats(1 - ring, connectivity=4)
         hole_i, hole_area = -1, 0
@@ -574,10 +571,10 @@ class PatternDetector:
         if hole_i < 0:
             self.stats.reject("no_hole")
             return None
-        hole = (hl == hole_i).astype(np.uint8)
+        hole = np.equal(hl, hole_i).view(np.uint8)
         frac = hole_area / float(hole_area + ring_area)
         lo, hi = p.area_ratio_range
-        bx, by, bw, bh = (int(v) for v in bbox)
+        bx, by, bw, bh = bbox
         touches = x0 + bx <= 0 or y0 + by <= 0 or x0 + bx + bw >= w or y0 + by + bh >= h
         if not (lo <= frac <= hi) and not touches:
             self.stats.reject("area_ratio")
@@ -616,7 +613,7 @@ class PatternDetector:
             # small rings: the levels decide the size, so refit them to the ellipse model (linear in W, B)
             if it == 1 or ax_o is None or ax_o[1] > SMALL_RING_PX:
                 break
-            levels = _fit_levels(roi_f, out2.astype(bool), mo[1] - x0, mo[2] - y0, mo[3] - corr,
+            levels = _fit_levels(roi_f, out2.view(bool), mo[1] - x0, mo[2] - y0, mo[3] - corr,
                                  math.sqrt(corr[0, 0]))
             if levels is None:
                 break
@@ -649,7 +646,7 @@ class PatternDetector:
             c_out = (mo[1], mo[2])
             s_out = mo[3] - corr
             res = 0.0 if tracked else _model_residual(
-                roi_f, out2.astype(bool), (mo[1] - x0, mo[2] - y0, s_out),
+                roi_f, out2.view(bool), (mo[1] - x0, mo[2] - y0, s_out),
                 (mi[1] - x0, mi[2] - y0, mi[3] - corr),
                 math.sqrt(corr[0, 0]), white, black)
             if res > p.residual_tolerance + p.residual_tolerance_px / b:
