@@ -46,6 +46,8 @@ class DetectorParams:
     annulus_dark_min: float = 0.6  # ring cut by the border: dark fraction of the annulus round the hole
     concentricity_tolerance: float = 0.12  # centre offset / outer semi-major (plus 0.6 px)
     roundness_tolerance: float = 0.18  # |mass / (pi a b) - 1|
+    similarity_tolerance: float = 0.15  # |a_in / a_out - b_in / b_out| / (33/70), plus this px / b_in:
+    similarity_tolerance_px: float = 0.5  # (measured by the refinement) the hole has the ring's shape
     max_aspect: float = 4.5  # major / minor axis
     psf_sigma_px: float = 0.5  # calibrated blur of the optics (Gaussian sigma), removed from moments
     track_window_scale: float = 1.8  # tracking window half-size / outer semi-major, plus 6 px
@@ -263,7 +265,7 @@ class PatternDetector:
             for tr in self._tracks:
                 det = None
                 if not (tr.from_inner or tr.border_cut):
-                    det = self._refine(gray, tr, passes=4)
+                    det = self._refine(gray, tr, passes=4) or None
                 if det is None:
                     det = self._track_one(gray, tr)
                 if det is None:
@@ -298,9 +300,7 @@ class PatternDetector:
     def _full_search(self, gray: NDArray[np.uint8]) -> list[PatternDetection]:
         p = self.params
         h, w = gray.shape
-        block = max(3, int(p.adaptive_block_frac * h) | 1)
-        dark = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
-                                     block, p.threshold_offset)
+        dark = self._dark_mask(gray)
         n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(dark, 8, cv2.CV_32S,
                                                                              cv2.CCL_BBDT)
         if n <= 1:
@@ -335,11 +335,31 @@ class PatternDetector:
             ring = np.equal(labels[y0:y1, x0:x1], i + 1).view(np.uint8)
             det = self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch))
             if det is not None and not det.from_inner:
-                # what tracking measures (one pass; tracking converges further)
-                det = self._refine(gray, det, passes=1, check=False) or det
+                # what tracking measures (one pass; tracking converges further), and its shape test
+                refined = self._refine(gray, det, passes=1, check="shape")
+                if refined is False:
+                    self.stats.reject("shape")
+                    continue
+                det = refined or det  # None: the window leaves the image
             if det is not None and not any(self._same(det, o) for o in out):
                 out.append(det)
         return out
+
+    def _dark_mask(self, gray: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        """Pixels darker than the local mean (a window of adaptive_block_frac of the image height) minus
+        threshold_offset. The local mean is smooth, so it is computed on the image shrunk 8 times and
+        enlarged again, which costs less than a box filter over the full frame."""
+        p = self.params
+        h, w = gray.shape
+        block = max(3, int(p.adaptive_block_frac * h) | 1)
+        if h < 64 or w < 64:
+            return cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
+                                         block, p.threshold_offset)
+        small = cv2.resize(gray, (w // 8, h // 8), interpolation=cv2.INTER_AREA)
+        k = max(1, int(round(block / 8.0)))
+        mean = cv2.resize(cv2.blur(small, (k, k), borderType=cv2.BORDER_REPLICATE), (w, h),
+                          interpolation=cv2.INTER_LINEAR)
+        return cv2.compare(gray, cv2.subtract(mean, int(round(p.threshold_offset))), cv2.CMP_LT)
 
     @staticmethod
     def _encloses(labels: NDArray, idx: NDArray, st: NDArray, w: int, h: int) -> NDArray[np.bool_]:
@@ -438,7 +458,7 @@ class PatternDetector:
 
     # --- refinement on drawn masks -----------------------------------------------------------
     def _refine(self, gray: NDArray[np.uint8], seed: PatternDetection, passes: int = 3,
-                check: bool = True) -> PatternDetection | None:
+                check: bool | str = True) -> PatternDetection | None | bool:
         """Gray-level moments with masks drawn from an ellipse already known (the last detection, or the
         one the segmentation just verified) instead of a new segmentation: no connected components, a
         lookup table and a few cv2 calls on a window just larger than the ring. The masks' edges lie
@@ -448,7 +468,8 @@ class PatternDetector:
         Levels: the means of the ring's and the hole's cores. Small rings have no clean core; they keep
         the seed's levels (fitted to the ring model at acquisition): refitting them to each new geometry
         feeds back (a larger ellipse wants a lighter black, which makes the ellipse larger).
-        None when the window leaves the image or (check=True) the new moments fail the ring tests."""
+        None when the window leaves the image or the moments degenerate; False when the new moments fail
+        the ring tests (check=True) or only the inner/outer similarity test (check="shape")."""
         p = self.params
         h, w = gray.shape
         var_c = 1.0 / 12.0 + p.psf_sigma_px**2
@@ -529,8 +550,13 @@ class PatternDetector:
         if ax_i is None:
             return None
         a_o, b_o, ang_o = ax_o
-        if check:
-            a_i, b_i, _ = ax_i
+        a_i, b_i, _ = ax_i
+        # concentric circles image as (nearly) similar ellipses: a letter 'o' of the right size and
+        # thickness has a hole of another shape (its inner/outer axis ratios differ along the two axes)
+        if check and (abs(a_i / a_o - b_i / b_o) / RHO
+                      > p.similarity_tolerance + p.similarity_tolerance_px / max(b_i, 0.5)):
+            return False
+        if check is True:
             tol = p.ratio_tolerance + p.ratio_tolerance_px / max(b_i, 0.5)
             tol_neg = p.ratio_tolerance_thick + p.ratio_tolerance_thick_px / max(b_i, 0.5)
             ea, eb = a_i / (a_o * RHO) - 1, b_i / (b_o * RHO) - 1
@@ -540,14 +566,14 @@ class PatternDetector:
                     or abs(m0 / (math.pi * a_o * b_o) - 1.0) > p.roundness_tolerance
                     or a_o / b_o > p.max_aspect
                     or not (p.min_outer_diameter_px <= 2 * a_o <= p.max_outer_diameter_frac * h)):
-                return None
+                return False
         k = 1.0 / (1.0 - RHO2)  # perspective shift: ellipse centres move ~ radius^2, extrapolate to 0
         cu, cv = cuo - (cuo - cui) * k, cvo - (cvo - cvi) * k
         if math.hypot(cu - cuo, cv - cvo) > 0.1 * a_o + 0.5:  # noise, not perspective
             cu, cv = cuo, cvo
         s = ((4.0 * sxx, 4.0 * sxy), (4.0 * sxy, 4.0 * syy))
         return PatternDetection(cu, cv, (cuo, cvo), s, (cui, cvi), (a_o, b_o), ang_o, float(black),
-                                float(white), False, seed.border_cut, check, seed.pattern_id)
+                                float(white), False, seed.border_cut, check is True, seed.pattern_id)
 
     # --- verification and measurement ---------------------------------------------------------
     def _verify(self, gray: NDArray[np.uint8], ring: NDArray[np.uint8], x0: int, y0: int,
