@@ -150,8 +150,14 @@ def _axes(cov_true: NDArray[np.float64]) -> tuple[float, float, float] | None:
 
 
 def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, cv: float,
-                cov: NDArray[np.float64], sigma_px: float) -> tuple[float, float] | None:
-    """Least-squares white and black levels for the ring model with this geometry (window coords)."""
+                cov: NDArray[np.float64], sigma_px: float, fit_scale: bool = False
+                ) -> tuple[float, float] | None:
+    """Least-squares white and black levels for the ring model with this geometry (window coords).
+
+    fit_scale: also fit the ring's scale (the same centre and shape, both edges scaled together). The
+    moments of a ring whose band is no wider than the blur set its size by the levels, and levels fitted
+    to a slightly small ellipse come out too dark, which keeps the ellipse small; fitted together with
+    the scale, the levels are those of the best-fitting ring (the scale itself is left to the moments)."""
     ys, xs = np.nonzero(sel)
     e = _ellipse_coords(cu, cv, cov, xs, ys)
     if e is None:
@@ -159,19 +165,33 @@ def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, 
     r, dist_out, inv_grad = e  # dist_out: px outside the outer edge
     k = 1.0 / (sigma_px * math.sqrt(2.0))
     near = dist_out < 1.2  # the face margin can be thinner than the mask: leave the background out
-    dn = dist_out[near]
-    cov_out = 0.5 * (1.0 - erf(dn * k))
-    cov_in = 0.5 * (1.0 - erf((r[near] - RHO) * inv_grad[near] * k))
-    d = cov_out - cov_in
-    # least squares of I = w (1 - d) + b d: the 2x2 normal equations
+    rn, igk = r[near], inv_grad[near] * k
     img = roi_f[ys[near], xs[near]].astype(np.float64)
-    u = 1.0 - d
-    suu, sud, sdd = float(u @ u), float(u @ d), float(d @ d)
-    det = suu * sdd - sud * sud
-    if not det > 1e-9:
+    if len(img) < 6:
         return None
-    su, sd = float(u @ img), float(d @ img)
-    w, b = (sdd * su - sud * sd) / det, (suu * sd - sud * su) / det
+
+    def solve(scales: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+        s = scales[:, None]
+        ef = erf(np.concatenate([(rn - s) * igk, (rn - s * RHO) * igk]))
+        d = 0.5 * (ef[len(scales):] - ef[:len(scales)])  # ring coverage of each pixel
+        u = 1.0 - d
+        # least squares of I = w (1 - d) + b d: the 2x2 normal equations, one per scale
+        suu, sud, sdd = (u * u).sum(1), (u * d).sum(1), (d * d).sum(1)
+        su, sd = u @ img, d @ img
+        det = suu * sdd - sud * sud
+        det = np.where(det > 1e-9, det, np.nan)
+        w, b = (sdd * su - sud * sd) / det, (suu * sd - sud * su) / det
+        return w, b, float(img @ img) - w * su - b * sd
+
+    scale = 1.0
+    if fit_scale:
+        step = 0.05
+        _, _, sse = solve(np.array([1.0 - step, 1.0, 1.0 + step]))
+        curv = sse[0] - 2 * sse[1] + sse[2]
+        if np.isfinite(sse).all() and curv > 0:
+            scale = 1.0 + float(np.clip(0.5 * step * (sse[0] - sse[2]) / curv, -2 * step, 2 * step))
+    w_a, b_a, _ = solve(np.array([scale]))
+    w, b = float(w_a[0]), float(b_a[0])
     if not (math.isfinite(w) and math.isfinite(b)) or w - b < 5.0:
         return None
     return w, b
@@ -518,7 +538,7 @@ class PatternDetector:
             np.maximum(wlut, 0.0, out=wlut)
             # dark pixels off this ring (a neighbouring face's ring, the background past the face) and a
             # pixel of their blur leave the mask
-            _, foreign = cv2.threshold(roi, 0.5 * (white + black), 1, cv2.THRESH_BINARY_INV)
+            _, foreign = cv2.threshold(roi, white - 0.25 * (white - black), 1, cv2.THRESH_BINARY_INV)
             cv2.ellipse(foreign, oc, (int(ao + 0.7 * _ONE), int(bo + 0.7 * _ONE)), deg, 0, 360, 0, -1,
                         cv2.LINE_8, _SHIFT)
             out = np.zeros(shape, np.uint8)
@@ -553,8 +573,9 @@ class PatternDetector:
         a_i, b_i, _ = ax_i
         # concentric circles image as (nearly) similar ellipses: a letter 'o' of the right size and
         # thickness has a hole of another shape (its inner/outer axis ratios differ along the two axes)
-        if check and (abs(a_i / a_o - b_i / b_o) / RHO
-                      > p.similarity_tolerance + p.similarity_tolerance_px / max(b_i, 0.5)):
+        # (not when the hole's minor axis, 33/70 of the ring's, is below 2 px: blur then widens it)
+        shape_tol = p.similarity_tolerance + p.similarity_tolerance_px / max(b_i, 0.5)
+        if check and RHO * b_o >= 2.0 and abs(a_i / a_o - b_i / b_o) / RHO > shape_tol:
             return False
         if check is True:
             tol = p.ratio_tolerance + p.ratio_tolerance_px / max(b_i, 0.5)
@@ -640,7 +661,7 @@ class PatternDetector:
             if it == 1 or ax_o is None or ax_o[1] > SMALL_RING_PX:
                 break
             levels = _fit_levels(roi_f, out2.view(bool), mo[1] - x0, mo[2] - y0, mo[3] - corr,
-                                 math.sqrt(corr[0, 0]))
+                                 math.sqrt(corr[0, 0]), fit_scale=True)
             if levels is None:
                 break
             white, black = levels
