@@ -25,6 +25,9 @@ from swarmpilot.vision.camera import PATTERN_INNER_RATIO
 RHO = PATTERN_INNER_RATIO
 RHO2 = RHO * RHO
 SMALL_RING_PX = 5.5  # outer semi-minor axis below which the gray levels are refitted to the ring model
+# outer semi-minor axis above which the segmentation's moments are as good as the refinement's (0.1-0.4 %
+# range error at 0.5-3 m): a full search does not refine such rings, tracking converges from them
+LARGE_RING_PX = 7.0
 
 
 @dataclass(frozen=True)
@@ -354,7 +357,7 @@ class PatternDetector:
             x1, y1 = min(x + cw + mx, w), min(y + ch + my, h)
             ring = np.equal(labels[y0:y1, x0:x1], i + 1).view(np.uint8)
             det = self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch))
-            if det is not None and not det.from_inner:
+            if det is not None and not det.from_inner and det.semi_axes_px[1] <= LARGE_RING_PX:
                 # what tracking measures (one pass; tracking converges further), and its shape test
                 refined = self._refine(gray, det, passes=1, check="shape")
                 if refined is False:
@@ -698,6 +701,12 @@ class PatternDetector:
                 math.sqrt(corr[0, 0]), white, black)
             if res > p.residual_tolerance + p.residual_tolerance_px / b:
                 self.stats.reject("residual")
+                return None
+            # large rings: the refinement's shape test on these moments (as precise here: a bold 'o'
+            # measures 0.20 against at most 0.06 for rendered rings), and no refinement pass
+            if b > LARGE_RING_PX and not tracked and (abs(a_i / a - b_i / b) / RHO > p.similarity_tolerance
+                                                      + p.similarity_tolerance_px / max(b_i, 0.5)):
+                self.stats.reject("shape")
                 return None
         else:
             # outer ring cut by the image border: trust a large, round, intact hole in a dark annulus.
