@@ -612,12 +612,11 @@ class PatternDetector:
         # the hole: background pixels of the window not connected to the window border
         nh, hl, hst, _ = cv2.connectedComponentsWithStats(1 - ring, connectivity=4)
         hole_i, hole_area = -1, 0
-        for j in range(1, nh):
-            x, y, cw, ch, a = hst[j]
+        for j, (x, y, cw, ch, a) in enumerate(hst.tolist()[1:], start=1):
             if x == 0 or y == 0 or x + cw == rw or y + ch == rh:
                 continue
             if a > hole_area:
-                hole_i, hole_area = j, int(a)
+                hole_i, hole_area = j, a
         if hole_i < 0:
             self.stats.reject("no_hole")
             return None
@@ -644,8 +643,9 @@ class PatternDetector:
         # the paper: the brighter part of the band around the ring and of the hole (the band may
         # reach past the face into the background at long range or grazing angles)
         both = np.concatenate([band_px, hole_px])
-        top = np.partition(both, int(0.6 * (len(both) - 1)))[int(0.6 * (len(both) - 1)):]
-        white = _pct(top, 50)
+        k60 = int(0.6 * (len(both) - 1))  # the median of the top 40 %: one partition
+        k = k60 + int(round(0.5 * (len(both) - k60 - 1)))
+        white = float(np.partition(both, k)[k])
         if white - black < p.min_contrast or white_in - black < p.min_contrast:
             self.stats.reject("contrast")
             return None
@@ -659,7 +659,7 @@ class PatternDetector:
             if mo is None or mi is None:
                 self.stats.reject("moments")
                 return None
-            ax_o = _axes(mo[3] - corr)
+            ax_o = _axes3(mo[3][0, 0] - corr[0, 0], mo[3][0, 1], mo[3][1, 1] - corr[1, 1])
             # small rings: the levels decide the size, so refit them to the ellipse model (linear in W, B)
             if it == 1 or ax_o is None or ax_o[1] > SMALL_RING_PX:
                 break
@@ -669,7 +669,7 @@ class PatternDetector:
                 break
             white, black = levels
             mask = out2  # with fitted levels, a wider window keeps all of the blurred edge
-        ax_i = _axes(mi[3] - corr)
+        ax_i = _axes3(mi[3][0, 0] - corr[0, 0], mi[3][0, 1], mi[3][1, 1] - corr[1, 1])
         if ax_i is None:
             ax_i = _axes(mi[3])
         if ax_i is None:
