@@ -8,7 +8,7 @@ import pytest
 
 from swarmpilot.errors import InputError
 from swarmpilot.geometry.shapes import ConvexPolytope
-from swarmpilot.vision.detector import PatternDetector
+from swarmpilot.vision.detector import DetectorParams, PatternDetector
 from swarmpilot.vision.localization import position_in_camera
 
 
@@ -157,3 +157,52 @@ def test_colour_and_grayscale_inputs_give_the_same_result(scene):
     g = PatternDetector().detect(img)
     c = PatternDetector().detect(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
     assert len(g) == len(c) == 1 and abs(g[0].u_px - c[0].u_px) < 1e-6
+
+
+def test_small_patterns_at_five_metres_are_found_and_ranged_within_two_percent(scene):
+    # 5 m: a 7.7 px ring, its hole under 2 px across when tilted; the issue's target is the median
+    rng = np.random.default_rng(7)
+    errs = []
+    for k in range(8):
+        pl = scene.pattern_at_cam([rng.uniform(-1.5, 1.5), rng.uniform(-0.8, 0.8), 5.0], 6.0 * k)
+        dets = PatternDetector().detect(scene.render([pl], seed=100 + k), track=False)
+        assert len(dets) <= 1
+        if dets:
+            errs.append(_rel_err(scene, dets[0], pl))
+    assert len(errs) >= 7
+    assert float(np.median(errs)) < 0.02
+
+
+def test_a_small_pattern_is_tracked_by_the_refinement_and_agrees_with_the_full_search(scene):
+    pl = scene.pattern_at_cam([0.4, 0.1, 4.5], 30)
+    img = scene.render([pl])
+    det = PatternDetector()
+    (full,) = det.detect(img)
+    (tracked,) = det.detect(img)
+    assert tracked.tracked and det.stats.tracked_frames == 1
+    assert math.hypot(full.u_px - tracked.u_px, full.v_px - tracked.v_px) < 0.05
+    assert abs(full.semi_axes_px[0] - tracked.semi_axes_px[0]) < 0.05
+    assert _rel_err(scene, tracked, pl) < 0.02
+
+
+def _drawn_ring(outer_px, inner_axes_px):
+    """A dark ring drawn on gray paper: an outer circle and the given inner ellipse (radii in px)."""
+    img = np.full((120, 160), 170, np.uint8)
+    for axes, level in (((outer_px, outer_px), 20), (inner_axes_px, 170)):
+        cv2.ellipse(img, (80 * 16, 60 * 16), (round(axes[0] * 16), round(axes[1] * 16)), 0, 0, 360, level, -1,
+                    cv2.LINE_AA, 4)
+    img = cv2.GaussianBlur(img, (0, 0), 0.7)
+    return np.clip(img + np.random.default_rng(0).normal(0, 2, img.shape), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("outer_px, odd_inner_px", [(20.0, (11.0, 8.8)), (9.0, (5.3, 3.9))])
+def test_a_ring_whose_hole_has_another_shape_is_rejected_by_the_shape_test(outer_px, odd_inner_px):
+    # a bold letter 'o': its hole wider than 33/70 of the ring across, narrower along the other axis. The
+    # ratio and residual tests pass it (without the shape test it is reported); a true ring drawn the same
+    # way is found
+    odd = _drawn_ring(outer_px, odd_inner_px)
+    assert PatternDetector().detect(odd, track=False) == []
+    loose = PatternDetector(DetectorParams(similarity_tolerance=1e9))
+    assert len(loose.detect(odd, track=False)) == 1
+    true_ring = _drawn_ring(outer_px, (outer_px * 33 / 70, outer_px * 33 / 70))
+    assert len(PatternDetector().detect(true_ring, track=False)) == 1
