@@ -186,15 +186,20 @@ def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, 
         w, b = (sdd * su - sud * sd) / det, (suu * sd - sud * su) / det
         return w, b, float(img @ img) - w * su - b * sd
 
-    scale = 1.0
     if fit_scale:
         step = 0.05
-        _, _, sse = solve(np.array([1.0 - step, 1.0, 1.0 + step]))
+        ws, bs, sse = solve(np.array([1.0 - step, 1.0, 1.0 + step]))
         curv = sse[0] - 2 * sse[1] + sse[2]
+        t = 0.0  # the best scale, in steps from 1, from the parabola through the three misfits
         if np.isfinite(sse).all() and curv > 0:
-            scale = 1.0 + float(np.clip(0.5 * step * (sse[0] - sse[2]) / curv, -2 * step, 2 * step))
-    w_a, b_a, _ = solve(np.array([scale]))
-    w, b = float(w_a[0]), float(b_a[0])
+            t = float(np.clip(0.5 * (sse[0] - sse[2]) / curv, -2.0, 2.0))
+        # the levels there, from the parabolas through the three solutions (smooth in the scale)
+        c = (0.5 * t * (t - 1.0), 1.0 - t * t, 0.5 * t * (t + 1.0))
+        w = float(c[0] * ws[0] + c[1] * ws[1] + c[2] * ws[2])
+        b = float(c[0] * bs[0] + c[1] * bs[1] + c[2] * bs[2])
+    else:
+        w_a, b_a, _ = solve(np.array([1.0]))
+        w, b = float(w_a[0]), float(b_a[0])
     if not (math.isfinite(w) and math.isfinite(b)) or w - b < 5.0:
         return None
     return w, b
