@@ -1,10 +1,17 @@
 """WhyCon-like detector of black-ring / white-centre patterns: segmentation, consistency tests, ellipse
 from gray-level moments with a sub-pixel centre, and tracking around the last detections.
 
-Full search: adaptive (local-mean) threshold, connected components, cheap statistics filter, then the
-verification of each candidate in a small window. Tracking: each last detection is searched for first in a
-window around it with a threshold halfway between its measured black and white levels, so a tracked
-frame costs a few small windows instead of the whole image.
+Full search: a local-mean threshold (the mean taken on the frame shrunk 8x), connected components, a
+vectorized statistics filter and pre-tests (a hole at the box centre, the component on both sides of it,
+contrast), then the verification of each candidate in a small window (its own hole, area ratio, levels,
+moments on the segmentation's masks, ring tests, model residual, inner/outer shape). Small rings get
+their levels fitted together with the ring's scale, and end with one pass of the refinement below, so
+that tracking starts from what it measures itself.
+
+Tracking (the refinement): each last detection is measured again with masks drawn (cv2.ellipse) from its
+ellipse instead of a new segmentation: lookup-table weights, two moment images, the ring and shape tests
+on the result; a track that fails falls back to a thresholded window around it, then to a full search.
+A tracked frame of a still scene costs one pass per pattern.
 """
 
 from __future__ import annotations
