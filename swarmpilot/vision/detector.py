@@ -239,14 +239,15 @@ def _model_residual(roi_f: NDArray, sel: NDArray[np.bool_], outer: tuple[float, 
     if len(xs) > max_px:
         step = len(xs) // max_px + 1
         ys, xs = ys[::step], xs[::step]
-    cs = np.array([[outer[0], inner[0]], [outer[1], inner[1]]])[:, :, None]  # (2 coords, 2 ellipses, 1)
-    covs = np.array([outer[2], inner[2]])
-    det = 16.0 * (covs[:, 0, 0] * covs[:, 1, 1] - covs[:, 0, 1] ** 2)
-    if not (det > 1e-12).all():
-        return math.inf
-    ia, ib, ic = (4.0 * covs[:, 1, 1] / det)[:, None], (-4.0 * covs[:, 0, 1] / det)[:, None], \
-        (4.0 * covs[:, 0, 0] / det)[:, None]
-    dx, dy = xs - cs[0], ys - cs[1]  # (2, N)
+    rows = []
+    for cu, cv, cov in (outer, inner):  # per ellipse: centre and (4 cov)^-1, as plain floats
+        sxx, sxy, syy = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
+        det = 16.0 * (sxx * syy - sxy * sxy)
+        if not det > 1e-12:
+            return math.inf
+        rows.append((cu, cv, 4.0 * syy / det, -4.0 * sxy / det, 4.0 * sxx / det))
+    cu_, cv_, ia, ib, ic = np.array(rows).T[:, :, None]  # each (2 ellipses, 1)
+    dx, dy = xs - cu_, ys - cv_  # (2, N)
     gx, gy = ia * dx + ib * dy, ib * dx + ic * dy
     r = np.sqrt(np.maximum(dx * gx + dy * gy, 1e-12))
     dist = (r - 1.0) * r / np.maximum(np.hypot(gx, gy), 1e-9)  # px outside each edge
