@@ -20,6 +20,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -389,13 +390,16 @@ class PatternDetector:
         h, w = gray.shape
         block = max(3, int(p.adaptive_block_frac * h) | 1)
         if h < 64 or w < 64:
-            return cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
+            dark = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
                                          block, p.threshold_offset)
+            return np.asarray(dark, np.uint8)
         small = cv2.resize(gray, (w // 8, h // 8), interpolation=cv2.INTER_AREA)
         k = max(1, int(round(block / 8.0)))
-        mean = cv2.resize(cv2.blur(small, (k, k), borderType=cv2.BORDER_REPLICATE), (w, h),
-                          interpolation=cv2.INTER_LINEAR)
-        return cv2.compare(gray, cv2.subtract(mean, int(round(p.threshold_offset))), cv2.CMP_LT)
+        mean = cv2.blur(small, (k, k), borderType=cv2.BORDER_REPLICATE).astype(np.int16)
+        # the offset is taken on the small image: bilinear enlargement commutes with it
+        thr = np.clip(mean - int(round(p.threshold_offset)), 0, 255).astype(np.uint8)
+        thr_full = cv2.resize(thr, (w, h), interpolation=cv2.INTER_LINEAR)
+        return np.asarray(cv2.compare(gray, thr_full, cv2.CMP_LT), np.uint8)
 
     @staticmethod
     def _encloses(labels: NDArray, idx: NDArray, st: NDArray, w: int, h: int) -> NDArray[np.bool_]:
@@ -494,7 +498,7 @@ class PatternDetector:
 
     # --- refinement on drawn masks -----------------------------------------------------------
     def _refine(self, gray: NDArray[np.uint8], seed: PatternDetection, passes: int = 3,
-                check: bool | str = True) -> PatternDetection | None | bool:
+                check: bool | str = True) -> PatternDetection | None | Literal[False]:
         """Gray-level moments with masks drawn from an ellipse already known (the last detection, or the
         one the segmentation just verified) instead of a new segmentation: no connected components, a
         lookup table and a few cv2 calls on a window just larger than the ring. The masks' edges lie
@@ -560,8 +564,8 @@ class PatternDetector:
             out = np.zeros(shape, np.uint8)
             cv2.ellipse(out, oc, (int(ao + t_out * _ONE), int(bo + t_out * _ONE)), deg, 0, 360, 1, -1,
                         cv2.LINE_8, _SHIFT)
-            out = cv2.subtract(out, cv2.dilate(foreign, _K3))
-            outer_w = cv2.multiply(cv2.LUT(roi, lut), out, dtype=cv2.CV_32F)
+            outer_w = cv2.multiply(cv2.LUT(roi, lut), cv2.subtract(out, cv2.dilate(foreign, _K3)),
+                                   dtype=cv2.CV_32F)
             cv2.ellipse(outer_w, ic, hole_ax, deg, 0, 360, 1.0, -1, cv2.LINE_8, _SHIFT)
             hole = np.zeros(shape, np.uint8)
             cv2.ellipse(hole, ic, hole_ax, deg, 0, 360, 1, -1, cv2.LINE_8, _SHIFT)
@@ -629,7 +633,7 @@ class PatternDetector:
             if x == 0 or y == 0 or x + cw == rw or y + ch == rh:
                 continue
             if a > hole_area:
-                hole_i, hole_area = j, a
+                hole_i, hole_area = j, int(a)
         if hole_i < 0:
             self.stats.reject("no_hole")
             return None
@@ -657,8 +661,8 @@ class PatternDetector:
         # reach past the face into the background at long range or grazing angles)
         both = np.concatenate([band_px, hole_px])
         k60 = int(0.6 * (len(both) - 1))  # the median of the top 40 %: one partition
-        k = k60 + int(round(0.5 * (len(both) - k60 - 1)))
-        white = float(np.partition(both, k)[k])
+        k_white = k60 + int(round(0.5 * (len(both) - k60 - 1)))
+        white = float(np.partition(both, k_white)[k_white])
         if white - black < p.min_contrast or white_in - black < p.min_contrast:
             self.stats.reject("contrast")
             return None
