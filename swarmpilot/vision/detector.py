@@ -1,10 +1,17 @@
 """WhyCon-like detector of black-ring / white-centre patterns: segmentation, consistency tests, ellipse
 from gray-level moments with a sub-pixel centre, and tracking around the last detections.
 
-Full search: adaptive (local-mean) threshold, connected components, cheap statistics filter, then the
-verification of each candidate in a small window. Tracking: each last detection is searched for first in a
-window around it with a threshold halfway between its measured black and white levels, so a tracked
-frame costs a few small windows instead of the whole image.
+Full search: a local-mean threshold (the mean taken on the frame shrunk 8x), connected components, a
+vectorized statistics filter and pre-tests (a hole at the box centre, the component on both sides of it,
+contrast), then the verification of each candidate in a small window (its own hole, area ratio, levels,
+moments on the segmentation's masks, ring tests, model residual, inner/outer shape). Small rings get
+their levels fitted together with the ring's scale, and end with one pass of the refinement below, so
+that tracking starts from what it measures itself.
+
+Tracking (the refinement): each last detection is measured again with masks drawn (cv2.ellipse) from its
+ellipse instead of a new segmentation: lookup-table weights, two moment images, the ring and shape tests
+on the result; a track that fails falls back to a thresholded window around it, then to a full search.
+A tracked frame of a still scene costs one pass per pattern.
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -25,6 +33,9 @@ from swarmpilot.vision.camera import PATTERN_INNER_RATIO
 RHO = PATTERN_INNER_RATIO
 RHO2 = RHO * RHO
 SMALL_RING_PX = 5.5  # outer semi-minor axis below which the gray levels are refitted to the ring model
+# outer semi-minor axis above which the segmentation's moments are as good as the refinement's (0.1-0.4 %
+# range error at 0.5-3 m): a full search does not refine such rings, tracking converges from them
+LARGE_RING_PX = 7.0
 
 
 @dataclass(frozen=True)
@@ -46,6 +57,8 @@ class DetectorParams:
     annulus_dark_min: float = 0.6  # ring cut by the border: dark fraction of the annulus round the hole
     concentricity_tolerance: float = 0.12  # centre offset / outer semi-major (plus 0.6 px)
     roundness_tolerance: float = 0.18  # |mass / (pi a b) - 1|
+    similarity_tolerance: float = 0.15  # |a_in / a_out - b_in / b_out| / (33/70), plus this px / b_in:
+    similarity_tolerance_px: float = 0.5  # (measured by the refinement) the hole has the ring's shape
     max_aspect: float = 4.5  # major / minor axis
     psf_sigma_px: float = 0.5  # calibrated blur of the optics (Gaussian sigma), removed from moments
     track_window_scale: float = 1.8  # tracking window half-size / outer semi-major, plus 6 px
@@ -148,69 +161,119 @@ def _axes(cov_true: NDArray[np.float64]) -> tuple[float, float, float] | None:
 
 
 def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, cv: float,
-                cov: NDArray[np.float64], sigma_px: float) -> tuple[float, float] | None:
-    """Least-squares white and black levels for the ring model with this geometry (window coords)."""
-    try:
-        s_inv = np.linalg.inv(4.0 * cov)
-    except np.linalg.LinAlgError:
-        return None
+                cov: NDArray[np.float64], sigma_px: float, fit_scale: bool = False
+                ) -> tuple[float, float] | None:
+    """Least-squares white and black levels for the ring model with this geometry (window coords).
+
+    fit_scale: also fit the ring's scale (the same centre and shape, both edges scaled together). The
+    moments of a ring whose band is no wider than the blur set its size by the levels, and levels fitted
+    to a slightly small ellipse come out too dark, which keeps the ellipse small; fitted together with
+    the scale, the levels are those of the best-fitting ring (the scale itself is left to the moments)."""
     ys, xs = np.nonzero(sel)
-    dx, dy = xs - cu, ys - cv
-    q = s_inv[0, 0] * dx * dx + 2 * s_inv[0, 1] * dx * dy + s_inv[1, 1] * dy * dy
-    r = np.sqrt(np.maximum(q, 1e-12))
-    gx = (s_inv[0, 0] * dx + s_inv[0, 1] * dy) / r
-    gy = (s_inv[0, 1] * dx + s_inv[1, 1] * dy) / r
-    grad = np.maximum(np.hypot(gx, gy), 1e-9)
+    e = _ellipse_coords(cu, cv, cov, xs, ys)
+    if e is None:
+        return None
+    r, dist_out, inv_grad = e  # dist_out: px outside the outer edge
     k = 1.0 / (sigma_px * math.sqrt(2.0))
-    dist_out = (r - 1.0) / grad  # px outside the outer edge
     near = dist_out < 1.2  # the face margin can be thinner than the mask: leave the background out
-    cov_out = 0.5 * (1.0 - erf(dist_out[near] * k))
-    cov_in = 0.5 * (1.0 - erf((r[near] - RHO) / grad[near] * k))
-    d = cov_out - cov_in
-    a = np.stack([1.0 - d, d], axis=1)
-    sol, *_ = np.linalg.lstsq(a, roi_f[ys[near], xs[near]], rcond=None)
-    w, b = float(sol[0]), float(sol[1])
+    rn, igk = r[near], inv_grad[near] * k
+    img = roi_f[ys[near], xs[near]].astype(np.float64)
+    if len(img) < 6:
+        return None
+
+    def solve(scales: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+        s = scales[:, None]
+        ef = erf(np.concatenate([(rn - s) * igk, (rn - s * RHO) * igk]))
+        d = 0.5 * (ef[len(scales):] - ef[:len(scales)])  # ring coverage of each pixel
+        u = 1.0 - d
+        # least squares of I = w (1 - d) + b d: the 2x2 normal equations, one per scale
+        suu, sud, sdd = (u * u).sum(1), (u * d).sum(1), (d * d).sum(1)
+        su, sd = u @ img, d @ img
+        det = suu * sdd - sud * sud
+        det = np.where(det > 1e-9, det, np.nan)
+        w, b = (sdd * su - sud * sd) / det, (suu * sd - sud * su) / det
+        return w, b, float(img @ img) - w * su - b * sd
+
+    if fit_scale:
+        step = 0.05
+        ws, bs, sse = solve(np.array([1.0 - step, 1.0, 1.0 + step]))
+        curv = sse[0] - 2 * sse[1] + sse[2]
+        t = 0.0  # the best scale, in steps from 1, from the parabola through the three misfits
+        if np.isfinite(sse).all() and curv > 0:
+            t = float(np.clip(0.5 * (sse[0] - sse[2]) / curv, -2.0, 2.0))
+        # the levels there, from the parabolas through the three solutions (smooth in the scale)
+        c = (0.5 * t * (t - 1.0), 1.0 - t * t, 0.5 * t * (t + 1.0))
+        w = float(c[0] * ws[0] + c[1] * ws[1] + c[2] * ws[2])
+        b = float(c[0] * bs[0] + c[1] * bs[1] + c[2] * bs[2])
+    else:
+        w_a, b_a, _ = solve(np.array([1.0]))
+        w, b = float(w_a[0]), float(b_a[0])
     if not (math.isfinite(w) and math.isfinite(b)) or w - b < 5.0:
         return None
     return w, b
 
 
 def _ellipse_coords(cu: float, cv: float, cov: NDArray[np.float64], xs: NDArray, ys: NDArray
-                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
     """Normalized radius r (1 on the edge of the uniform ellipse with this covariance) of pixels, and their
-    signed distance outside the edge in pixels (first order)."""
-    try:
-        s_inv = np.linalg.inv(4.0 * cov)
-    except np.linalg.LinAlgError:
+    signed distance outside the edge in pixels (first order), and the pixels per unit of r there."""
+    det = 16.0 * (cov[0, 0] * cov[1, 1] - cov[0, 1] * cov[1, 0])
+    if not det > 1e-12:
         return None
+    ia, ib, ic = 4.0 * cov[1, 1] / det, -4.0 * cov[0, 1] / det, 4.0 * cov[0, 0] / det  # (4 cov)^-1
     dx, dy = xs - cu, ys - cv
-    q = s_inv[0, 0] * dx * dx + 2 * s_inv[0, 1] * dx * dy + s_inv[1, 1] * dy * dy
-    r = np.sqrt(np.maximum(q, 1e-12))
-    gx = (s_inv[0, 0] * dx + s_inv[0, 1] * dy) / r
-    gy = (s_inv[0, 1] * dx + s_inv[1, 1] * dy) / r
-    return r, (r - 1.0) / np.maximum(np.hypot(gx, gy), 1e-9)
+    gx, gy = ia * dx + ib * dy, ib * dx + ic * dy
+    r = np.sqrt(np.maximum(dx * gx + dy * gy, 1e-12))
+    inv_grad = r / np.maximum(np.hypot(gx, gy), 1e-9)  # px per unit of r
+    return r, (r - 1.0) * inv_grad, inv_grad
 
 
 def _model_residual(roi_f: NDArray, sel: NDArray[np.bool_], outer: tuple[float, float, NDArray],
-                    inner: tuple[float, float, NDArray], sigma_px: float, white: float, black: float
-                    ) -> float:
+                    inner: tuple[float, float, NDArray], sigma_px: float, white: float, black: float,
+                    max_px: int = 600) -> float:
     """RMS difference between the window and the ideal blurred ring (measured outer and inner ellipses,
     measured levels), relative to the contrast. Letters and squares that pass the moment tests (a bold
-    'o' has the right axis ratio) leave residuals at their flat sides and corners that a ring does not."""
+    'o' has the right axis ratio) leave residuals at their flat sides and corners that a ring does not.
+    Large windows are subsampled to about max_px pixels (a regular stride keeps the mix of edge and flat
+    pixels); both ellipses are evaluated in one stacked pass."""
     ys, xs = np.nonzero(sel)
-    eo = _ellipse_coords(outer[0], outer[1], outer[2], xs, ys)
-    ei = _ellipse_coords(inner[0], inner[1], inner[2], xs, ys)
-    if eo is None or ei is None:
-        return math.inf
-    near = eo[1] < 1.2  # leave the background beyond the face out
+    if len(xs) > max_px:
+        step = len(xs) // max_px + 1
+        ys, xs = ys[::step], xs[::step]
+    rows = []
+    for cu, cv, cov in (outer, inner):  # per ellipse: centre and (4 cov)^-1, as plain floats
+        sxx, sxy, syy = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
+        det = 16.0 * (sxx * syy - sxy * sxy)
+        if not det > 1e-12:
+            return math.inf
+        rows.append((cu, cv, 4.0 * syy / det, -4.0 * sxy / det, 4.0 * sxx / det))
+    cu_, cv_, ia, ib, ic = np.array(rows).T[:, :, None]  # each (2 ellipses, 1)
+    dx, dy = xs - cu_, ys - cv_  # (2, N)
+    gx, gy = ia * dx + ib * dy, ib * dx + ic * dy
+    r = np.sqrt(np.maximum(dx * gx + dy * gy, 1e-12))
+    dist = (r - 1.0) * r / np.maximum(np.hypot(gx, gy), 1e-9)  # px outside each edge
+    near = dist[0] < 1.2  # leave the background beyond the face out
     if near.sum() < 8:
         return math.inf
     k = 1.0 / (max(sigma_px, 0.3) * math.sqrt(2.0))
-    d = 0.5 * (erf(-eo[1][near] * k) - erf(-ei[1][near] * k))
-    model = white - (white - black) * d
+    e = erf(dist[:, near] * -k)
+    model = white - (white - black) * 0.5 * (e[0] - e[1])
     res = roi_f[ys[near], xs[near]] - model
     return float(np.sqrt(np.mean(res * res))) / max(white - black, 1e-6)
 
+
+_SHIFT = 4  # cv2 drawing: sub-pixel bits
+_ONE = 1 << _SHIFT
+_AR256 = np.arange(256, dtype=np.float32)
+
+
+def _axes3(sxx: float, sxy: float, syy: float) -> tuple[float, float, float] | None:
+    """_axes for a covariance given as three floats."""
+    disc = math.sqrt(max(0.25 * (sxx - syy) ** 2 + sxy * sxy, 0.0))
+    l1, l2 = 0.5 * (sxx + syy) + disc, 0.5 * (sxx + syy) - disc
+    if l2 <= 0:
+        return None
+    return 2 * math.sqrt(l1), 2 * math.sqrt(l2), 0.5 * math.atan2(2 * sxy, sxx - syy)
 
 class PatternDetector:
     """Stateful detector: call detect(frame) per frame; it tracks between calls. Not thread-safe."""
@@ -218,6 +281,8 @@ class PatternDetector:
     def __init__(self, params: DetectorParams | None = None,
                  clock: Callable[[], float] = time.perf_counter) -> None:
         self.params = params or DetectorParams()
+        # moments of a blurred, pixel-sampled disc exceed the disc's by this covariance
+        self._corr = (1.0 / 12.0 + self.params.psf_sigma_px**2) * np.eye(2)
         self.stats = DetectorStats()
         self._tracks: list[PatternDetection] = []
         self._clock = clock
@@ -235,7 +300,11 @@ class PatternDetector:
         lost = False
         if track and self._tracks:
             for tr in self._tracks:
-                det = self._track_one(gray, tr)
+                det = None
+                if not (tr.from_inner or tr.border_cut):
+                    det = self._refine(gray, tr, passes=4) or None
+                if det is None:
+                    det = self._track_one(gray, tr)
                 if det is None:
                     lost = True
                 elif not any(self._same(det, f) for f in found):
@@ -268,9 +337,7 @@ class PatternDetector:
     def _full_search(self, gray: NDArray[np.uint8]) -> list[PatternDetection]:
         p = self.params
         h, w = gray.shape
-        block = max(3, int(p.adaptive_block_frac * h) | 1)
-        dark = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
-                                     block, p.threshold_offset)
+        dark = self._dark_mask(gray)
         n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(dark, 8, cv2.CV_32S,
                                                                              cv2.CCL_BBDT)
         if n <= 1:
@@ -283,39 +350,79 @@ class PatternDetector:
         fill = area / (bw * bh)
         ok = ((big >= dmin) & (big <= dmax) & (area >= 8) & (big / small <= p.max_aspect * 1.3)
               & (fill >= 0.12) & (fill <= 0.9))
-        # a ring has a hole: its bounding-box centre is not dark
-        ccx = (st[:, 0] + st[:, 2] // 2).clip(0, w - 1)
-        ccy = (st[:, 1] + st[:, 3] // 2).clip(0, h - 1)
-        ok &= dark[ccy, ccx] == 0
+        # a ring has a hole: its bounding-box centre (always inside the image) is not dark
+        ok &= dark[st[:, 1] + st[:, 3] // 2, st[:, 0] + st[:, 2] // 2] == 0
         idx = np.nonzero(ok)[0]
         if len(idx) > p.max_candidates:
             idx = idx[np.argsort(-area[idx])[: p.max_candidates]]
+        self.stats.candidates += len(idx)
+        keep = self._encloses(labels, idx, st[idx], w, h)
+        if (~keep).any():
+            self.stats.rejected["no_hole"] = self.stats.rejected.get("no_hole", 0) + int((~keep).sum())
         out: list[PatternDetection] = []
-        for i in idx:
-            self.stats.candidates += 1
-            x, y, cw, ch = (int(v) for v in st[i, :4])
-            inside = x > 0 and y > 0 and x + cw < w and y + ch < h
-            if inside and not self._encloses(labels, int(i) + 1, x, y, cw, ch):
-                self.stats.reject("no_hole")
+        for i, (x, y, cw, ch) in zip(idx[keep].tolist(), st[idx[keep], :4].tolist(), strict=True):
+            # a ring's hole centre is much lighter than its darkest pixel; noise specks are not
+            if (int(gray[min(y + ch // 2, h - 1), min(x + cw // 2, w - 1)])
+                    - cv2.minMaxLoc(gray[y:y + ch, x:x + cw])[0] < p.min_contrast):
+                self.stats.reject("contrast")
                 continue
             mx, my = cw // 3 + 3, ch // 3 + 3
             x0, y0 = max(x - mx, 0), max(y - my, 0)
             x1, y1 = min(x + cw + mx, w), min(y + ch + my, h)
-            ring = (labels[y0:y1, x0:x1] == i + 1).astype(np.uint8)
+            ring = np.equal(labels[y0:y1, x0:x1], i + 1).view(np.uint8)
             det = self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch))
+            if det is not None and not det.from_inner and det.semi_axes_px[1] <= LARGE_RING_PX:
+                # what tracking measures (one pass; tracking converges further), and its shape test
+                refined = self._refine(gray, det, passes=1, check="shape")
+                if refined is False:
+                    self.stats.reject("shape")
+                    continue
+                det = refined or det  # None: the window leaves the image
             if det is not None and not any(self._same(det, o) for o in out):
                 out.append(det)
         return out
 
+    def _dark_mask(self, gray: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        """Pixels darker than the local mean (a window of adaptive_block_frac of the image height) minus
+        threshold_offset. The local mean is smooth, so it is computed on the image shrunk 8 times and
+        enlarged again, which costs less than a box filter over the full frame."""
+        p = self.params
+        h, w = gray.shape
+        block = max(3, int(p.adaptive_block_frac * h) | 1)
+        if h < 64 or w < 64:
+            dark = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
+                                         block, p.threshold_offset)
+            return np.asarray(dark, np.uint8)
+        small = cv2.resize(gray, (w // 8, h // 8), interpolation=cv2.INTER_AREA)
+        k = max(1, int(round(block / 8.0)))
+        mean = cv2.blur(small, (k, k), borderType=cv2.BORDER_REPLICATE).astype(np.int16)
+        # the offset is taken on the small image: bilinear enlargement commutes with it
+        thr = np.clip(mean - int(round(p.threshold_offset)), 0, 255).astype(np.uint8)
+        thr_full = cv2.resize(thr, (w, h), interpolation=cv2.INTER_LINEAR)
+        return np.asarray(cv2.compare(gray, thr_full, cv2.CMP_LT), np.uint8)
+
     @staticmethod
-    def _encloses(labels: NDArray, lab: int, x: int, y: int, cw: int, ch: int) -> bool:
-        """Cheap pre-test of a ring: the component lies on both sides of its box centre along the centre
-        row and column (a ring does; bars, blobs cut in L shapes and noise mostly do not)."""
+    def _encloses(labels: NDArray, idx: NDArray, st: NDArray, w: int, h: int) -> NDArray[np.bool_]:
+        """Cheap pre-test of a ring, all candidates at once: the component lies on both sides of its box
+        centre along the centre row and column (a ring does; bars, blobs cut in L shapes and noise mostly
+        do not). Components touching the image border pass (a cut ring may not)."""
+        if len(idx) == 0:
+            return np.zeros(0, bool)
+        lab = (idx + 1)[:, None]
+        x, y, cw, ch = st[:, 0], st[:, 1], st[:, 2], st[:, 3]
         cx, cy = x + cw // 2, y + ch // 2
-        row = labels[cy, x:x + cw] == lab
-        col = labels[y:y + ch, cx] == lab
-        lx, ly = cx - x, cy - y
-        return bool(row[:lx].any() and row[lx:].any() and col[:ly].any() and col[ly:].any())
+        at_border = (x <= 0) | (y <= 0) | (x + cw >= w) | (y + ch >= h)
+
+        def both_sides(start: NDArray, length: NDArray, centre: NDArray, fixed: NDArray, row: bool
+                       ) -> NDArray[np.bool_]:
+            k = np.arange(int(length.max()))[None, :]
+            pos = np.minimum(start[:, None] + k, (w if row else h) - 1)
+            hit = (labels[fixed[:, None], pos] if row else labels[pos, fixed[:, None]]) == lab
+            hit &= k < length[:, None]
+            before = k < (centre - start)[:, None]
+            return (hit & before).any(axis=1) & (hit & ~before).any(axis=1)
+
+        return at_border | (both_sides(x, cw, cx, cy, True) & both_sides(y, ch, cy, cx, False))
 
     def _track_one(self, gray: NDArray[np.uint8], tr: PatternDetection) -> PatternDetection | None:
         h, w = gray.shape
@@ -352,15 +459,18 @@ class PatternDetector:
         return replace(det, tracked=True)
 
     @staticmethod
-    def _disc_moments(roi_f, white, black, hole_d, inner_sel, out1, x0, y0):
+    def _disc_moments(roi, white, black, hole_d, inner_sel, out1, x0, y0):
         """Moments of the outer disc (1 inside the dilated hole, normalized darkness elsewhere in the
-        mask) and of the hole (normalized whiteness inside the ring)."""
-        dark = (np.float32(white) - roi_f) * np.float32(1.0 / max(white - black, 1e-6))
-        np.clip(dark, -0.3, 1.3, out=dark)
-        outer_w = np.where(hole_d, np.float32(1.0), dark)
-        outer_w *= out1
-        inner_w = np.where(inner_sel, np.float32(1.0) - dark, np.float32(0.0))
-        np.clip(inner_w, 0.0, 1.3, out=inner_w)
+        mask) and of the hole (normalized whiteness inside the ring). uint8 0/1 masks, hole_d inside
+        out1; the weights come from lookup tables of the 256 gray levels."""
+        lut = (np.float32(white) - _AR256) * np.float32(1.0 / max(white - black, 1e-6))
+        np.maximum(lut, -0.3, out=lut)
+        np.minimum(lut, 1.3, out=lut)
+        wlut = np.float32(1.0) - lut
+        np.maximum(wlut, 0.0, out=wlut)
+        outer_w = cv2.multiply(cv2.LUT(roi, lut), cv2.subtract(out1, hole_d), dtype=cv2.CV_32F)
+        outer_w = cv2.add(outer_w, hole_d, dtype=cv2.CV_32F)
+        inner_w = cv2.multiply(cv2.LUT(roi, wlut), inner_sel, dtype=cv2.CV_32F)
         return _moments(outer_w, x0, y0), _moments(inner_w, x0, y0)
 
     def _cut_ring_ok(self, roi_f: NDArray, hole: NDArray[np.uint8], inner: tuple[float, float, NDArray],
@@ -386,6 +496,126 @@ class PatternDetector:
         dark = roi_f.ravel()[ann] < 0.5 * (white + black)
         return float(dark.mean()) >= need
 
+    # --- refinement on drawn masks -----------------------------------------------------------
+    def _refine(self, gray: NDArray[np.uint8], seed: PatternDetection, passes: int = 3,
+                check: bool | str = True) -> PatternDetection | None | Literal[False]:
+        """Gray-level moments with masks drawn from an ellipse already known (the last detection, or the
+        one the segmentation just verified) instead of a new segmentation: no connected components, a
+        lookup table and a few cv2 calls on a window just larger than the ring. The masks' edges lie
+        where the weights are flat (background, mid-ring), so the result hardly depends on the seed and
+        tracking reproduces a full search. Iterates until the centre moves < 0.01 px.
+
+        Levels: the means of the ring's and the hole's cores. Small rings have no clean core; they keep
+        the seed's levels (fitted to the ring model at acquisition): refitting them to each new geometry
+        feeds back (a larger ellipse wants a lighter black, which makes the ellipse larger).
+        None when the window leaves the image or the moments degenerate; False when the new moments fail
+        the ring tests (check=True) or only the inner/outer similarity test (check="shape")."""
+        p = self.params
+        h, w = gray.shape
+        var_c = 1.0 / 12.0 + p.psf_sigma_px**2
+        (sxx, sxy), (_, syy) = seed.outer_shape_px2
+        ax_o = _axes3(sxx / 4.0, sxy / 4.0, syy / 4.0)  # of the outer disc, from its covariance
+        cuo, cvo = seed.outer_center_px
+        cui, cvi = seed.inner_center_px
+        white, black = seed.white_level, seed.black_level
+        if ax_o is None:
+            return None
+        mo = mi = None
+        for _ in range(passes):
+            a_o, b_o, ang = ax_o
+            small = b_o <= SMALL_RING_PX
+            t_out = 1.2 if small else min(1.5, 0.28 * b_o)  # mask reach past the edge, px (blur: 2 sigma)
+            hx = a_o + 4.0
+            x0, y0 = int(cuo - hx), int(cvo - hx)
+            x1, y1 = int(cuo + hx) + 2, int(cvo + hx) + 2
+            if x0 < 0 or y0 < 0 or x1 > w or y1 > h:
+                return None
+            roi = gray[y0:y1, x0:x1]
+            shape = roi.shape
+            # drawing arguments in 1/16 px
+            oc = (int((cuo - x0) * _ONE + 0.5), int((cvo - y0) * _ONE + 0.5))
+            ic = (int((cui - x0) * _ONE + 0.5), int((cvi - y0) * _ONE + 0.5))
+            deg = math.degrees(ang)
+            ao, bo = a_o * _ONE, b_o * _ONE
+            t_hole = min(1.0, 0.5 * (1.0 - RHO) * b_o)  # hole mask: 1 px past its edge, at most mid-ring
+            hole_ax = (int(RHO * ao + t_hole * _ONE + 0.5), max(int(RHO * bo + t_hole * _ONE + 0.5), 1))
+            if not small:
+                core = np.zeros(shape, np.uint8)
+                for frac, val in ((0.82, 1), (0.66, 0)):  # the middle of the ring
+                    cv2.ellipse(core, oc, (int(frac * ao), int(frac * bo)), deg, 0, 360, val, -1, cv2.LINE_8,
+                                _SHIFT)
+                hcore = np.zeros(shape, np.uint8)
+                cv2.ellipse(hcore, ic, (int(0.6 * RHO * ao), int(0.6 * RHO * bo)), deg, 0, 360, 1, -1,
+                            cv2.LINE_8, _SHIFT)
+                if cv2.countNonZero(core) >= 4 and cv2.countNonZero(hcore) >= 4:
+                    black, white = cv2.mean(roi, core)[0], cv2.mean(roi, hcore)[0]
+            if white - black < 5.0:
+                return None
+            lut = (np.float32(white) - _AR256) * np.float32(1.0 / (white - black))
+            np.maximum(lut, -0.3, out=lut)
+            np.minimum(lut, 1.3, out=lut)
+            wlut = np.float32(1.0) - lut
+            np.maximum(wlut, 0.0, out=wlut)
+            # dark pixels off this ring (a neighbouring face's ring, the background past the face) and a
+            # pixel of their blur leave the mask
+            _, foreign = cv2.threshold(roi, white - 0.25 * (white - black), 1, cv2.THRESH_BINARY_INV)
+            cv2.ellipse(foreign, oc, (int(ao + 0.7 * _ONE), int(bo + 0.7 * _ONE)), deg, 0, 360, 0, -1,
+                        cv2.LINE_8, _SHIFT)
+            out = np.zeros(shape, np.uint8)
+            cv2.ellipse(out, oc, (int(ao + t_out * _ONE), int(bo + t_out * _ONE)), deg, 0, 360, 1, -1,
+                        cv2.LINE_8, _SHIFT)
+            outer_w = cv2.multiply(cv2.LUT(roi, lut), cv2.subtract(out, cv2.dilate(foreign, _K3)),
+                                   dtype=cv2.CV_32F)
+            cv2.ellipse(outer_w, ic, hole_ax, deg, 0, 360, 1.0, -1, cv2.LINE_8, _SHIFT)
+            hole = np.zeros(shape, np.uint8)
+            cv2.ellipse(hole, ic, hole_ax, deg, 0, 360, 1, -1, cv2.LINE_8, _SHIFT)
+            inner_w = cv2.multiply(cv2.LUT(roi, wlut), hole, dtype=cv2.CV_32F)
+            mo, mi = cv2.moments(outer_w), cv2.moments(inner_w)
+            if mo["m00"] <= 1e-6 or mi["m00"] <= 1e-6:
+                return None
+            m0 = mo["m00"]
+            ax_new = _axes3(mo["mu20"] / m0 - var_c, mo["mu11"] / m0, mo["mu02"] / m0 - var_c)
+            if ax_new is None:
+                return None
+            nu, nv = mo["m10"] / m0 + x0, mo["m01"] / m0 + y0
+            shift = math.hypot(nu - cuo, nv - cvo) + abs(ax_new[0] - a_o) + abs(ax_new[1] - b_o)
+            cuo, cvo, ax_o = nu, nv, ax_new
+            cui, cvi = mi["m10"] / mi["m00"] + x0, mi["m01"] / mi["m00"] + y0
+            if shift < 0.01:
+                break
+        assert mo is not None and mi is not None
+        m0, mi0 = mo["m00"], mi["m00"]
+        sxx, sxy, syy = mo["mu20"] / m0 - var_c, mo["mu11"] / m0, mo["mu02"] / m0 - var_c
+        ax_i = _axes3(mi["mu20"] / mi0 - var_c, mi["mu11"] / mi0, mi["mu02"] / mi0 - var_c)
+        if ax_i is None:
+            return None
+        a_o, b_o, ang_o = ax_o
+        a_i, b_i, _ = ax_i
+        # concentric circles image as (nearly) similar ellipses: a letter 'o' of the right size and
+        # thickness has a hole of another shape (its inner/outer axis ratios differ along the two axes)
+        # (not when the hole's minor axis, 33/70 of the ring's, is below 2 px: blur then widens it)
+        shape_tol = p.similarity_tolerance + p.similarity_tolerance_px / max(b_i, 0.5)
+        if check and RHO * b_o >= 2.0 and abs(a_i / a_o - b_i / b_o) / RHO > shape_tol:
+            return False
+        if check is True:
+            tol = p.ratio_tolerance + p.ratio_tolerance_px / max(b_i, 0.5)
+            tol_neg = p.ratio_tolerance_thick + p.ratio_tolerance_thick_px / max(b_i, 0.5)
+            ea, eb = a_i / (a_o * RHO) - 1, b_i / (b_o * RHO) - 1
+            if (white - black < p.min_contrast
+                    or not (b_i < 2.0 or (-tol_neg <= ea <= tol and -tol_neg <= eb <= tol))
+                    or math.hypot(cuo - cui, cvo - cvi) > p.concentricity_tolerance * a_o + 0.6
+                    or abs(m0 / (math.pi * a_o * b_o) - 1.0) > p.roundness_tolerance
+                    or a_o / b_o > p.max_aspect
+                    or not (p.min_outer_diameter_px <= 2 * a_o <= p.max_outer_diameter_frac * h)):
+                return False
+        k = 1.0 / (1.0 - RHO2)  # perspective shift: ellipse centres move ~ radius^2, extrapolate to 0
+        cu, cv = cuo - (cuo - cui) * k, cvo - (cvo - cvi) * k
+        if math.hypot(cu - cuo, cv - cvo) > 0.1 * a_o + 0.5:  # noise, not perspective
+            cu, cv = cuo, cvo
+        s = ((4.0 * sxx, 4.0 * sxy), (4.0 * sxy, 4.0 * syy))
+        return PatternDetection(cu, cv, (cuo, cvo), s, (cui, cvi), (a_o, b_o), ang_o, float(black),
+                                float(white), False, seed.border_cut, check is True, seed.pattern_id)
+
     # --- verification and measurement ---------------------------------------------------------
     def _verify(self, gray: NDArray[np.uint8], ring: NDArray[np.uint8], x0: int, y0: int,
                 bbox: tuple[int, int, int, int], tracked: bool = False) -> PatternDetection | None:
@@ -395,12 +625,11 @@ class PatternDetector:
         h, w = gray.shape
         rh, rw = ring.shape
         roi = gray[y0:y0 + rh, x0:x0 + rw]
-        ring_area = int(ring.sum())
+        ring_area = cv2.countNonZero(ring)
         # the hole: background pixels of the window not connected to the window border
         nh, hl, hst, _ = cv2.connectedComponentsWithStats(1 - ring, connectivity=4)
         hole_i, hole_area = -1, 0
-        for j in range(1, nh):
-            x, y, cw, ch, a = hst[j]
+        for j, (x, y, cw, ch, a) in enumerate(hst.tolist()[1:], start=1):
             if x == 0 or y == 0 or x + cw == rw or y + ch == rh:
                 continue
             if a > hole_area:
@@ -408,10 +637,10 @@ class PatternDetector:
         if hole_i < 0:
             self.stats.reject("no_hole")
             return None
-        hole = (hl == hole_i).astype(np.uint8)
+        hole = np.equal(hl, hole_i).view(np.uint8)
         frac = hole_area / float(hole_area + ring_area)
         lo, hi = p.area_ratio_range
-        bx, by, bw, bh = (int(v) for v in bbox)
+        bx, by, bw, bh = bbox
         touches = x0 + bx <= 0 or y0 + by <= 0 or x0 + bx + bw >= w or y0 + by + bh >= h
         if not (lo <= frac <= hi) and not touches:
             self.stats.reject("area_ratio")
@@ -431,32 +660,33 @@ class PatternDetector:
         # the paper: the brighter part of the band around the ring and of the hole (the band may
         # reach past the face into the background at long range or grazing angles)
         both = np.concatenate([band_px, hole_px])
-        top = np.partition(both, int(0.6 * (len(both) - 1)))[int(0.6 * (len(both) - 1)):]
-        white = _pct(top, 50)
+        k60 = int(0.6 * (len(both) - 1))  # the median of the top 40 %: one partition
+        k_white = k60 + int(round(0.5 * (len(both) - k60 - 1)))
+        white = float(np.partition(both, k_white)[k_white])
         if white - black < p.min_contrast or white_in - black < p.min_contrast:
             self.stats.reject("contrast")
             return None
-        hole_d = cv2.dilate(hole, _K3, iterations=1).astype(bool)
-        inner_sel = hole_d & filled.astype(bool)
+        hole_d = cv2.dilate(hole, _K3, iterations=1)
+        inner_sel = cv2.bitwise_and(hole_d, filled)
         roi_f = roi.astype(np.float32)
-        corr = (1.0 / 12.0 + p.psf_sigma_px**2) * np.eye(2)
+        corr = self._corr
         mask = out1
         for it in range(3):
-            mo, mi = self._disc_moments(roi_f, white, black, hole_d, inner_sel, mask, x0, y0)
+            mo, mi = self._disc_moments(roi, white, black, hole_d, inner_sel, mask, x0, y0)
             if mo is None or mi is None:
                 self.stats.reject("moments")
                 return None
-            ax_o = _axes(mo[3] - corr)
+            ax_o = _axes3(mo[3][0, 0] - corr[0, 0], mo[3][0, 1], mo[3][1, 1] - corr[1, 1])
             # small rings: the levels decide the size, so refit them to the ellipse model (linear in W, B)
             if it == 1 or ax_o is None or ax_o[1] > SMALL_RING_PX:
                 break
-            levels = _fit_levels(roi_f, out2.astype(bool), mo[1] - x0, mo[2] - y0, mo[3] - corr,
-                                 math.sqrt(corr[0, 0]))
+            levels = _fit_levels(roi_f, out2.view(bool), mo[1] - x0, mo[2] - y0, mo[3] - corr,
+                                 math.sqrt(corr[0, 0]), fit_scale=True)
             if levels is None:
                 break
             white, black = levels
             mask = out2  # with fitted levels, a wider window keeps all of the blurred edge
-        ax_i = _axes(mi[3] - corr)
+        ax_i = _axes3(mi[3][0, 0] - corr[0, 0], mi[3][0, 1], mi[3][1, 1] - corr[1, 1])
         if ax_i is None:
             ax_i = _axes(mi[3])
         if ax_i is None:
@@ -483,11 +713,17 @@ class PatternDetector:
             c_out = (mo[1], mo[2])
             s_out = mo[3] - corr
             res = 0.0 if tracked else _model_residual(
-                roi_f, out2.astype(bool), (mo[1] - x0, mo[2] - y0, s_out),
+                roi_f, out2.view(bool), (mo[1] - x0, mo[2] - y0, s_out),
                 (mi[1] - x0, mi[2] - y0, mi[3] - corr),
                 math.sqrt(corr[0, 0]), white, black)
             if res > p.residual_tolerance + p.residual_tolerance_px / b:
                 self.stats.reject("residual")
+                return None
+            # large rings: the refinement's shape test on these moments (as precise here: a bold 'o'
+            # measures 0.20 against at most 0.06 for rendered rings), and no refinement pass
+            if b > LARGE_RING_PX and not tracked and (abs(a_i / a - b_i / b) / RHO > p.similarity_tolerance
+                                                      + p.similarity_tolerance_px / max(b_i, 0.5)):
+                self.stats.reject("shape")
                 return None
         else:
             # outer ring cut by the image border: trust a large, round, intact hole in a dark annulus.
