@@ -92,9 +92,13 @@ class SimRunOptions:
 # when it starves, every vehicle lags its commands at once (in /tmp/srJ1 the planner's 2.3 s first solve
 # and the daemons left it 0.33x real time for the first seconds of the mission, the slots ran 2 m ahead
 # and the fleet overshot into a wall). A real autopilot has its own CPU; here it gets the priority.
-# Negative values need CAP_SYS_NICE and fall back to 0. (Planner nodes at +5 took 20 s instead of 2 s
-# to build their solver while the fleet took off, /tmp/srJ3: they keep the default.)
+# Negative values need CAP_SYS_NICE and fall back to 0. Planner nodes run at +5: a solve that waits
+# costs a later plan (the followers fly the previous trajectory), a daemon that waits costs its setpoint
+# stream (ten daemons beside a planner solving at equal priority stalled one into PX4's hold in flight,
+# /tmp/s10m). Their solver is built before takeoff (the ground station waits for alive/ready), when
+# the fleet needs little CPU (at +5 during takeoff the build took 20 s instead of 2 s, /tmp/srJ3).
 SITL_NICE = -15
+PLANNER_NICE = 5
 SIM_RUN_LEAD_S = 0.12  # follower.lead_s of the simulated vehicles (see VehicleConfigs)
 
 
@@ -438,7 +442,7 @@ class SimRun:
         )
         daemon = list(self.opt.daemon_cmd or (sys.executable, "-m", "swarmpilot.daemon.main"))
         for c in self.gcs_candidates:
-            self._spawn(f"planner-{c}", [*daemon, "--config", str(cfgs[c].resolve())])
+            self._spawn(f"planner-{c}", [*daemon, "--config", str(cfgs[c].resolve())], PLANNER_NICE)
         for vid in self.ids:
             self._spawn(f"vehicle-{vid}", [*daemon, "--config", str(cfgs[str(vid)].resolve())])
         self.say(
