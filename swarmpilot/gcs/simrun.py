@@ -47,6 +47,12 @@ PERCEPTION_PORT_BASE = 17540  # sitl sends sensed obstacles of instance i to 127
 # simulator ran at 0.2-0.4x real time and its heartbeats paused > 5 s (the daemon default), so every
 # vehicle took a link-loss landing mid-mission (/tmp/srI2..4). Give it longer.
 SIM_LINK_LOST_S = 15.0
+# The bridge's stall watchdog (mavlink.watchdog_s, 0.5 s by default) holds the vehicle when the daemon's
+# loop stops refreshing its setpoint. Ten daemons sharing two cores with the simulator and a planner
+# paused together for > 0.5 s (three stalled at the same instant, /tmp/s10n), and one vehicle holding
+# inside a formation at 0.4 m spacing was flown into (/tmp/s10m). On its own computer a daemon does not
+# see such gaps; here 1 s.
+SIM_WATCHDOG_S = 1.0
 
 
 SIM_CAMERA_RATE_HZ = 15.0  # the camera rings' frame rate (DESIGN 6: WhyCon-class detectors run 15-30 Hz)
@@ -356,7 +362,7 @@ class SimRun:
                 "id": vid,
                 "swarm": self.opt.swarm,
                 "mavlink": {"url": f"udpin:127.0.0.1:{udpin}", "autopilot": "px4",
-                            "link_lost_s": SIM_LINK_LOST_S},
+                            "link_lost_s": SIM_LINK_LOST_S, "watchdog_s": SIM_WATCHDOG_S},
                 "frame": {"origin_map_m": [float(x) for x in spawn[k]]},
                 "zenoh": self._zenoh_section(name, ports),
                 "planner": {

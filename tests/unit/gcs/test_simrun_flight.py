@@ -74,6 +74,7 @@ def test_the_generated_vehicle_configs_tolerate_a_simulator_that_pauses_its_hear
     paths = r.write_configs()
     cfg = load_daemon_config(paths["1"])
     assert cfg.mavlink.link_lost_s == simrun_mod.SIM_LINK_LOST_S > 5.0
+    assert cfg.bridge_config().watchdog_s == simrun_mod.SIM_WATCHDOG_S > 0.5  # shared-core pauses
     assert cfg.follower.max_lead_m == 0.0  # leash off by default: its chord cut a corner (/tmp/srI8)
 
 
