@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -550,20 +551,27 @@ class FollowerCore:
         can stand 0.33 m apart horizontally after a corner; landed side by side, a neighbour descending
         on PX4's own drifting LAND hold touched the other (/tmp/srQ1, srQ2). No spot is moved nearer
         than wall_clearance_m (or its slot's clearance, if less) to an obstacle in its descent column."""
-        shape, path = self._shape, self._path
-        push = np.zeros(3)
-        if shape is None or path is None or self.vehicle_id not in shape.ids:
-            return push
-        slots = np.asarray(follower_desired_states(shape, path, 0.0, 0.0).pos_map_m, dtype=float)
-        boxes = ObstacleBoxes.of(obstacles).column(float(slots[:, 2].max()))
-        clear = (lambda xy: boxes.clearance_m(xy)) if boxes.ids else None
-        # stacked slots (paper-10's pairs share x, y) separate along the final heading
-        spots = spread_apart_xy(slots[:, :2], spacing_m, float(path.end_heading_rad),
-                                clearance_fn=clear, min_clearance_m=wall_clearance_m)
-        k = shape.index_of(self.vehicle_id)
-        push[:2] = spots[k] - slots[k, :2]
-        return push
+        return landing_offset_of(self.vehicle_id, self._shape, self._path, spacing_m, obstacles,
+                                 wall_clearance_m)
 
     def reset_hold(self, sp: Setpoint) -> None:
         """Make `sp` the position to hold from (after takeoff, or a commanded hold)."""
         self.last_cmd = sp
+
+
+def landing_offset_of(vehicle_id: int, shape: Any, path: Any, spacing_m: float,
+                      obstacles: Sequence[Obstacle] = (), wall_clearance_m: float = 0.0) -> np.ndarray:
+    """FollowerCore.landing_offset for a given shape and path: pure, so the daemon can run it off its
+    loop (ten daemons spreading ten landing spots at once stalled their setpoint streams, /tmp/s10p)."""
+    push = np.zeros(3)
+    if shape is None or path is None or vehicle_id not in shape.ids:
+        return push
+    slots = np.asarray(follower_desired_states(shape, path, 0.0, 0.0).pos_map_m, dtype=float)
+    boxes = ObstacleBoxes.of(obstacles).column(float(slots[:, 2].max()))
+    clear = (lambda xy: boxes.clearance_m(xy)) if boxes.ids else None
+    # stacked slots (paper-10's pairs share x, y) separate along the final heading
+    spots = spread_apart_xy(slots[:, :2], spacing_m, float(path.end_heading_rad),
+                            clearance_fn=clear, min_clearance_m=wall_clearance_m)
+    k = shape.index_of(vehicle_id)
+    push[:2] = spots[k] - slots[k, :2]
+    return push

@@ -219,6 +219,9 @@ class VehicleDaemon:
                                                  init_lag_s=ec.lag_prior_s,
                                                  max_rate_m_s=MAX_DRIFT_RATE_M_S))
         self._land_offset: np.ndarray | None = None  # final slot -> landing spot, once at the target
+        self._land_spot: tuple[int, np.ndarray] | None = None  # the worker's (generation, result)
+        self._spot_gen = 0
+        self._spot_pending = False  # the worker computes the landing spot
         self._stalls_seen = 0  # bridge.stall_events already answered by re-entering offboard
         self._ap_est: Estimate | None = None
         # Takeoff began (crash checks on), and the STATUSTEXT that was latest then: texts are stamped
@@ -957,6 +960,27 @@ class VehicleDaemon:
         """Horizontal move from the final slot to this vehicle's landing spot (FollowerCore)."""
         return self.follower.landing_offset(LAND_SPACING_M, self.map.obstacles(), LAND_WALL_CLEARANCE_M)
 
+    def _spot_job(self) -> None:
+        """Compute the landing spot on the worker thread from this tick's shape, path and map, so the
+        loop keeps streaming: ten daemons spreading ten spots in a 1.8 m corridor at once (0.1-1 s each
+        on shared cores) stalled their streams into PX4's hold, and the vehicles met (/tmp/s10p)."""
+        from swarmpilot.daemon.follower import landing_offset_of
+
+        shape, path, obstacles = self.follower._shape, self.follower._path, self.map.obstacles()
+        self._spot_pending = True
+        self._spot_gen += 1
+        gen = self._spot_gen  # a result for an earlier arrival at the target is not taken
+
+        def job() -> None:
+            try:
+                off = landing_offset_of(self.vid, shape, path, LAND_SPACING_M, obstacles, LAND_WALL_CLEARANCE_M)
+            except Exception as exc:  # no spread: land at the final slot
+                log.error("landing spot: %s; landing at the final slot", exc)
+                off = np.zeros(3)
+            self._land_spot = (gen, off)
+
+        self.worker.submit("landing_spot", job)
+
     def _check_done(self, out: FollowerOutput, now: float, est: Estimate | None = None) -> None:
         """Done when the virtual leader stands inside the target sphere (the trajectory ended there, or
         the planner keeps publishing a standing leader) for at_target_settle_s."""
@@ -970,18 +994,24 @@ class VehicleDaemon:
         if not (inside and standing):
             self._at_target_since = None
             self._land_offset = None
+            self._spot_pending = False
             return
         fc = self.cfg.follower
         if self._at_target_since is None:
             self._at_target_since = now
             log.info("mission %s: the leader is in the target", m.name)
             if fc.at_target == "land":
-                off = self.landing_offset()
-                if float(np.linalg.norm(off)) > 0.005:
-                    self._land_offset = off
-                    self.counters["landing_spot_moved"] += 1
-                    log.info("landing spot %.2f m from the final slot (spacing %.2f m)",
-                             float(np.linalg.norm(off)), LAND_SPACING_M)
+                self._spot_job()
+        if fc.at_target == "land" and self._land_spot is not None and self._land_spot[0] == self._spot_gen:
+            off, self._land_spot = self._land_spot[1], None
+            self._spot_pending = False
+            if float(np.linalg.norm(off)) > 0.005:
+                self._land_offset = off
+                self.counters["landing_spot_moved"] += 1
+                log.info("landing spot %.2f m from the final slot (spacing %.2f m)",
+                         float(np.linalg.norm(off)), LAND_SPACING_M)
+        if self._spot_pending:
+            return  # no landing before the spot is known
         if fc.at_target == "land" and now - self._at_target_since >= fc.at_target_settle_s:
             # A vehicle still far from its final slot (it lagged: a simulator behind real time, a wind
             # gust) first flies there, up to AT_TARGET_WAIT_S, instead of landing where it is.

@@ -211,6 +211,35 @@ def test_at_the_target_it_settles_then_lands_and_the_flight_log_records_it(tmp_p
     assert all(r["v"] == 1 for r in recs)
 
 
+def test_the_landing_spot_is_computed_off_the_loop_which_streams_on_and_lands_only_once_it_is_known():
+    class Deferred(Worker):  # runs the landing-spot job only when the test says so
+        def __init__(self):
+            super().__init__(synchronous=True)
+            self.held = []
+
+        def submit(self, name, job):
+            if name == "landing_spot":
+                self.held.append(job)
+            else:
+                super().submit(name, job)
+
+    clk = Clock()
+    bridge, session, gate = FakeBridge(clk), FakeSession(), FakeGate()
+    d = VehicleDaemon(vehicle_config(), bridge=bridge, session=session, clock=clk, worker=Deferred())
+    d.start(gate=gate)
+    to_mission(d, clk)
+    d.mission = mission_msg(target=(3.0, 1.0, 1.2))
+    plan = traj([(2.0, 0.5, 0.0, 0.0)], t0=clk.t)
+    fly(d, clk, 5.0, plan)  # at the target and settled long ago, but the spot is not known yet
+    assert len(d.worker.held) == 1 and d.lifecycle.state is State.MISSION
+    n = len(bridge.setpoints)
+    fly(d, clk, 0.4, plan)
+    assert len(bridge.setpoints) > n  # the stream goes on meanwhile
+    d.worker.held.pop()()
+    fly(d, clk, 0.2, plan)
+    assert d.lifecycle.state is State.LANDED
+
+
 def test_a_vehicle_that_lags_its_final_slot_flies_there_before_landing_at_the_target():
     d, clk, bridge, _, _ = make(max_lead_m=0.3)
     bridge.follow = False  # the vehicle does not move by itself: we move it
