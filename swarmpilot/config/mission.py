@@ -15,7 +15,7 @@ from swarmpilot.config.formation_file import formation_from_mapping
 from swarmpilot.config.world import World, check_version, world_from_mapping
 from swarmpilot.config.yamlio import display_path, load_yaml_mapping
 from swarmpilot.errors import ConfigError
-from swarmpilot.formation import FormationShape, spread_apart_xy, straight_slots_map_m
+from swarmpilot.formation import FormationShape, spread_apart_xy, stack_layers, straight_slots_map_m
 from swarmpilot.geometry import Sphere, box_distances_m, gjk_distance
 from swarmpilot.planning.params import PlannerParams
 from swarmpilot.schema import Float, Str, StrictModel, Vec3, first_error_line
@@ -110,23 +110,8 @@ class Mission:
             walls = float(min(np.min(xy - lo_b), np.min(hi_b - xy)))
             return min([walls, *box_distances_m(lo, hi, xy)])
 
-        # Stacked slots (same x, y): the lowest member spawns under the slot, each one above it a whole
-        # formation length + SPAWN_LAYER_GAP_M further ahead, so every layer stands as the shape's own
-        # horizontal grid (paper-10's: >= 0.47 m) and flies back over the layers below it at its own
-        # height. Spread pairwise to 0.4 m instead, corridor-10's ten spawn points formed a 0.4 m grid on
-        # which climbing and hovering vehicles drifted together to contact (/tmp/srT4, srT5).
-        fwd = np.array([math.cos(self.start_yaw_rad), math.sin(self.start_yaw_rad)])
-        along = spawn[:, :2] @ fwd
-        shift = float(along.max() - along.min()) + SPAWN_LAYER_GAP_M
-        order = np.argsort(spawn[:, 2], kind="stable")
-        layer = np.zeros(len(spawn), dtype=int)
-        for i in order:
-            for j in order:
-                if j == i:
-                    break
-                if np.linalg.norm(spawn[i, :2] - spawn[j, :2]) < 1e-6:
-                    layer[i] = max(layer[i], layer[j] + 1)
-        spawn[:, :2] += layer[:, None] * shift * fwd
+        # Stacked slots (same x, y): upper layers spawn a formation length + SPAWN_LAYER_GAP_M ahead
+        spawn[:, :2] = stack_layers(spawn, self.start_yaw_rad, SPAWN_LAYER_GAP_M)
         # moved apart, but never nearer a wall than SPAWN_WALL_CLEARANCE_M (or the slot's own clearance)
         dz = np.abs(spawn[:, 2][:, None] - spawn[:, 2][None, :])
         spacing = np.where(dz > SPAWN_CLIMB_DZ_M, SPAWN_CLIMB_SPACING_M, SPAWN_SPACING_M)

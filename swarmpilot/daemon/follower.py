@@ -21,6 +21,7 @@ from swarmpilot.formation import (
     advance_path,
     follower_desired_states,
     spread_apart_xy,
+    stack_layers,
 )
 from swarmpilot.geometry import box_distances_m
 
@@ -121,6 +122,9 @@ def with_feed_forward(cmd: Setpoint, drag_1_s: float, acc_gain: float = 1.0) -> 
     acc[:2] *= acc_gain
     acc += np.multiply(cmd.vel_map_m_s, drag_1_s)
     return Setpoint(cmd.pos_map_m, cmd.vel_map_m_s, _t3(acc), cmd.yaw_rad)
+
+
+LAND_LAYER_GAP_M = 0.6  # between stacked layers' landing grids, along the final heading, m (as spawn's)
 
 
 class SafetyFilter:
@@ -560,18 +564,38 @@ class FollowerCore:
 
 
 def landing_offset_of(vehicle_id: int, shape: Any, path: Any, spacing_m: float,
-                      obstacles: Sequence[Obstacle] = (), wall_clearance_m: float = 0.0) -> np.ndarray:
+                      obstacles: Sequence[Obstacle] = (), wall_clearance_m: float = 0.0,
+                      bounds_m: tuple[Any, Any] | None = None) -> np.ndarray:
     """FollowerCore.landing_offset for a given shape and path: pure, so the daemon can run it off its
-    loop (ten daemons spreading ten landing spots at once stalled their setpoint streams, /tmp/s10p)."""
+    loop (ten daemons spreading ten landing spots at once stalled their setpoint streams, /tmp/s10p).
+
+    Stacked slots first land as they were spawned: the upper layers fly a formation length +
+    LAND_LAYER_GAP_M ahead along the final heading (formation.stack_layers), when every such spot is
+    clear (walls and bounds_m (min, max) by wall_clearance_m); spread pairwise only, paper-10's ten spots
+    in a 1.8 m corridor moved up to 0.8 m sideways through each other and two vehicles met (/tmp/s10q)."""
     push = np.zeros(3)
     if shape is None or path is None or vehicle_id not in shape.ids:
         return push
     slots = np.asarray(follower_desired_states(shape, path, 0.0, 0.0).pos_map_m, dtype=float)
     boxes = ObstacleBoxes.of(obstacles).column(float(slots[:, 2].max()))
-    clear = (lambda xy: boxes.clearance_m(xy)) if boxes.ids else None
-    # stacked slots (paper-10's pairs share x, y) separate along the final heading
-    spots = spread_apart_xy(slots[:, :2], spacing_m, float(path.end_heading_rad),
-                            clearance_fn=clear, min_clearance_m=wall_clearance_m)
+    heading = float(path.end_heading_rad)
+
+    def clearance(xy: np.ndarray) -> float:
+        c = boxes.clearance_m(xy) if boxes.ids else math.inf
+        if bounds_m is not None:
+            lo, hi = np.asarray(bounds_m[0], float)[:2], np.asarray(bounds_m[1], float)[:2]
+            c = min(c, float(np.min(xy - lo)), float(np.min(hi - xy)))
+        return c
+
+    clear = clearance if boxes.ids or bounds_m is not None else None
+    start = slots[:, :2]
+    layered = stack_layers(slots, heading, LAND_LAYER_GAP_M)
+    moved = np.linalg.norm(layered - start, axis=1) > 1e-9
+    if moved.any() and all(clearance(layered[k]) >= min(wall_clearance_m, clearance(start[k]))
+                           for k in np.flatnonzero(moved)):
+        start = layered
+    # stacked slots left in place separate along the final heading
+    spots = spread_apart_xy(start, spacing_m, heading, clearance_fn=clear, min_clearance_m=wall_clearance_m)
     k = shape.index_of(vehicle_id)
     push[:2] = spots[k] - slots[k, :2]
     return push

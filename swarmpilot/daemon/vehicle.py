@@ -967,13 +967,16 @@ class VehicleDaemon:
         from swarmpilot.daemon.follower import landing_offset_of
 
         shape, path, obstacles = self.follower._shape, self.follower._path, self.map.obstacles()
+        m = self.mission
+        bounds = None if m is None else (m.bounds_min_m, m.bounds_max_m)
         self._spot_pending = True
         self._spot_gen += 1
         gen = self._spot_gen  # a result for an earlier arrival at the target is not taken
 
         def job() -> None:
             try:
-                off = landing_offset_of(self.vid, shape, path, LAND_SPACING_M, obstacles, LAND_WALL_CLEARANCE_M)
+                off = landing_offset_of(self.vid, shape, path, LAND_SPACING_M, obstacles, LAND_WALL_CLEARANCE_M,
+                                        bounds)
             except Exception as exc:  # no spread: land at the final slot
                 log.error("landing spot: %s; landing at the final slot", exc)
                 off = np.zeros(3)

@@ -12,6 +12,7 @@ from swarmpilot.formation.shape import (
     follower_speed_factors,
     r_min_m,
     spread_apart_xy,
+    stack_layers,
     straight_slots_map_m,
 )
 from swarmpilot.formation.trajectory import LeaderSamples, LeaderSegment, LeaderState, LeaderTrajectory
@@ -33,6 +34,7 @@ __all__ = [
     "migrate",
     "r_min_m",
     "spread_apart_xy",
+    "stack_layers",
     "reframe_shape",
     "sinc_unnormalised",
     "straight_slots_map_m",

@@ -253,3 +253,25 @@ def spread_apart_xy(points_xy, spacing_m: float | np.ndarray, heading_rad: float
         if not moved:
             break
     return p
+
+
+def stack_layers(points_xyz, heading_rad: float, gap_m: float) -> np.ndarray:
+    """(n, 2) horizontal spots for points of which some share x, y at different heights (stacked
+    slots): the lowest member of each stack stays, each one above it moves a whole formation length +
+    gap_m along the heading per layer, so every layer stands as the shape's own horizontal grid and
+    reaches its spot over the layers below at its own height. Spawn points and landing spots of
+    paper-10 (spread pairwise instead, ten spots formed a 0.4 m grid on which vehicles drifted together,
+    /tmp/srT4, srT5)."""
+    p = np.array(points_xyz, dtype=float).reshape(-1, 3)
+    fwd = np.array([math.cos(heading_rad), math.sin(heading_rad)])
+    along = p[:, :2] @ fwd
+    shift = float(along.max() - along.min()) + _finite(gap_m, "gap_m") if len(p) else 0.0
+    order = np.argsort(p[:, 2], kind="stable")
+    layer = np.zeros(len(p), dtype=int)
+    for i in order:
+        for j in order:
+            if j == i:
+                break
+            if np.linalg.norm(p[i, :2] - p[j, :2]) < 1e-6:
+                layer[i] = max(layer[i], layer[j] + 1)
+    return p[:, :2] + layer[:, None] * shift * fwd

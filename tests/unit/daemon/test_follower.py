@@ -413,8 +413,11 @@ def _stacked_landing_spots(*obstacle_args):
 
 def test_stacked_slots_land_on_spots_apart_along_the_final_heading_the_same_in_every_vehicle():
     spots = _stacked_landing_spots()
-    assert np.linalg.norm(spots[1][:2] - spots[2][:2]) == pytest.approx(0.6, abs=1e-9)
-    assert spots[1][0] - spots[2][0] == pytest.approx(0.6, abs=1e-9)  # along the heading (+x)
+    # as spawned: the lower member lands under its slot, the upper one the formation's length (0 here)
+    # + 0.6 m ahead along the final heading (+x)
+    assert spots[1][:2] == pytest.approx((3.5, 1.0), abs=1e-9)
+    assert spots[2][0] - spots[1][0] == pytest.approx(0.6, abs=1e-9)
+    assert spots[2][1] == pytest.approx(spots[1][1], abs=1e-9)
 
 
 def test_a_landing_spot_is_not_spread_towards_a_wall_in_its_descent_column():
@@ -427,5 +430,6 @@ def test_a_landing_spot_is_not_spread_towards_a_wall_in_its_descent_column():
     shelf = Obstacle(id="shelf", source="map", origin="gcs", t_s=T0, box_min_m=(2.6, -1.0, 2.0),
                      box_max_m=(3.0, 3.0, 2.2))
     spots = _stacked_landing_spots([wall, shelf], 0.4)
+    # the upper layer's spot ahead would be in the wall: spread instead, away from it
     assert spots[1][0] == pytest.approx(3.5, abs=1e-9)  # stays 0.35 m from the wall
     assert spots[2][0] == pytest.approx(2.9, abs=1e-9)  # vehicle 2 moves back the full 0.6 m
