@@ -24,7 +24,8 @@ class PlannerParams(StrictModel):
     rho_max: Float = Field(1.4, gt=1.0, description="max speed of the outer follower / leader speed")
     arc_separation_margin_m: Float = Field(0.05, ge=0.0, le=1.0, description="R_min (when r_min_m is None) "
                                            "is raised until steady arcs keep followers this much farther "
-                                           "apart than the shape's minimum separation, m")
+                                           "apart than the shape's minimum separation (and the narrowing "
+                                           "is limited so that those arcs keep it too), m")
     shape_separation_margin_m: Float = Field(0.1, ge=0.0, le=1.0, description="the loop never narrows "
                                              "the shape below the formation's minimum separation plus "
                                              "this (tracking and estimation errors), m")

@@ -78,10 +78,13 @@ def check_plan(plan: Plan, prm: PlannerParams, shape: FormationShape, leader: Le
         assert -TOL <= sg.v_h_m_s <= prm.v_h_max_m_s + TOL
         assert prm.v_v_min_m_s - TOL <= sg.v_v_m_s <= prm.v_v_max_m_s + TOL
         assert abs(sg.omega_rad_s) * r_min <= sg.v_h_m_s + TOL, f"segment {k} turns tighter than R_min"
-        assert abs(sg.v_h_m_s - v_prev) <= prm.a_max_m_s2 * sg.duration_s + TOL, f"segment {k}: C_acc"
         if sg.alpha_rad != 0.0:
+            # the leader stands during a turn: it slows to what one control step allows before it,
+            # however long the turn step lasts (it used to stop dead from a_max * delta)
             assert sg.v_h_m_s == 0.0 and sg.omega_rad_s == 0.0, "a turn only while stopped"
-            assert v_prev <= prm.a_max_m_s2 * prm.dt_s + TOL, "no stop from speed into a turn"
+            assert v_prev <= prm.a_max_m_s2 * prm.dt_s + TOL, f"segment {k}: no stop from speed"
+        else:
+            assert abs(sg.v_h_m_s - v_prev) <= prm.a_max_m_s2 * sg.duration_s + TOL, f"segment {k}: C_acc"
         v_prev = sg.v_h_m_s
     assert np.linalg.norm(traj.knots[-1] - np.asarray(target)) <= r_target + TOL
     assert plan.n_maneuvers == sum(1 for sg in traj.segments if abs(sg.alpha_rad) > math.radians(1.0))
