@@ -124,6 +124,9 @@ def with_feed_forward(cmd: Setpoint, drag_1_s: float, acc_gain: float = 1.0) -> 
     return Setpoint(cmd.pos_map_m, cmd.vel_map_m_s, _t3(acc), cmd.yaw_rad)
 
 
+# how far ahead the safety filter looks for a vehicle closing on a neighbour: about PX4's position-loop
+# response (dead time + rise) at these gains, s
+RESPONSE_LAG_S = 0.3
 LAND_LAYER_GAP_M = 0.6  # between stacked layers' landing grids, along the final heading, m (as spawn's)
 
 
@@ -176,7 +179,11 @@ class SafetyFilter:
                 out[i] = p + v * min(max(now_s - stamp, 0.0), MAX_EXTRAPOLATION_S)
         return out
 
-    def apply(self, sp: Setpoint, now_s: float, own_pos_map_m=None) -> tuple[Setpoint, SafetyReport]:
+    def _velocities(self, now_s: float) -> dict[int, np.ndarray]:
+        return {i: v for i, (t, _p, v, _s) in self._neighbours.items() if now_s - t <= self.neighbour_timeout_s}
+
+    def apply(self, sp: Setpoint, now_s: float, own_pos_map_m=None,
+              own_vel_map_m_s=None) -> tuple[Setpoint, SafetyReport]:
         near = self.neighbours(now_s)
         if not near:
             return sp, SafetyReport()
@@ -209,7 +216,9 @@ class SafetyFilter:
         if active and self._boxes.ids:
             pos = self._keep_off_walls(np.array(sp.pos_map_m, dtype=float), pos)
         if own_pos_map_m is not None:
-            pos, cut = self._clip_path(np.asarray(own_pos_map_m, dtype=float), pos, near, vel, acc)
+            own_vel = None if own_vel_map_m_s is None else np.asarray(own_vel_map_m_s, dtype=float)
+            pos, cut = self._clip_path(np.asarray(own_pos_map_m, dtype=float), pos, near, vel, acc,
+                                       own_vel, self._velocities(now_s))
             active = active or cut
         dists = {nid: float(np.linalg.norm(pos - p)) for nid, p in near.items()}
         nid = min(dists, key=dists.__getitem__)
@@ -239,10 +248,15 @@ class SafetyFilter:
         return orig + lo * (pos - orig)
 
     def _clip_path(self, own: np.ndarray, pos: np.ndarray, near: dict[int, np.ndarray],
-                   vel: np.ndarray, acc: np.ndarray) -> tuple[np.ndarray, bool]:
+                   vel: np.ndarray, acc: np.ndarray, own_vel: np.ndarray | None = None,
+                   near_vel: dict[int, np.ndarray] | None = None) -> tuple[np.ndarray, bool]:
         """Shorten the command where the straight path from the own position to it enters a
         neighbour's ball: a command far ahead (a lagging vehicle) may lie clear of every neighbour
-        while the vehicle flies through one on its way there (the corridor run's rear follower)."""
+        while the vehicle flies through one on its way there (the corridor run's rear follower).
+        With the own velocity, a vehicle that will be inside a neighbour's ball within RESPONSE_LAG_S
+        (both carried on by their velocities) counts as inside it now: the autopilot takes that long to
+        act, and a follower overshooting its slot by 0.08 m at 0.18 m/s while the formation braked met
+        its neighbour at 0.30 m with its command still 0.36 m away (/tmp/s10k)."""
         d_min = self.min_separation_m
         cut = False
         for nid in sorted(near):
@@ -251,6 +265,10 @@ class SafetyFilter:
             if a < 1e-12:
                 break
             w = own - near[nid]
+            if own_vel is not None and float(w @ w) >= d_min ** 2:
+                wf = w + (own_vel - (near_vel or {}).get(nid, np.zeros(3))) * RESPONSE_LAG_S
+                if float(wf @ wf) < d_min ** 2 and float(wf @ wf) < float(w @ w):
+                    w = wf  # closing: about to be too close
             if float(w @ w) < d_min ** 2:
                 # already too close: no progress towards it, only sideways or away
                 u = -w / max(float(np.linalg.norm(w)), 1e-9)
@@ -505,7 +523,8 @@ class FollowerCore:
             if reason is None or reason == "ended":
                 cmd, leashed = leash(cmd, own, self.max_lead_m)
                 self.counters["leashed"] += int(leashed)
-            cmd, report = self.safety.apply(cmd, now, own)
+            cmd, report = self.safety.apply(cmd, now, own,
+                                            estimate.vel_map_m_s if estimate is not None else None)
             self.last_cmd = cmd
             if (self.drag_ff_1_s > 0.0 or self.acc_ff_gain != 1.0) and reason in (None, "ended"):
                 cmd = with_feed_forward(cmd, self.drag_ff_1_s, self.acc_ff_gain)

@@ -921,7 +921,8 @@ class VehicleDaemon:
             self._waiting_above_takeoff = target is not None and target is not self._slot
             hold = target or out.cmd
             if hold is not None:
-                sp, rep = self.follower.safety.apply(hold, now, est.pos_map_m if est else None)
+                sp, rep = self.follower.safety.apply(hold, now, est.pos_map_m if est else None,
+                                                        est.vel_map_m_s if est else None)
                 self.follower.reset_hold(sp)  # what was really sent: a later start blends from it
                 self._send(sp)
                 out = FollowerOutput(sp, self._slot, "command", safety=rep,
@@ -942,7 +943,8 @@ class VehicleDaemon:
             if self.lifecycle.state is State.HOLD and self._hold_cause == "command":
                 base = self._held or out.cmd
                 if base is not None:
-                    sp, rep = self.follower.safety.apply(base, now, est.pos_map_m if est else None)
+                    sp, rep = self.follower.safety.apply(base, now, est.pos_map_m if est else None,
+                                                            est.vel_map_m_s if est else None)
                     self.follower.reset_hold(sp)
                     out = FollowerOutput(sp, out.desired, "command", out.leader_pos_map_m,
                                          out.leader_heading_rad, out.leader_v_h_m_s, rep,

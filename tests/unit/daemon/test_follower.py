@@ -240,6 +240,30 @@ def test_the_safety_filter_carries_a_neighbour_forward_with_its_velocity_for_at_
     assert sf.neighbours(clk())[2] == pytest.approx((1.0, 0.15, 1.0))
 
 
+def test_a_vehicle_closing_on_a_neighbour_is_held_back_before_it_is_inside_the_ball():
+    clk = Clock()
+    sf = SafetyFilter(1, 0.35, neighbour_timeout_s=1.0)
+    sf.update(state(2, (1.0, 0.0, 1.0)), clk())  # standing
+    own, sp = (1.4, 0.0, 1.0), Setpoint((1.4, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+    # the vehicle is 0.40 m away and its command 0.36 m (outside the ball), but it moves towards the
+    # neighbour at 0.2 m/s: in RESPONSE_LAG_S (0.3 s) it would be 0.34 m away. The command makes no
+    # progress towards it and loses its velocity towards it
+    toward = Setpoint((1.36, 0.0, 1.0), (-0.2, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+    out, rep = sf.apply(toward, clk(), own)
+    assert not rep.active  # without the own velocity: the command alone is clear
+    out, rep = sf.apply(toward, clk(), own, (-0.2, 0.0, 0.0))
+    assert rep.active and out.pos_map_m == pytest.approx((1.4, 0.0, 1.0), abs=1e-9)
+    assert out.vel_map_m_s == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
+    # the same vehicle at rest, or both moving together (a formation flying on), is left alone
+    out, rep = sf.apply(sp, clk(), own, (0.0, 0.0, 0.0))
+    assert not rep.active and out == sp
+    sf.update(VehicleState(id=2, t_s=clk(), pos_map_m=(1.0, 0.0, 1.0), vel_map_m_s=(-0.2, 0.0, 0.0),
+                           yaw_rad=0.0, pos_cov_m2=((0.01, 0, 0), (0, 0.01, 0), (0, 0, 0.01)),
+                           lifecycle="mission", mode="OFFBOARD", armed=True), clk())
+    out, rep = sf.apply(toward, clk(), own, (-0.2, 0.0, 0.0))
+    assert not rep.active
+
+
 def test_the_safety_filter_ignores_itself_stale_neighbours_and_ones_without_an_estimate():
     clk = Clock()
     sf = SafetyFilter(1, 0.3, neighbour_timeout_s=1.0)
