@@ -105,6 +105,7 @@ class SimRunOptions:
 # the fleet needs little CPU (at +5 during takeoff the build took 20 s instead of 2 s, /tmp/srJ3).
 SITL_NICE = -15
 PLANNER_NICE = 5
+PLANNER_READY_S = 240.0  # how long sim run waits for a planner whose solver is built (before takeoff), s
 SIM_RUN_LEAD_S = 0.12  # follower.lead_s of the simulated vehicles (see VehicleConfigs)
 
 
@@ -532,7 +533,10 @@ class SimRun:
                 session,
                 board,
                 self.mission,
-                StartTimeouts(vehicles_s=t, planner_s=t, ready_s=t, takeoff_s=t, start_s=30.0),
+                # the planner's solver build shares the two cores with the fleet: 24-101 s for
+                # corridor-10 (/tmp/s10o, s10s); the vehicles wait on the ground meanwhile
+                StartTimeouts(vehicles_s=t, planner_s=max(t, PLANNER_READY_S), ready_s=t, takeoff_s=t,
+                              start_s=30.0),
                 say=self.say,
             )
             try:
