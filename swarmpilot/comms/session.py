@@ -33,7 +33,7 @@ from swarmpilot.comms.codec import (
     encode,
 )
 from swarmpilot.comms.election import Candidate
-from swarmpilot.comms.keys import ALL_TARGET, Keys, check_chunk
+from swarmpilot.comms.keys import ALL_TARGET, Keys, ParsedKey, check_chunk
 from swarmpilot.comms.mapstore import MapStore
 from swarmpilot.comms.messages import (
     Command,
@@ -470,46 +470,35 @@ class SwarmSession:
 
     def watch_ready(self, cb: Callable[[str, str, bool], None]) -> Subscription:
         """cb(planner id, mission key chunk, ready) for alive/ready tokens, now and on every change."""
-        import zenoh
-
-        def on_sample(sample: Any) -> None:
-            p = self.keys.parse(str(sample.key_expr))
-            if p is None or p.kind != "alive_ready" or p.node_id is None or p.mission is None:
-                self.counters.drop("alive", KEY_MISMATCH)
-                return
-            self._guarded("alive", cb, p.node_id, p.mission, sample.kind == zenoh.SampleKind.PUT)
-
-        return self._keep(self.zenoh.liveliness().declare_subscriber(
-            self.keys.alive_readies(), on_sample, history=True))
+        return self._watch_tokens(self.keys.alive_readies(), lambda p: (p.node_id, p.mission)
+                                  if p.kind == "alive_ready" and p.node_id and p.mission else None, cb)
 
     def watch_vehicles(self, cb: Callable[[int, bool], None]) -> Subscription:
         """cb(vehicle_id, alive) for every token present now (history) and every change."""
-        import zenoh
-
-        def on_sample(sample: Any) -> None:
-            p = self.keys.parse(str(sample.key_expr))
-            if p is None or p.kind != "alive_vehicle" or p.vehicle_id is None:
-                self.counters.drop("alive", KEY_MISMATCH)
-                return
-            self._guarded("alive", cb, p.vehicle_id, sample.kind == zenoh.SampleKind.PUT)
-
-        return self._keep(self.zenoh.liveliness().declare_subscriber(
-            self.keys.alive_vehicles(), on_sample, history=True))
+        return self._watch_tokens(self.keys.alive_vehicles(), lambda p: (p.vehicle_id,)
+                                  if p.kind == "alive_vehicle" and p.vehicle_id is not None else None, cb)
 
     def watch_planners(self, cb: Callable[[Candidate, bool], None]) -> Subscription:
         """cb(candidate, alive) for planner tokens (alive/planner/<id>/<priority>)."""
+        return self._watch_tokens(self.keys.alive_planners(), lambda p: (Candidate(p.priority, p.node_id),)
+                                  if p.kind == "alive_planner" and p.node_id is not None
+                                  and p.priority is not None else None, cb)
+
+    def _watch_tokens(self, key_expr: str, args_of: Callable[[ParsedKey], tuple | None],
+                      cb: Callable[..., None]) -> Subscription:
+        """A liveliness subscriber (with history): cb(*args_of(parsed key), present); a token whose key
+        does not parse into args is dropped and counted."""
         import zenoh
 
         def on_sample(sample: Any) -> None:
             p = self.keys.parse(str(sample.key_expr))
-            if p is None or p.kind != "alive_planner" or p.node_id is None or p.priority is None:
+            args = None if p is None else args_of(p)
+            if args is None:
                 self.counters.drop("alive", KEY_MISMATCH)
                 return
-            cand = Candidate(p.priority, p.node_id)
-            self._guarded("alive", cb, cand, sample.kind == zenoh.SampleKind.PUT)
+            self._guarded("alive", cb, *args, sample.kind == zenoh.SampleKind.PUT)
 
-        return self._keep(self.zenoh.liveliness().declare_subscriber(
-            self.keys.alive_planners(), on_sample, history=True))
+        return self._keep(self.zenoh.liveliness().declare_subscriber(key_expr, on_sample, history=True))
 
 
 class Membership:

@@ -173,18 +173,17 @@ class SafetyFilter:
         MAX_EXTRAPOLATION_S): states come at 10 Hz plus latency, and two followers closing at 0.5 m/s
         while the shape narrows were 0.05-0.1 m nearer than their last states said (/tmp/mainD7: a
         pair at 0.4 m spacing met at 0.306 m, contact at 0.30 m)."""
-        out = {}
-        for i, (t, p, v, stamp) in self._neighbours.items():
-            if now_s - t <= self.neighbour_timeout_s:
-                out[i] = p + v * min(max(now_s - stamp, 0.0), MAX_EXTRAPOLATION_S)
-        return out
+        return {i: p for i, (p, _v) in self._fresh(now_s).items()}
 
-    def _velocities(self, now_s: float) -> dict[int, np.ndarray]:
-        return {i: v for i, (t, _p, v, _s) in self._neighbours.items() if now_s - t <= self.neighbour_timeout_s}
+    def _fresh(self, now_s: float) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """Fresh neighbours: (position carried forward to now, velocity)."""
+        return {i: (p + v * min(max(now_s - stamp, 0.0), MAX_EXTRAPOLATION_S), v)
+                for i, (t, p, v, stamp) in self._neighbours.items() if now_s - t <= self.neighbour_timeout_s}
 
     def apply(self, sp: Setpoint, now_s: float, own_pos_map_m=None,
               own_vel_map_m_s=None) -> tuple[Setpoint, SafetyReport]:
-        near = self.neighbours(now_s)
+        fresh = self._fresh(now_s)
+        near = {i: p for i, (p, _v) in fresh.items()}
         if not near:
             return sp, SafetyReport()
         pos = np.array(sp.pos_map_m, dtype=float)
@@ -218,7 +217,7 @@ class SafetyFilter:
         if own_pos_map_m is not None:
             own_vel = None if own_vel_map_m_s is None else np.asarray(own_vel_map_m_s, dtype=float)
             pos, cut = self._clip_path(np.asarray(own_pos_map_m, dtype=float), pos, near, vel, acc,
-                                       own_vel, self._velocities(now_s))
+                                       own_vel, {i: v for i, (_p, v) in fresh.items()})
             active = active or cut
         dists = {nid: float(np.linalg.norm(pos - p)) for nid, p in near.items()}
         nid = min(dists, key=dists.__getitem__)
@@ -582,8 +581,8 @@ class FollowerCore:
         self.last_cmd = sp
 
 
-def landing_offset_of(vehicle_id: int, shape: Any, path: Any, spacing_m: float,
-                      obstacles: Sequence[Obstacle] = (), wall_clearance_m: float = 0.0,
+def landing_offset_of(vehicle_id: int, shape: FormationShape | None, path: LeaderPath | None,
+                      spacing_m: float, obstacles: Sequence[Obstacle] = (), wall_clearance_m: float = 0.0,
                       bounds_m: tuple[Any, Any] | None = None) -> np.ndarray:
     """FollowerCore.landing_offset for a given shape and path: pure, so the daemon can run it off its
     loop (ten daemons spreading ten landing spots at once stalled their setpoint streams, /tmp/s10p).
@@ -599,14 +598,13 @@ def landing_offset_of(vehicle_id: int, shape: Any, path: Any, spacing_m: float,
     boxes = ObstacleBoxes.of(obstacles).column(float(slots[:, 2].max()))
     heading = float(path.end_heading_rad)
 
-    def clearance(xy: np.ndarray) -> float:
-        c = boxes.clearance_m(xy) if boxes.ids else math.inf
-        if bounds_m is not None:
-            lo, hi = np.asarray(bounds_m[0], float)[:2], np.asarray(bounds_m[1], float)[:2]
-            c = min(c, float(np.min(xy - lo)), float(np.min(hi - xy)))
-        return c
+    lo_b, hi_b = (None, None) if bounds_m is None else (np.asarray(bounds_m[0], float)[:2],
+                                                         np.asarray(bounds_m[1], float)[:2])
 
-    clear = clearance if boxes.ids or bounds_m is not None else None
+    def clearance(xy: np.ndarray) -> float:  # inf with no boxes and no bounds: nothing limits a spot
+        c = boxes.clearance_m(xy)
+        return c if lo_b is None else min(c, float(np.min(xy - lo_b)), float(np.min(hi_b - xy)))
+
     start = slots[:, :2]
     layered = stack_layers(slots, heading, LAND_LAYER_GAP_M)
     moved = np.linalg.norm(layered - start, axis=1) > 1e-9
@@ -614,7 +612,8 @@ def landing_offset_of(vehicle_id: int, shape: Any, path: Any, spacing_m: float,
                            for k in np.flatnonzero(moved)):
         start = layered
     # stacked slots left in place separate along the final heading
-    spots = spread_apart_xy(start, spacing_m, heading, clearance_fn=clear, min_clearance_m=wall_clearance_m)
+    spots = spread_apart_xy(start, spacing_m, heading, clearance_fn=clearance,
+                            min_clearance_m=wall_clearance_m)
     k = shape.index_of(vehicle_id)
     push[:2] = spots[k] - slots[k, :2]
     return push

@@ -959,26 +959,31 @@ class VehicleDaemon:
         return None
 
     def landing_offset(self) -> np.ndarray:
-        """Horizontal move from the final slot to this vehicle's landing spot (FollowerCore)."""
-        return self.follower.landing_offset(LAND_SPACING_M, self.map.obstacles(), LAND_WALL_CLEARANCE_M)
-
-    def _spot_job(self) -> None:
-        """Compute the landing spot on the worker thread from this tick's shape, path and map, so the
-        loop keeps streaming: ten daemons spreading ten spots in a 1.8 m corridor at once (0.1-1 s each
-        on shared cores) stalled their streams into PX4's hold, and the vehicles met (/tmp/s10p)."""
+        """Horizontal move from the final slot to this vehicle's landing spot, as the worker computes it."""
         from swarmpilot.daemon.follower import landing_offset_of
 
-        shape, path, obstacles = self.follower._shape, self.follower._path, self.map.obstacles()
+        return landing_offset_of(*self._spot_inputs())
+
+    def _spot_inputs(self) -> tuple:
+        """landing_offset_of's arguments from this tick's shape, path, map and mission bounds."""
         m = self.mission
-        bounds = None if m is None else (m.bounds_min_m, m.bounds_max_m)
+        return (self.vid, self.follower._shape, self.follower._path, LAND_SPACING_M, self.map.obstacles(),
+                LAND_WALL_CLEARANCE_M, None if m is None else (m.bounds_min_m, m.bounds_max_m))
+
+    def _spot_job(self) -> None:
+        """Compute the landing spot on the worker thread from this tick's inputs, so the loop keeps
+        streaming: ten daemons spreading ten spots in a 1.8 m corridor at once (0.1-1 s each on shared
+        cores) stalled their streams into PX4's hold, and the vehicles met (/tmp/s10p)."""
+        from swarmpilot.daemon.follower import landing_offset_of
+
+        args = self._spot_inputs()
         self._spot_pending = True
         self._spot_gen += 1
         gen = self._spot_gen  # a result for an earlier arrival at the target is not taken
 
         def job() -> None:
             try:
-                off = landing_offset_of(self.vid, shape, path, LAND_SPACING_M, obstacles, LAND_WALL_CLEARANCE_M,
-                                        bounds)
+                off = landing_offset_of(*args)
             except Exception as exc:  # no spread: land at the final slot
                 log.error("landing spot: %s; landing at the final slot", exc)
                 off = np.zeros(3)

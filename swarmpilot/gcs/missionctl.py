@@ -18,7 +18,6 @@ from typing import Any
 
 from swarmpilot.errors import InputError
 
-
 READY_STATES = frozenset({"ready", "landed"})  # lifecycles that accept takeoff
 
 
@@ -117,7 +116,8 @@ class MissionStarter:
         if not _wait(lambda: bool(self.board.ready_planners(self.msg.name)), left, tick=self._republish):
             raise MissionStartError(f"no planner candidate ready for mission {self.msg.name!r} after "
                                     f"{self.timeouts.planner_s:g} s (its solver still building?)")
-        self.say(f"planner ready for {self.msg.name!r}: {', '.join(self.board.ready_planners(self.msg.name))}")
+        ready = ", ".join(self.board.ready_planners(self.msg.name))
+        self.say(f"planner ready for {self.msg.name!r}: {ready}")
 
     def _fault(self, ids: list[int]) -> None:
         bad = [v for v in ids if self.board.lifecycles().get(v) == "fault"]
@@ -152,7 +152,8 @@ class MissionStarter:
             if time.monotonic() >= deadline:
                 why = "; ".join(f"{v}: {reasons.get(v, '?')}" for v in pending)
                 raise MissionStartError(f"{kind} not accepted within {deadline_s:g} s by vehicle(s) {why}")
-            self.say(f"{kind}: vehicle(s) {pending} not yet ({'; '.join(reasons[v] for v in pending)}), retrying")
+            why_not = "; ".join(reasons[v] for v in pending)
+            self.say(f"{kind}: vehicle(s) {pending} not yet ({why_not}), retrying")
             self._republish()
             time.sleep(0.5)
         self.say(f"{kind}: accepted by {self.ids}")

@@ -100,9 +100,9 @@ def test_non_finite_leader_state_is_an_input_error():
 
 
 def test_a_flying_follower_a_little_inside_r_a_does_not_stop_the_plan_but_one_about_to_touch_does():
-    # r_a 0.3 m (the shipped missions'); a wall 0.22 m from follower 1's measured position (inside r_a - 0.05, beyond its radius 0.15 +
-    # 0.05): the slot the plan starts from is clear; tracking took the vehicle in, holding would not
-    # take it out
+    # r_a 0.3 m (the shipped missions'); a wall 0.22 m from follower 1's measured position (inside
+    # r_a - 0.05, beyond its radius 0.15 + 0.05): the slot the plan starts from is clear; tracking took
+    # the vehicle in, and holding would not take it out
     leader = LeaderState(np.array([2.0, 3.0, 1.2]), 0.0)
     fol = straight_slots_map_m(SHAPE, leader.pos_map_m, 0.0)
     far = [_box([0.0, fol[0, 1] + 0.55, 0.0], [9.0, fol[0, 1] + 0.75, 3.0])]  # clear of every slot
@@ -115,4 +115,5 @@ def test_a_flying_follower_a_little_inside_r_a_does_not_stop_the_plan_but_one_ab
     plan = _planner(r_a_m=0.3).replan(0.0, leader, far, [6.0, 3.0, 1.2], 0.4, follower_pos_map_m=touching)
     assert plan.status is PlanStatus.INFEASIBLE_START and "follower 1" in plan.message
     slot_near = [_box([0.0, fol[0, 1] + 0.15, 0.0], [9.0, fol[0, 1] + 0.35, 3.0])]  # the slot itself
-    assert _planner(r_a_m=0.3).replan(0.0, leader, slot_near, [6.0, 3.0, 1.2], 0.4).status is PlanStatus.INFEASIBLE_START
+    plan = _planner(r_a_m=0.3).replan(0.0, leader, slot_near, [6.0, 3.0, 1.2], 0.4)
+    assert plan.status is PlanStatus.INFEASIBLE_START
