@@ -27,8 +27,16 @@ MASK_POSITION = MASK_POSITION_YAW | IGNORE_YAW  # 3576
 MASK_VELOCITY = IGNORE_POS | IGNORE_ACC | IGNORE_YAW | IGNORE_YAW_RATE  # 3527
 
 
+# Scalar versions of swarmpilot.geometry.frames for one vector: the daemon converts every telemetry
+# sample and setpoint, and numpy on a 3-vector cost ~10 us a call (a quarter of a ten-vehicle daemon's
+# loop, /tmp/v4d.raw). tests/unit/firmware_bridge/test_frames.py checks them against geo.
+
+_TWO_PI = 2.0 * math.pi
+
+
 def wrap_pi(a: float) -> float:
-    return float(geo.wrap_angle_rad(a))
+    """Angle wrapped into [-pi, pi) (geo.wrap_angle_rad)."""
+    return (float(a) + math.pi) % _TWO_PI - math.pi
 
 
 def _vec3(name: str, v: Sequence[float]) -> Vec3:
@@ -41,23 +49,31 @@ def _vec3(name: str, v: Sequence[float]) -> Vec3:
     return (x, y, z)
 
 
+def _swap(v: Sequence[float], name: str) -> Vec3:
+    """(a, b, c) -> (b, a, -c): ENU <-> NED, its own inverse."""
+    if len(v) != 3:
+        raise geo.GeometryError(f"{name}: expected shape (..., 3), got ({len(v)},)")
+    x, y, z = float(v[0]), float(v[1]), float(v[2])
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise geo.GeometryError(f"{name}: must be finite")
+    return (y, x, -z)
+
+
 def enu_to_ned(v: Sequence[float]) -> Vec3:
-    a = geo.enu_to_ned(v)
-    return (float(a[0]), float(a[1]), float(a[2]))
+    return _swap(v, "v")
 
 
 def ned_to_enu(v: Sequence[float]) -> Vec3:
-    a = geo.ned_to_enu(v)
-    return (float(a[0]), float(a[1]), float(a[2]))
+    return _swap(v, "v")
 
 
 def yaw_enu_to_ned(yaw_enu_rad: float) -> float:
     """ENU yaw (CCW from east) -> NED yaw (CW from north)."""
-    return float(geo.yaw_enu_to_ned(yaw_enu_rad))
+    return wrap_pi(math.pi / 2.0 - float(yaw_enu_rad))
 
 
 def yaw_ned_to_enu(yaw_ned_rad: float) -> float:
-    return float(geo.yaw_ned_to_enu(yaw_ned_rad))
+    return wrap_pi(math.pi / 2.0 - float(yaw_ned_rad))
 
 
 @dataclass(frozen=True)

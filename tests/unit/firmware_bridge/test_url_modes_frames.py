@@ -155,3 +155,29 @@ def test_px4_integer_params_travel_bytewise_and_ardupilot_ones_as_floats():
     assert params.decode(Autopilot.PX4, wire, params.INT32) == 5
     assert params.encode(Autopilot.ARDUPILOT, 7, params.INT8) == 7.0
     assert params.decode(Autopilot.PX4, 1.5, params.REAL32) == 1.5
+
+
+def test_scalar_frame_conversions_agree_with_the_geometry_package():
+    import numpy as np
+
+    from firmware_bridge import frames as fb
+    from swarmpilot.geometry import frames as geo
+
+    rng = np.random.default_rng(3)
+    for v in rng.normal(scale=5.0, size=(200, 3)):
+        assert fb.enu_to_ned(v) == pytest.approx(tuple(geo.enu_to_ned(v)), abs=1e-12)
+        assert fb.ned_to_enu(list(v)) == pytest.approx(tuple(geo.ned_to_enu(v)), abs=1e-12)
+    for a in np.concatenate([rng.uniform(-20.0, 20.0, 200), [-math.pi, math.pi, 0.0, 3 * math.pi]]):
+        assert fb.wrap_pi(a) == pytest.approx(geo.wrap_angle_rad(a), abs=1e-12)
+        assert -math.pi <= fb.wrap_pi(a) < math.pi
+        assert fb.yaw_enu_to_ned(a) == pytest.approx(geo.yaw_enu_to_ned(a), abs=1e-12)
+        assert fb.yaw_ned_to_enu(a) == pytest.approx(geo.yaw_ned_to_enu(a), abs=1e-12)
+
+
+@pytest.mark.parametrize("bad", [(1.0, 2.0), (1.0, float("nan"), 0.0), (0.0, 0.0, float("inf"))])
+def test_scalar_frame_conversions_reject_wrong_lengths_and_non_finite_values(bad):
+    from firmware_bridge import frames as fb
+    from swarmpilot.geometry.shapes import GeometryError
+
+    with pytest.raises(GeometryError):
+        fb.ned_to_enu(bad)
