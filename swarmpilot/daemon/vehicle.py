@@ -48,6 +48,15 @@ NEIGHBOUR_STALE_S = 2.0
 # Landing spots are not spread nearer a wall than this (m): r_a plus the 0.1-0.15 m PX4's flow-based
 # LAND hold drifted in the corridor's 1.4 m descent (/tmp/srC6, vehicle 4: 0.11 m into s4-east).
 LAND_WALL_CLEARANCE_M = 0.4
+# The command moves from the final slot to the landing spot at this speed, through the safety filter: a
+# 1.33 m step added after the filter was flown at 0.85 m/s and overshot by 0.3 m (/tmp/s12_2).
+LAND_MOVE_M_S = 0.3
+# LANDING first descends in offboard, drift-corrected, to LAND_HANDOVER_AGL_M above the floor at
+# LAND_DESCENT_M_S, then hands over to the autopilot's LAND: PX4's LAND holds its own flow estimate, which
+# drifted 0.3 m during a 1.2 m descent into corridor-10's end wall (/tmp/s12_2).
+LAND_HANDOVER_AGL_M = 0.35
+LAND_HANDOVER_TOL_M = 0.1
+LAND_DESCENT_M_S = 0.4
 PREFLIGHT_ATTEMPTS = 3  # a preflight whose parameter replies time out is tried this often
 FIX_RATE_STALE_S = 1.0  # autopilot_fix: the drift rate is used only this long after the last fix
 MAX_DRIFT_RATE_M_S = 0.5  # autopilot_fix: a larger drift rate is clamped (flow gone wrong, not drift)
@@ -219,6 +228,11 @@ class VehicleDaemon:
                                                  init_lag_s=ec.lag_prior_s,
                                                  max_rate_m_s=MAX_DRIFT_RATE_M_S))
         self._land_offset: np.ndarray | None = None  # final slot -> landing spot, once at the target
+        self._land_applied = np.zeros(3)  # the part of it in the command (it ramps at LAND_MOVE_M_S)
+        self._land_ramp_t_s: float | None = None
+        self._last_sp: Setpoint | None = None  # the last map setpoint sent
+        # LANDING's offboard descent: (x, y, z at the start, t start, z goal, yaw), None: LAND at once
+        self._descent: tuple[float, float, float, float, float, float] | None = None
         self._land_spot: tuple[int, np.ndarray] | None = None  # the worker's (generation, result)
         self._spot_gen = 0
         self._spot_pending = False  # the worker computes the landing spot
@@ -389,7 +403,16 @@ class VehicleDaemon:
             return
 
     def _job_land(self) -> None:
+        d = self._descent
+        if d is not None:
+            # the loop streams the descent; LAND from the handover height (or after a generous time)
+            timeout_s = (d[2] - d[4]) / LAND_DESCENT_M_S + 10.0
+            if not self.bridge.telemetry.wait_for(self._descent_done, timeout_s):
+                self.counters["descent_timeout"] += 1
+            if self.lifecycle.state is not State.LANDING:
+                return  # left LANDING while descending (a crash, a hold): no LAND behind its back
         try:
+            self._descent = None
             self.bridge.land()
         except Exception as exc:
             log.error("land refused: %s; holding instead", exc)
@@ -424,7 +447,10 @@ class VehicleDaemon:
             if tr.target is State.READY:
                 self.notifier.ready(f"vehicle {self.vid} ready")
         if tr.target is State.LANDING:
+            self._descent = self._plan_descent(self.clock())
             self.worker.submit("land", self._job_land)
+        elif tr.source is State.LANDING:
+            self._descent = None
         if tr.target is State.TAKEOFF:
             self.worker.submit("takeoff", self._job_takeoff)
         if tr.target is State.FORMATION:
@@ -951,12 +977,78 @@ class VehicleDaemon:
                                          out.formation_error_m)
             if out.cmd is not None:
                 cmd = out.cmd
-                if self._land_offset is not None and state is State.MISSION:
-                    cmd = Setpoint(_t3(np.add(cmd.pos_map_m, self._land_offset)), cmd.vel_map_m_s,
-                                   cmd.acc_map_m_s2, cmd.yaw_rad)
+                if state is State.MISSION:
+                    cmd = self._toward_spot(cmd, now, est)
                 self._send(cmd)
             return out
+        if state is State.LANDING and self._descent is not None:
+            return self._send_descent(now, est)
         return None
+
+    def _toward_spot(self, cmd: Setpoint, now: float, est: Estimate | None) -> Setpoint:
+        """cmd moved by the part of the landing offset reached so far (it ramps to the offset, or back to
+        zero, at LAND_MOVE_M_S with that velocity fed forward), then through the safety filter again."""
+        goal = np.zeros(3) if self._land_offset is None else np.asarray(self._land_offset, dtype=float)
+        dt = 0.0 if self._land_ramp_t_s is None else min(max(now - self._land_ramp_t_s, 0.0), 0.5)
+        self._land_ramp_t_s = now
+        d = goal - self._land_applied
+        n = float(np.linalg.norm(d))
+        if n < 1e-9 and not self._land_applied.any():
+            return cmd
+        step = LAND_MOVE_M_S * dt
+        vff = np.zeros(3)
+        if n <= step:
+            self._land_applied = goal.copy()
+        else:
+            self._land_applied = self._land_applied + d * (step / n)
+            vff = d * (LAND_MOVE_M_S / n)
+        sp = Setpoint(_t3(np.add(cmd.pos_map_m, self._land_applied)), _t3(np.add(cmd.vel_map_m_s, vff)),
+                      cmd.acc_map_m_s2, cmd.yaw_rad)
+        sp, _rep = self.follower.safety.apply(sp, now, est.pos_map_m if est else None,
+                                              est.vel_map_m_s if est else None)
+        return sp
+
+    def _plan_descent(self, now: float) -> tuple[float, float, float, float, float, float] | None:
+        """LANDING's offboard descent from the last setpoint, or None (LAND at once): no estimate or
+        setpoint, already low, or a mapped obstacle below (the autopilot's LAND senses the ground)."""
+        est, sp = self.estimate(), self._last_sp
+        if est is None or sp is None or not self._in_offboard():
+            return None
+        floor = 0.0 if self.mission is None else float(self.mission.bounds_min_m[2])
+        z_goal = floor + LAND_HANDOVER_AGL_M
+        if est.pos_map_m[2] <= z_goal + LAND_HANDOVER_TOL_M:
+            return None
+        if column_blocked(self.map.obstacles(), est.pos_map_m, self.follower.safety.min_separation_m,
+                          floor) is not None:
+            return None
+        x, y, z = sp.pos_map_m
+        return (x, y, max(z, z_goal), now, z_goal, sp.yaw_rad)
+
+    def _in_offboard(self) -> bool:
+        """The autopilot flies the setpoint stream (its offboard mode, the stream running)."""
+        from firmware_bridge.modes import OFFBOARD_MODE
+
+        try:
+            return bool(self.bridge.streamer.running) and self.bridge.mode == OFFBOARD_MODE[self.bridge.autopilot]
+        except (AttributeError, KeyError, TypeError):
+            return False
+
+    def _send_descent(self, now: float, est: Estimate | None) -> FollowerOutput:
+        x, y, z0, t0, z_goal, yaw = self._descent
+        z = max(z_goal, z0 - LAND_DESCENT_M_S * max(now - t0, 0.0))
+        vz = -LAND_DESCENT_M_S if z > z_goal else 0.0
+        sp, rep = self.follower.safety.apply(Setpoint((x, y, z), (0.0, 0.0, vz), (0.0, 0.0, 0.0), yaw), now,
+                                             est.pos_map_m if est else None, est.vel_map_m_s if est else None)
+        self._send(sp)
+        return FollowerOutput(sp, None, None, safety=rep)
+
+    def _descent_done(self) -> bool:
+        """Worker side: the descent is over (cleared, or the autopilot's height is at the handover)."""
+        d = self._descent
+        if d is None:
+            return True
+        ap = self.autopilot_estimate()
+        return ap is not None and ap.pos_map_m[2] <= d[4] + LAND_HANDOVER_TOL_M
 
     def landing_offset(self) -> np.ndarray:
         """Horizontal move from the final slot to this vehicle's landing spot, as the worker computes it."""
@@ -1037,6 +1129,7 @@ class VehicleDaemon:
     def _send(self, sp: Setpoint) -> None:
         from firmware_bridge import MapSetpoint
 
+        self._last_sp = sp
         pos, vel = sp.pos_map_m, sp.vel_map_m_s
         corr = self._kf_correction()
         if corr is not None:

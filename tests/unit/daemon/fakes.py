@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from firmware_bridge import MapLocalFrame
+from firmware_bridge.modes import Autopilot
 from firmware_bridge.telemetry import Attitude, LocalPosition, TelemetryStore
 from swarmpilot.comms.codec import DropCounters
 from swarmpilot.comms.convert import shape_to_msg
@@ -36,6 +37,8 @@ class FakeStreamer:
 
 class FakeBridge:
     """Flies perfectly: the position jumps to every setpoint; takeoff and land succeed at once."""
+
+    autopilot = Autopilot.PX4
 
     def __init__(self, clock: Clock, origin=ORIGIN) -> None:
         self.clock = clock

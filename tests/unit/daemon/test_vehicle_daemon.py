@@ -575,3 +575,90 @@ def test_in_formation_a_vehicle_waits_above_its_takeoff_point_while_a_neighbour_
     run(d, clk, 3.0)
     assert bridge.setpoints[-1].pos_map_m == pytest.approx((1.5, 1.4, 1.2), abs=1e-3)
 
+
+
+class _HeldLand(Worker):
+    """Runs every job at once except the land job, which the test runs when it says so."""
+
+    def __init__(self):
+        super().__init__(synchronous=True)
+        self.held = []
+
+    def submit(self, name, job):
+        if name == "land":
+            self.held.append(job)
+        else:
+            super().submit(name, job)
+
+
+def _offboard_daemon():
+    clk = Clock()
+    bridge, session, gate = FakeBridge(clk), FakeSession(), FakeGate()
+    bridge.streamer.running = True  # the stream runs: the autopilot flies it in OFFBOARD
+    d = VehicleDaemon(vehicle_config(), bridge=bridge, session=session, clock=clk, worker=_HeldLand())
+    d.start(gate=gate)
+    return d, clk, bridge
+
+
+def test_landing_first_descends_in_offboard_to_the_handover_height_then_the_autopilot_lands():
+    from swarmpilot.daemon.vehicle import LAND_DESCENT_M_S, LAND_HANDOVER_AGL_M
+
+    d, clk, bridge = _offboard_daemon()
+    to_mission(d, clk)
+    d.mission = mission_msg(target=(3.0, 1.0, 1.2))
+    plan = traj([(2.0, 0.5, 0.0, 0.0)], t0=clk.t)
+    fly(d, clk, 4.0, plan)
+    assert d.lifecycle.state is State.LANDING and len(d.worker.held) == 1
+    n0 = len(bridge.setpoints)
+    xy0 = bridge.setpoints[n0 - 1].pos_map_m[:2]
+    run(d, clk, 3.5)  # 1.2 m at 0.4 m/s: 2.1 s, then it holds at the handover height
+    zs = [sp.pos_map_m[2] for sp in bridge.setpoints[n0:]]
+    assert "land" not in bridge.calls
+    assert all(b <= a + 1e-9 for a, b in zip(zs, zs[1:], strict=False))  # only down
+    assert max(a - b for a, b in zip(zs, zs[1:], strict=False)) <= LAND_DESCENT_M_S * 0.04 + 1e-6
+    assert zs[-1] == pytest.approx(LAND_HANDOVER_AGL_M, abs=1e-6)
+    assert all(sp.pos_map_m[:2] == pytest.approx(xy0, abs=1e-6) for sp in bridge.setpoints[n0:])
+    d.worker.held.pop()()  # at the handover height: the job hands over to the autopilot at once
+    assert bridge.calls[-2:] == ["land", "wait_landed"]
+
+
+def test_a_vehicle_already_low_or_not_in_offboard_lands_without_the_offboard_descent():
+    d, clk, bridge = _offboard_daemon()
+    to_mission(d, clk)
+    bridge.mode = "AUTO.LOITER"  # e.g. the autopilot holds after a stalled stream
+    d.mission = mission_msg(target=(3.0, 1.0, 1.2))
+    plan = traj([(2.0, 0.5, 0.0, 0.0)], t0=clk.t)
+    fly(d, clk, 4.0, plan)
+    assert d.lifecycle.state is State.LANDING and d._descent is None
+    n0 = len(bridge.setpoints)
+    run(d, clk, 0.5)
+    assert len(bridge.setpoints) == n0  # nothing streamed for a descent
+    d.worker.held.pop()()
+    assert bridge.calls[-2:] == ["land", "wait_landed"]
+
+
+def test_the_move_to_the_landing_spot_ramps_at_the_landing_speed_with_its_velocity_fed_forward():
+    import numpy as np
+
+    from swarmpilot.daemon.follower import Setpoint
+    from swarmpilot.daemon.vehicle import LAND_MOVE_M_S
+
+    d, clk, bridge = _offboard_daemon()
+    to_mission(d, clk)
+    d._land_offset = np.array([1.2, 0.0, 0.0])
+    cmd = Setpoint((5.0, 1.0, 1.2), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+    xs, vs = [], []
+    for _ in range(200):
+        clk.t += 0.04
+        sp = d._toward_spot(cmd, clk.t, None)
+        xs.append(sp.pos_map_m[0])
+        vs.append(sp.vel_map_m_s[0])
+    steps = np.diff(xs)
+    assert steps.max() <= LAND_MOVE_M_S * 0.04 + 1e-9 and steps.min() >= -1e-12
+    assert vs[0] == pytest.approx(LAND_MOVE_M_S) and vs[-1] == 0.0
+    assert xs[-1] == pytest.approx(6.2, abs=1e-9)
+    d._land_offset = None  # left the target: the command ramps back to the slot
+    for _ in range(200):
+        clk.t += 0.04
+        sp = d._toward_spot(cmd, clk.t, None)
+    assert sp.pos_map_m[0] == pytest.approx(5.0, abs=1e-9)
