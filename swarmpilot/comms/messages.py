@@ -46,6 +46,8 @@ OBSTACLE_SOURCES = ("map", "sensed", "operator")
 
 
 def _num(name: str, x: float, lo: float, hi: float) -> None:
+    if (type(x) is float or type(x) is int) and lo <= x <= hi:
+        return  # the common case, without building names (NaN fails the comparison)
     if not isinstance(x, (int, float)) or isinstance(x, bool) or not math.isfinite(x):
         raise InputError(f"{name}: must be a finite number, got {x!r}")
     if not lo <= x <= hi:
@@ -53,6 +55,9 @@ def _num(name: str, x: float, lo: float, hi: float) -> None:
 
 
 def _vec(name: str, v: tuple[float, ...], bound: float) -> None:
+    # every element's name is built only when one fails: ten daemons decode ~180 states a second each
+    if all((type(x) is float or type(x) is int) and -bound <= x <= bound for x in v):
+        return
     for i, x in enumerate(v):
         _num(f"{name}[{i}]", x, -bound, bound)
 
