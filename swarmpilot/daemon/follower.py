@@ -127,6 +127,10 @@ def with_feed_forward(cmd: Setpoint, drag_1_s: float, acc_gain: float = 1.0) -> 
 # how far ahead the safety filter looks for a vehicle closing on a neighbour: about PX4's position-loop
 # response (dead time + rise) at these gains, s
 RESPONSE_LAG_S = 0.3
+LAND_LAYER_MARGIN_M = 0.2  # extra wall clearance of a whole layer's landing spots, m
+# ... or as much as its slot has, less this: a final heading 0.01 rad off a corridor's axis took 0.012 m
+# from a spot 1.2 m behind a slot 0.40 m from the wall, and ten vehicles spread pairwise (/tmp/s15t_2)
+LAND_LAYER_SLACK_M = 0.05
 LAND_LAYER_GAP_M = 0.6  # between stacked layers' landing grids, along the final heading, m (as spawn's)
 
 
@@ -278,6 +282,16 @@ class SafetyFilter:
                         tv = float(v @ u)
                         if tv > 0.0:
                             v -= tv * u
+                    cut = True
+                # Nor a velocity towards it faster than it moves away, wherever the command is: the
+                # autopilot flies the fed-forward velocity plus the position error, and a rear follower
+                # 0.2 m past its slot while the formation braked, its command behind it, still flew on at
+                # 0.25 m/s into the one ahead (/tmp/s13t_2).
+                nv = (near_vel or {}).get(nid)
+                v_away = max(0.0, float(nv @ u)) if nv is not None else 0.0
+                tv = float(vel @ u)
+                if tv > v_away:
+                    vel -= (tv - v_away) * u
                     cut = True
                 continue
             b = 2.0 * float(seg @ w)
@@ -588,8 +602,8 @@ def landing_offset_of(vehicle_id: int, shape: FormationShape | None, path: Leade
     loop (ten daemons spreading ten landing spots at once stalled their setpoint streams, /tmp/s10p).
 
     Stacked slots first land as they were spawned: the upper layers fly a formation length +
-    LAND_LAYER_GAP_M ahead along the final heading (formation.stack_layers), when every such spot is
-    clear (walls and bounds_m (min, max) by wall_clearance_m); spread pairwise only, paper-10's ten spots
+    LAND_LAYER_GAP_M back along the final heading (formation.stack_layers), or as far ahead, when every
+    such spot is clear (walls and bounds_m (min, max) by wall_clearance_m + LAND_LAYER_MARGIN_M); spread pairwise only, paper-10's ten spots
     in a 1.8 m corridor moved up to 0.8 m sideways through each other and two vehicles met (/tmp/s10q)."""
     push = np.zeros(3)
     if shape is None or path is None or vehicle_id not in shape.ids:
@@ -606,11 +620,17 @@ def landing_offset_of(vehicle_id: int, shape: FormationShape | None, path: Leade
         return c if lo_b is None else min(c, float(np.min(xy - lo_b)), float(np.min(hi_b - xy)))
 
     start = slots[:, :2]
-    layered = stack_layers(slots, heading, LAND_LAYER_GAP_M)
-    moved = np.linalg.norm(layered - start, axis=1) > 1e-9
-    if moved.any() and all(clearance(layered[k]) >= min(wall_clearance_m, clearance(start[k]))
-                           for k in np.flatnonzero(moved)):
-        start = layered
+    # behind (where the formation came from, so flown through), else ahead; a moving layer's safety
+    # push-outs act on its leading vehicles, so its spots keep LAND_LAYER_MARGIN_M more (ahead, 0.49 m
+    # from corridor-10's end wall, vehicle 3 was pushed on into it, /tmp/s14t_1)
+    for direction in (heading + math.pi, heading):
+        layered = stack_layers(slots, direction, LAND_LAYER_GAP_M)
+        moved = np.linalg.norm(layered - start, axis=1) > 1e-9
+        if moved.any() and all(clearance(layered[k]) >= min(wall_clearance_m + LAND_LAYER_MARGIN_M,
+                                                             clearance(start[k]) - LAND_LAYER_SLACK_M)
+                               for k in np.flatnonzero(moved)):
+            start = layered
+            break
     # stacked slots left in place separate along the final heading
     spots = spread_apart_xy(start, spacing_m, heading, clearance_fn=clearance,
                             min_clearance_m=wall_clearance_m)

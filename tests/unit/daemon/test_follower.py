@@ -438,9 +438,9 @@ def _stacked_landing_spots(*obstacle_args):
 def test_stacked_slots_land_on_spots_apart_along_the_final_heading_the_same_in_every_vehicle():
     spots = _stacked_landing_spots()
     # as spawned: the lower member lands under its slot, the upper one the formation's length (0 here)
-    # + 0.6 m ahead along the final heading (+x)
+    # + 0.6 m back along the final heading (+x), where the formation came from
     assert spots[1][:2] == pytest.approx((3.5, 1.0), abs=1e-9)
-    assert spots[2][0] - spots[1][0] == pytest.approx(0.6, abs=1e-9)
+    assert spots[2][0] - spots[1][0] == pytest.approx(-0.6, abs=1e-9)
     assert spots[2][1] == pytest.approx(spots[1][1], abs=1e-9)
 
 
@@ -457,3 +457,34 @@ def test_a_landing_spot_is_not_spread_towards_a_wall_in_its_descent_column():
     # the upper layer's spot ahead would be in the wall: spread instead, away from it
     assert spots[1][0] == pytest.approx(3.5, abs=1e-9)  # stays 0.35 m from the wall
     assert spots[2][0] == pytest.approx(2.9, abs=1e-9)  # vehicle 2 moves back the full 0.6 m
+
+
+def test_a_vehicle_too_close_loses_its_velocity_towards_the_neighbour_even_with_its_command_behind_it():
+    clk = Clock()
+    sf = SafetyFilter(10, 0.35, neighbour_timeout_s=1.0)
+    ahead = (8.35, 3.70, 1.0)
+    sf.update(state(4, ahead), clk())  # standing
+    own = (8.39, 3.45, 1.0)  # 0.25 m behind it, past its own slot
+    behind = Setpoint((8.44, 3.31, 1.0), (0.0, 0.4, 0.0), (0.0, 0.0, 0.0), 0.0)  # the slot's velocity
+    out, rep = sf.apply(behind, clk(), own, (0.0, 0.45, 0.0))
+    u = np.subtract(ahead, own) / np.linalg.norm(np.subtract(ahead, own))
+    assert rep.active and out.pos_map_m == pytest.approx(behind.pos_map_m)  # the position is not the issue
+    assert float(np.dot(out.vel_map_m_s, u)) == pytest.approx(0.0, abs=1e-9)
+    # a neighbour moving away at 0.3 m/s may be followed at up to that speed
+    sf.update(VehicleState(id=4, t_s=clk(), pos_map_m=ahead, vel_map_m_s=(0.0, 0.3, 0.0), yaw_rad=0.0,
+                           pos_cov_m2=((0.01, 0, 0), (0, 0.01, 0), (0, 0, 0.01)), lifecycle="mission",
+                           mode="OFFBOARD", armed=True), clk())
+    out, rep = sf.apply(behind, clk(), own, (0.0, 0.45, 0.0))
+    assert float(np.dot(out.vel_map_m_s, u)) == pytest.approx(0.3 * u[1], abs=1e-6)
+
+
+def test_an_upper_layer_whose_spots_behind_come_near_a_wall_lands_as_far_ahead_instead():
+    from swarmpilot.comms.messages import Obstacle
+
+    # the spot behind (x 2.9) would be 0.45 m from a wall: clear of the 0.4 m, not of the 0.2 m more a
+    # moving layer keeps; ahead (x 4.1) is clear
+    wall = Obstacle(id="wall", source="map", origin="gcs", t_s=T0, box_min_m=(2.25, 1.3, 0.0),
+                    box_max_m=(2.45, 3.0, 2.5))
+    spots = _stacked_landing_spots([wall], 0.4)
+    assert spots[1][:2] == pytest.approx((3.5, 1.0), abs=1e-9)  # the lower member stays
+    assert spots[2][:2] == pytest.approx((4.1, 1.0), abs=1e-9)
