@@ -51,6 +51,8 @@ LAND_WALL_CLEARANCE_M = 0.4
 # The command moves from the final slot to the landing spot at this speed, through the safety filter: a
 # 1.33 m step added after the filter was flown at 0.85 m/s and overshot by 0.3 m (/tmp/s12_2).
 LAND_MOVE_M_S = 0.3
+LAND_MOVE_TAU_S = 1.0
+AT_SPOT_SPEED_M_S = 0.08  # ... and it lands only once it is slower than this at the spot
 # LANDING first descends in offboard, drift-corrected, to LAND_HANDOVER_AGL_M above the floor at
 # LAND_DESCENT_M_S, then hands over to the autopilot's LAND: PX4's LAND holds its own flow estimate, which
 # drifted 0.3 m during a 1.2 m descent into corridor-10's end wall (/tmp/s12_2).
@@ -995,13 +997,16 @@ class VehicleDaemon:
         n = float(np.linalg.norm(d))
         if n < 1e-9 and not self._land_applied.any():
             return cmd
-        step = LAND_MOVE_M_S * dt
+        # full speed, then an exponential tail over its last LAND_MOVE_TAU_S: cut off at full speed, the
+        # vehicle overshot its spot by 0.3 m and began to land still moving (/tmp/s13t_1)
+        speed = min(LAND_MOVE_M_S, n / LAND_MOVE_TAU_S)
+        step = speed * dt
         vff = np.zeros(3)
-        if n <= step:
+        if n <= step or n < 0.002:
             self._land_applied = goal.copy()
         else:
             self._land_applied = self._land_applied + d * (step / n)
-            vff = d * (LAND_MOVE_M_S / n)
+            vff = d * (speed / n)
         sp = Setpoint(_t3(np.add(cmd.pos_map_m, self._land_applied)), _t3(np.add(cmd.vel_map_m_s, vff)),
                       cmd.acc_map_m_s2, cmd.yaw_rad)
         sp, _rep = self.follower.safety.apply(sp, now, est.pos_map_m if est else None,
@@ -1121,7 +1126,8 @@ class VehicleDaemon:
             if self._land_offset is not None and out.desired is not None and est is not None:
                 err = float(np.linalg.norm(np.subtract(est.pos_map_m,
                                                        np.add(out.desired.pos_map_m, self._land_offset))))
-            if (err is not None and err > AT_SLOT_TOL_M
+            moving = est is not None and float(np.linalg.norm(est.vel_map_m_s[:2])) > AT_SPOT_SPEED_M_S
+            if (((err is not None and err > AT_SLOT_TOL_M) or moving)
                     and now - self._at_target_since < fc.at_target_settle_s + AT_TARGET_WAIT_S):
                 return
             self._fire(Event.MISSION_DONE, "leader in the target, trajectory ended")

@@ -662,3 +662,19 @@ def test_the_move_to_the_landing_spot_ramps_at_the_landing_speed_with_its_veloci
         clk.t += 0.04
         sp = d._toward_spot(cmd, clk.t, None)
     assert sp.pos_map_m[0] == pytest.approx(5.0, abs=1e-9)
+
+
+def test_a_vehicle_passing_through_its_landing_spot_does_not_land_until_it_has_stopped_there():
+    d, clk, bridge, _, _ = make()
+    bridge.follow = False  # the vehicle does not move by itself: we move it
+    to_mission(d, clk)
+    d.mission = mission_msg(target=(3.0, 1.0, 1.2))
+    plan = traj([(2.0, 0.5, 0.0, 0.0)], t0=clk.t)
+    fly(d, clk, 3.0, plan)
+    slot = d.last_output.desired.pos_map_m
+    bridge.move_to_map(slot, (0.3, 0.0, 0.0))  # at the spot, still moving at 0.3 m/s
+    fly(d, clk, 1.5, plan)
+    assert d.lifecycle.state is State.MISSION
+    bridge.move_to_map(slot)
+    fly(d, clk, 0.2, plan)
+    assert d.lifecycle.state is State.LANDED
