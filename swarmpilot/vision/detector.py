@@ -351,7 +351,9 @@ class PatternDetector:
         ok = ((big >= dmin) & (big <= dmax) & (area >= 8) & (big / small <= p.max_aspect * 1.3)
               & (fill >= 0.12) & (fill <= 0.9))
         # a ring has a hole: its bounding-box centre (always inside the image) is not dark
-        ok &= dark[st[:, 1] + st[:, 3] // 2, st[:, 0] + st[:, 2] // 2] == 0
+        centre_dark = dark[st[:, 1] + st[:, 3] // 2, st[:, 0] + st[:, 2] // 2] != 0
+        solid = ~ok & centre_dark & (big >= 3.0 * dmin) & (area >= 40)
+        ok &= ~centre_dark
         idx = np.nonzero(ok)[0]
         if len(idx) > p.max_candidates:
             idx = idx[np.argsort(-area[idx])[: p.max_candidates]]
@@ -366,21 +368,79 @@ class PatternDetector:
                     - cv2.minMaxLoc(gray[y:y + ch, x:x + cw])[0] < p.min_contrast):
                 self.stats.reject("contrast")
                 continue
-            mx, my = cw // 3 + 3, ch // 3 + 3
-            x0, y0 = max(x - mx, 0), max(y - my, 0)
-            x1, y1 = min(x + cw + mx, w), min(y + ch + my, h)
-            ring = np.equal(labels[y0:y1, x0:x1], i + 1).view(np.uint8)
-            det = self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch))
-            if det is not None and not det.from_inner and det.semi_axes_px[1] <= LARGE_RING_PX:
-                # what tracking measures (one pass; tracking converges further), and its shape test
-                refined = self._refine(gray, det, passes=1, check="shape")
-                if refined is False:
-                    self.stats.reject("shape")
-                    continue
-                det = refined or det  # None: the window leaves the image
-            if det is not None and not any(self._same(det, o) for o in out):
-                out.append(det)
+            self._candidate(gray, labels, i + 1, (x, y, cw, ch), (0, 0), out)
+        if solid.any():
+            self._search_solid(gray, labels, np.nonzero(solid)[0], st, out)
         return out
+
+    def _candidate(self, gray: NDArray[np.uint8], labels: NDArray, label: int, box: tuple[int, int, int, int],
+                   origin: tuple[int, int], out: list[PatternDetection]) -> None:
+        """Verify one component (`label` in `labels`, whose pixel (0, 0) is image pixel `origin`; box in
+        image pixels) in a window around it, and add it to `out` unless a pattern there is known."""
+        h, w = gray.shape
+        x, y, cw, ch = box
+        ox, oy = origin
+        mx, my = cw // 3 + 3, ch // 3 + 3
+        x0, y0 = max(x - mx, 0), max(y - my, 0)
+        x1, y1 = min(x + cw + mx, w), min(y + ch + my, h)
+        if origin == (0, 0):
+            ring = np.equal(labels[y0:y1, x0:x1], label).view(np.uint8)
+        else:  # a label image smaller than the window: the window's pixels outside it are background
+            ring = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            lh, lw = labels.shape
+            sx0, sy0 = max(x0 - ox, 0), max(y0 - oy, 0)
+            sx1, sy1 = min(x1 - ox, lw), min(y1 - oy, lh)
+            ring[sy0 + oy - y0:sy1 + oy - y0, sx0 + ox - x0:sx1 + ox - x0] = np.equal(
+                labels[sy0:sy1, sx0:sx1], label)
+        det = self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch))
+        if det is not None and not det.from_inner and det.semi_axes_px[1] <= LARGE_RING_PX:
+            # what tracking measures (one pass; tracking converges further), and its shape test
+            refined = self._refine(gray, det, passes=1, check="shape")
+            if refined is False:
+                self.stats.reject("shape")
+                return
+            det = refined or det  # None: the window leaves the image
+        if det is not None and not any(self._same(det, o) for o in out):
+            out.append(det)
+
+    def _search_solid(self, gray: NDArray[np.uint8], labels: NDArray, idx: NDArray, st: NDArray,
+                      out: list[PatternDetection], max_solid: int = 8) -> None:
+        """Patterns inside solid dark components. A face in shadow, darker than its surroundings, falls
+        below the local-mean threshold as a whole, with its ring and its hole (and often merged with a
+        dark floor): such a component is segmented again halfway between its darkest pixel and the mean
+        of its box, and the parts with a hole are verified as usual. Components whose darkest pixel is not
+        far below the mean of their box (flat blobs, chequerboard squares, noise clumps) cost three cv2
+        calls."""
+        p = self.params
+        if len(idx) > max_solid:
+            idx = idx[np.argsort(-st[idx, 4])[:max_solid]]
+        dmin = p.min_outer_diameter_px * 0.6
+        for i, (x, y, cw, ch, _) in zip(idx.tolist(), st[idx].tolist(), strict=True):
+            roi = gray[y:y + ch, x:x + cw]
+            comp = np.equal(labels[y:y + ch, x:x + cw], i + 1).view(np.uint8)
+            lo = cv2.minMaxLoc(roi, comp)[0]
+            mean = cv2.mean(roi)[0]  # of the box (a masked mean costs 10 times more): a little lighter
+            if mean - lo < 3 * p.min_contrast:
+                continue
+            _, core = cv2.threshold(roi, 0.5 * (lo + mean), 255, cv2.THRESH_BINARY_INV)
+            core = cv2.bitwise_and(core, core, mask=comp)
+            n2, lab2, st2, _ = cv2.connectedComponentsWithStats(core, connectivity=8)
+            s2 = st2[1:]
+            bw, bh, area = s2[:, 2].astype(float), s2[:, 3].astype(float), s2[:, 4].astype(float)
+            big, small = np.maximum(bw, bh), np.maximum(np.minimum(bw, bh), 1.0)
+            fill = area / (bw * bh)
+            ok = ((big >= dmin) & (area >= 8) & (big / small <= p.max_aspect * 1.3) & (fill >= 0.12)
+                  & (fill <= 0.9) & (core[s2[:, 1] + s2[:, 3] // 2, s2[:, 0] + s2[:, 2] // 2] == 0))
+            sub = np.nonzero(ok)[0]
+            if len(sub) > p.max_candidates:
+                sub = sub[np.argsort(-area[sub])[: p.max_candidates]]
+            sub = sub[self._encloses(lab2, sub, s2[sub], cw, ch)]
+            self.stats.candidates += len(sub)
+            for j, (sx, sy, sw, sh) in zip(sub.tolist(), s2[sub, :4].tolist(), strict=True):
+                if int(roi[sy + sh // 2, sx + sw // 2]) - cv2.minMaxLoc(roi[sy:sy + sh, sx:sx + sw])[0] < (
+                        p.min_contrast):
+                    continue
+                self._candidate(gray, lab2, j + 1, (x + sx, y + sy, sw, sh), (x, y), out)
 
     def _dark_mask(self, gray: NDArray[np.uint8]) -> NDArray[np.uint8]:
         """Pixels darker than the local mean (a window of adaptive_block_frac of the image height) minus

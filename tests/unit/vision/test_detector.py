@@ -114,9 +114,7 @@ def test_partly_occluded_pattern_is_found_or_dropped_but_never_misplaced(scene):
     {"blur_sigma_px": 1.2},
     {"paper_white": 0.52, "ring_black": 0.36, "background": 0.45, "background_gradient": 0.02},
     {"exposure_gain": 2.6},
-    pytest.param({"illumination": 0.35, "noise_sigma": 3.0}, marks=pytest.mark.xfail(
-        strict=True, reason="known limitation: a face in deep shadow, darker than the background, "
-        "falls below the adaptive threshold with its ring and has no hole")),
+    {"illumination": 0.35, "noise_sigma": 3.0},  # a face in shadow, darker than the floor it touches
     {"illumination": 0.6, "noise_sigma": 3.0},
 ])
 def test_blur_low_contrast_and_exposure_still_detect(scene, opts):
