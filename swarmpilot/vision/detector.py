@@ -169,7 +169,8 @@ def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, 
     moments of a ring whose band is no wider than the blur set its size by the levels, and levels fitted
     to a slightly small ellipse come out too dark, which keeps the ellipse small; fitted together with
     the scale, the levels are those of the best-fitting ring (the scale itself is left to the moments)."""
-    ys, xs = np.nonzero(sel)
+    idx = np.flatnonzero(sel)
+    ys, xs = np.divmod(idx, sel.shape[1])
     e = _ellipse_coords(cu, cv, cov, xs, ys)
     if e is None:
         return None
@@ -177,7 +178,7 @@ def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, 
     k = 1.0 / (sigma_px * math.sqrt(2.0))
     near = dist_out < 1.2  # the face margin can be thinner than the mask: leave the background out
     rn, igk = r[near], inv_grad[near] * k
-    img = roi_f[ys[near], xs[near]].astype(np.float64)
+    img = roi_f.ravel()[idx[near]].astype(np.float64)
     if len(img) < 6:
         return None
 
@@ -236,10 +237,11 @@ def _model_residual(roi_f: NDArray, sel: NDArray[np.bool_], outer: tuple[float, 
     'o' has the right axis ratio) leave residuals at their flat sides and corners that a ring does not.
     Large windows are subsampled to about max_px pixels (a regular stride keeps the mix of edge and flat
     pixels); both ellipses are evaluated in one stacked pass."""
-    ys, xs = np.nonzero(sel)
-    if len(xs) > max_px:
-        step = len(xs) // max_px + 1
-        ys, xs = ys[::step], xs[::step]
+    idx = np.flatnonzero(sel)
+    if len(idx) > max_px:
+        idx = idx[:: len(idx) // max_px + 1]
+    ys, xs = np.divmod(idx, sel.shape[1])
+    vals = roi_f.ravel()[idx]
     rows = []
     for cu, cv, cov in (outer, inner):  # per ellipse: centre and (4 cov)^-1, as plain floats
         sxx, sxy, syy = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
@@ -253,13 +255,13 @@ def _model_residual(roi_f: NDArray, sel: NDArray[np.bool_], outer: tuple[float, 
     r = np.sqrt(np.maximum(dx * gx + dy * gy, 1e-12))
     dist = (r - 1.0) * r / np.maximum(np.hypot(gx, gy), 1e-9)  # px outside each edge
     near = dist[0] < 1.2  # leave the background beyond the face out
-    if near.sum() < 8:
+    n_near = int(np.count_nonzero(near))
+    if n_near < 8:
         return math.inf
     k = 1.0 / (max(sigma_px, 0.3) * math.sqrt(2.0))
     e = erf(dist[:, near] * -k)
-    model = white - (white - black) * 0.5 * (e[0] - e[1])
-    res = roi_f[ys[near], xs[near]] - model
-    return float(np.sqrt(np.mean(res * res))) / max(white - black, 1e-6)
+    res = vals[near] - (white - (white - black) * 0.5 * (e[0] - e[1]))
+    return math.sqrt(float(res @ res) / n_near) / max(white - black, 1e-6)
 
 
 _SHIFT = 4  # cv2 drawing: sub-pixel bits
