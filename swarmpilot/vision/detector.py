@@ -110,6 +110,8 @@ class DetectorStats:
 
 
 _K3 = np.ones((3, 3), np.uint8)
+_K2 = np.ones((2, 2), np.uint8)
+CROP_MARGIN_PX = 12
 
 
 def _to_gray(image: NDArray) -> NDArray[np.uint8]:
@@ -339,7 +341,18 @@ class PatternDetector:
     def _full_search(self, gray: NDArray[np.uint8]) -> list[PatternDetection]:
         p = self.params
         h, w = gray.shape
-        dark = self._dark_mask(gray)
+        dark_full = self._dark_mask(gray)
+        # connected components only in the box of the dark structures 2 px thick (flat sky and floor leave
+        # specks only, and labelling costs about 3 ns a pixel), widened by a margin that holds the thin
+        # parts of a ring whose thick parts are inside (min_outer_diameter_px gives a band >= 2 px in the
+        # dark mask)
+        bx, by, bw_, bh_ = cv2.boundingRect(cv2.erode(dark_full, _K2))
+        if bw_ == 0:
+            return []
+        m = CROP_MARGIN_PX
+        ox, oy = max(bx - m, 0), max(by - m, 0)
+        dark = dark_full[oy:min(by + bh_ + m, h), ox:min(bx + bw_ + m, w)]
+        gray_c = gray[oy:oy + dark.shape[0], ox:ox + dark.shape[1]]
         n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(dark, 8, cv2.CV_32S,
                                                                              cv2.CCL_BBDT)
         if n <= 1:
@@ -360,19 +373,20 @@ class PatternDetector:
         if len(idx) > p.max_candidates:
             idx = idx[np.argsort(-area[idx])[: p.max_candidates]]
         self.stats.candidates += len(idx)
-        keep = self._encloses(labels, idx, st[idx], w, h)
+        # (components cut by the crop's edge pass the enclosure pre-test, like those cut by the image's)
+        keep = self._encloses(labels, idx, st[idx], dark.shape[1], dark.shape[0])
         if (~keep).any():
             self.stats.rejected["no_hole"] = self.stats.rejected.get("no_hole", 0) + int((~keep).sum())
         out: list[PatternDetection] = []
         for i, (x, y, cw, ch) in zip(idx[keep].tolist(), st[idx[keep], :4].tolist(), strict=True):
             # a ring's hole centre is much lighter than its darkest pixel; noise specks are not
-            if (int(gray[min(y + ch // 2, h - 1), min(x + cw // 2, w - 1)])
-                    - cv2.minMaxLoc(gray[y:y + ch, x:x + cw])[0] < p.min_contrast):
+            if (int(gray_c[y + ch // 2, x + cw // 2])
+                    - cv2.minMaxLoc(gray_c[y:y + ch, x:x + cw])[0] < p.min_contrast):
                 self.stats.reject("contrast")
                 continue
-            self._candidate(gray, labels, i + 1, (x, y, cw, ch), (0, 0), out)
+            self._candidate(gray, labels, i + 1, (x + ox, y + oy, cw, ch), (ox, oy), out)
         if solid.any():
-            self._search_solid(gray, labels, np.nonzero(solid)[0], st, out)
+            self._search_solid(gray, labels, np.nonzero(solid)[0], st, (ox, oy), out)
         return out
 
     def _candidate(self, gray: NDArray[np.uint8], labels: NDArray, label: int, box: tuple[int, int, int, int],
@@ -385,11 +399,11 @@ class PatternDetector:
         mx, my = cw // 3 + 3, ch // 3 + 3
         x0, y0 = max(x - mx, 0), max(y - my, 0)
         x1, y1 = min(x + cw + mx, w), min(y + ch + my, h)
-        if origin == (0, 0):
-            ring = np.equal(labels[y0:y1, x0:x1], label).view(np.uint8)
+        lh, lw = labels.shape
+        if x0 >= ox and y0 >= oy and x1 - ox <= lw and y1 - oy <= lh:
+            ring = np.equal(labels[y0 - oy:y1 - oy, x0 - ox:x1 - ox], label).view(np.uint8)
         else:  # a label image smaller than the window: the window's pixels outside it are background
             ring = np.zeros((y1 - y0, x1 - x0), np.uint8)
-            lh, lw = labels.shape
             sx0, sy0 = max(x0 - ox, 0), max(y0 - oy, 0)
             sx1, sy1 = min(x1 - ox, lw), min(y1 - oy, lh)
             ring[sy0 + oy - y0:sy1 + oy - y0, sx0 + ox - x0:sx1 + ox - x0] = np.equal(
@@ -406,7 +420,7 @@ class PatternDetector:
             out.append(det)
 
     def _search_solid(self, gray: NDArray[np.uint8], labels: NDArray, idx: NDArray, st: NDArray,
-                      out: list[PatternDetection], max_solid: int = 8) -> None:
+                      origin: tuple[int, int], out: list[PatternDetection], max_solid: int = 8) -> None:
         """Patterns inside solid dark components. A face in shadow, darker than its surroundings, falls
         below the local-mean threshold as a whole, with its ring and its hole (and often merged with a
         dark floor): such a component is segmented again halfway between its darkest pixel and the mean
@@ -417,9 +431,11 @@ class PatternDetector:
         if len(idx) > max_solid:
             idx = idx[np.argsort(-st[idx, 4])[:max_solid]]
         dmin = p.min_outer_diameter_px * 0.6
-        for i, (x, y, cw, ch, _) in zip(idx.tolist(), st[idx].tolist(), strict=True):
+        ox, oy = origin  # of labels and st in the image
+        for i, (xl, yl, cw, ch, _) in zip(idx.tolist(), st[idx].tolist(), strict=True):
+            x, y = xl + ox, yl + oy
             roi = gray[y:y + ch, x:x + cw]
-            comp = np.equal(labels[y:y + ch, x:x + cw], i + 1).view(np.uint8)
+            comp = np.equal(labels[yl:yl + ch, xl:xl + cw], i + 1).view(np.uint8)
             lo = cv2.minMaxLoc(roi, comp)[0]
             mean = cv2.mean(roi)[0]  # of the box (a masked mean costs 10 times more): a little lighter
             if mean - lo < 3 * p.min_contrast:
