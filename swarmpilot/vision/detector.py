@@ -110,6 +110,8 @@ class DetectorStats:
 
 
 _K3 = np.ones((3, 3), np.uint8)
+_K2 = np.ones((2, 2), np.uint8)
+CROP_MARGIN_PX = 12
 
 
 def _to_gray(image: NDArray) -> NDArray[np.uint8]:
@@ -169,7 +171,8 @@ def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, 
     moments of a ring whose band is no wider than the blur set its size by the levels, and levels fitted
     to a slightly small ellipse come out too dark, which keeps the ellipse small; fitted together with
     the scale, the levels are those of the best-fitting ring (the scale itself is left to the moments)."""
-    ys, xs = np.nonzero(sel)
+    idx = np.flatnonzero(sel)
+    ys, xs = np.divmod(idx, sel.shape[1])
     e = _ellipse_coords(cu, cv, cov, xs, ys)
     if e is None:
         return None
@@ -177,7 +180,7 @@ def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, 
     k = 1.0 / (sigma_px * math.sqrt(2.0))
     near = dist_out < 1.2  # the face margin can be thinner than the mask: leave the background out
     rn, igk = r[near], inv_grad[near] * k
-    img = roi_f[ys[near], xs[near]].astype(np.float64)
+    img = roi_f.ravel()[idx[near]].astype(np.float64)
     if len(img) < 6:
         return None
 
@@ -236,10 +239,11 @@ def _model_residual(roi_f: NDArray, sel: NDArray[np.bool_], outer: tuple[float, 
     'o' has the right axis ratio) leave residuals at their flat sides and corners that a ring does not.
     Large windows are subsampled to about max_px pixels (a regular stride keeps the mix of edge and flat
     pixels); both ellipses are evaluated in one stacked pass."""
-    ys, xs = np.nonzero(sel)
-    if len(xs) > max_px:
-        step = len(xs) // max_px + 1
-        ys, xs = ys[::step], xs[::step]
+    idx = np.flatnonzero(sel)
+    if len(idx) > max_px:
+        idx = idx[:: len(idx) // max_px + 1]
+    ys, xs = np.divmod(idx, sel.shape[1])
+    vals = roi_f.ravel()[idx]
     rows = []
     for cu, cv, cov in (outer, inner):  # per ellipse: centre and (4 cov)^-1, as plain floats
         sxx, sxy, syy = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
@@ -253,13 +257,13 @@ def _model_residual(roi_f: NDArray, sel: NDArray[np.bool_], outer: tuple[float, 
     r = np.sqrt(np.maximum(dx * gx + dy * gy, 1e-12))
     dist = (r - 1.0) * r / np.maximum(np.hypot(gx, gy), 1e-9)  # px outside each edge
     near = dist[0] < 1.2  # leave the background beyond the face out
-    if near.sum() < 8:
+    n_near = int(np.count_nonzero(near))
+    if n_near < 8:
         return math.inf
     k = 1.0 / (max(sigma_px, 0.3) * math.sqrt(2.0))
     e = erf(dist[:, near] * -k)
-    model = white - (white - black) * 0.5 * (e[0] - e[1])
-    res = roi_f[ys[near], xs[near]] - model
-    return float(np.sqrt(np.mean(res * res))) / max(white - black, 1e-6)
+    res = vals[near] - (white - (white - black) * 0.5 * (e[0] - e[1]))
+    return math.sqrt(float(res @ res) / n_near) / max(white - black, 1e-6)
 
 
 _SHIFT = 4  # cv2 drawing: sub-pixel bits
@@ -337,7 +341,18 @@ class PatternDetector:
     def _full_search(self, gray: NDArray[np.uint8]) -> list[PatternDetection]:
         p = self.params
         h, w = gray.shape
-        dark = self._dark_mask(gray)
+        dark_full = self._dark_mask(gray)
+        # connected components only in the box of the dark structures 2 px thick (flat sky and floor leave
+        # specks only, and labelling costs about 3 ns a pixel), widened by a margin that holds the thin
+        # parts of a ring whose thick parts are inside (min_outer_diameter_px gives a band >= 2 px in the
+        # dark mask)
+        bx, by, bw_, bh_ = cv2.boundingRect(cv2.erode(dark_full, _K2))
+        if bw_ == 0:
+            return []
+        m = CROP_MARGIN_PX
+        ox, oy = max(bx - m, 0), max(by - m, 0)
+        dark = dark_full[oy:min(by + bh_ + m, h), ox:min(bx + bw_ + m, w)]
+        gray_c = gray[oy:oy + dark.shape[0], ox:ox + dark.shape[1]]
         n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(dark, 8, cv2.CV_32S,
                                                                              cv2.CCL_BBDT)
         if n <= 1:
@@ -351,36 +366,99 @@ class PatternDetector:
         ok = ((big >= dmin) & (big <= dmax) & (area >= 8) & (big / small <= p.max_aspect * 1.3)
               & (fill >= 0.12) & (fill <= 0.9))
         # a ring has a hole: its bounding-box centre (always inside the image) is not dark
-        ok &= dark[st[:, 1] + st[:, 3] // 2, st[:, 0] + st[:, 2] // 2] == 0
+        centre_dark = dark[st[:, 1] + st[:, 3] // 2, st[:, 0] + st[:, 2] // 2] != 0
+        solid = ~ok & centre_dark & (big >= 3.0 * dmin) & (area >= 40)
+        ok &= ~centre_dark
         idx = np.nonzero(ok)[0]
         if len(idx) > p.max_candidates:
             idx = idx[np.argsort(-area[idx])[: p.max_candidates]]
         self.stats.candidates += len(idx)
-        keep = self._encloses(labels, idx, st[idx], w, h)
+        # (components cut by the crop's edge pass the enclosure pre-test, like those cut by the image's)
+        keep = self._encloses(labels, idx, st[idx], dark.shape[1], dark.shape[0])
         if (~keep).any():
             self.stats.rejected["no_hole"] = self.stats.rejected.get("no_hole", 0) + int((~keep).sum())
         out: list[PatternDetection] = []
         for i, (x, y, cw, ch) in zip(idx[keep].tolist(), st[idx[keep], :4].tolist(), strict=True):
             # a ring's hole centre is much lighter than its darkest pixel; noise specks are not
-            if (int(gray[min(y + ch // 2, h - 1), min(x + cw // 2, w - 1)])
-                    - cv2.minMaxLoc(gray[y:y + ch, x:x + cw])[0] < p.min_contrast):
+            if (int(gray_c[y + ch // 2, x + cw // 2])
+                    - cv2.minMaxLoc(gray_c[y:y + ch, x:x + cw])[0] < p.min_contrast):
                 self.stats.reject("contrast")
                 continue
-            mx, my = cw // 3 + 3, ch // 3 + 3
-            x0, y0 = max(x - mx, 0), max(y - my, 0)
-            x1, y1 = min(x + cw + mx, w), min(y + ch + my, h)
-            ring = np.equal(labels[y0:y1, x0:x1], i + 1).view(np.uint8)
-            det = self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch))
-            if det is not None and not det.from_inner and det.semi_axes_px[1] <= LARGE_RING_PX:
-                # what tracking measures (one pass; tracking converges further), and its shape test
-                refined = self._refine(gray, det, passes=1, check="shape")
-                if refined is False:
-                    self.stats.reject("shape")
-                    continue
-                det = refined or det  # None: the window leaves the image
-            if det is not None and not any(self._same(det, o) for o in out):
-                out.append(det)
+            self._candidate(gray, labels, i + 1, (x + ox, y + oy, cw, ch), (ox, oy), out)
+        if solid.any():
+            self._search_solid(gray, labels, np.nonzero(solid)[0], st, (ox, oy), out)
         return out
+
+    def _candidate(self, gray: NDArray[np.uint8], labels: NDArray, label: int, box: tuple[int, int, int, int],
+                   origin: tuple[int, int], out: list[PatternDetection]) -> None:
+        """Verify one component (`label` in `labels`, whose pixel (0, 0) is image pixel `origin`; box in
+        image pixels) in a window around it, and add it to `out` unless a pattern there is known."""
+        h, w = gray.shape
+        x, y, cw, ch = box
+        ox, oy = origin
+        mx, my = cw // 3 + 3, ch // 3 + 3
+        x0, y0 = max(x - mx, 0), max(y - my, 0)
+        x1, y1 = min(x + cw + mx, w), min(y + ch + my, h)
+        lh, lw = labels.shape
+        if x0 >= ox and y0 >= oy and x1 - ox <= lw and y1 - oy <= lh:
+            ring = np.equal(labels[y0 - oy:y1 - oy, x0 - ox:x1 - ox], label).view(np.uint8)
+        else:  # a label image smaller than the window: the window's pixels outside it are background
+            ring = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            sx0, sy0 = max(x0 - ox, 0), max(y0 - oy, 0)
+            sx1, sy1 = min(x1 - ox, lw), min(y1 - oy, lh)
+            ring[sy0 + oy - y0:sy1 + oy - y0, sx0 + ox - x0:sx1 + ox - x0] = np.equal(
+                labels[sy0:sy1, sx0:sx1], label)
+        det = self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch))
+        if det is not None and not det.from_inner and det.semi_axes_px[1] <= LARGE_RING_PX:
+            # what tracking measures (one pass; tracking converges further), and its shape test
+            refined = self._refine(gray, det, passes=1, check="shape")
+            if refined is False:
+                self.stats.reject("shape")
+                return
+            det = refined or det  # None: the window leaves the image
+        if det is not None and not any(self._same(det, o) for o in out):
+            out.append(det)
+
+    def _search_solid(self, gray: NDArray[np.uint8], labels: NDArray, idx: NDArray, st: NDArray,
+                      origin: tuple[int, int], out: list[PatternDetection], max_solid: int = 8) -> None:
+        """Patterns inside solid dark components. A face in shadow, darker than its surroundings, falls
+        below the local-mean threshold as a whole, with its ring and its hole (and often merged with a
+        dark floor): such a component is segmented again halfway between its darkest pixel and the mean
+        of its box, and the parts with a hole are verified as usual. Components whose darkest pixel is not
+        far below the mean of their box (flat blobs, chequerboard squares, noise clumps) cost three cv2
+        calls."""
+        p = self.params
+        if len(idx) > max_solid:
+            idx = idx[np.argsort(-st[idx, 4])[:max_solid]]
+        dmin = p.min_outer_diameter_px * 0.6
+        ox, oy = origin  # of labels and st in the image
+        for i, (xl, yl, cw, ch, _) in zip(idx.tolist(), st[idx].tolist(), strict=True):
+            x, y = xl + ox, yl + oy
+            roi = gray[y:y + ch, x:x + cw]
+            comp = np.equal(labels[yl:yl + ch, xl:xl + cw], i + 1).view(np.uint8)
+            lo = cv2.minMaxLoc(roi, comp)[0]
+            mean = cv2.mean(roi)[0]  # of the box (a masked mean costs 10 times more): a little lighter
+            if mean - lo < 3 * p.min_contrast:
+                continue
+            _, core = cv2.threshold(roi, 0.5 * (lo + mean), 255, cv2.THRESH_BINARY_INV)
+            core = cv2.bitwise_and(core, core, mask=comp)
+            n2, lab2, st2, _ = cv2.connectedComponentsWithStats(core, connectivity=8)
+            s2 = st2[1:]
+            bw, bh, area = s2[:, 2].astype(float), s2[:, 3].astype(float), s2[:, 4].astype(float)
+            big, small = np.maximum(bw, bh), np.maximum(np.minimum(bw, bh), 1.0)
+            fill = area / (bw * bh)
+            ok = ((big >= dmin) & (area >= 8) & (big / small <= p.max_aspect * 1.3) & (fill >= 0.12)
+                  & (fill <= 0.9) & (core[s2[:, 1] + s2[:, 3] // 2, s2[:, 0] + s2[:, 2] // 2] == 0))
+            sub = np.nonzero(ok)[0]
+            if len(sub) > p.max_candidates:
+                sub = sub[np.argsort(-area[sub])[: p.max_candidates]]
+            sub = sub[self._encloses(lab2, sub, s2[sub], cw, ch)]
+            self.stats.candidates += len(sub)
+            for j, (sx, sy, sw, sh) in zip(sub.tolist(), s2[sub, :4].tolist(), strict=True):
+                if int(roi[sy + sh // 2, sx + sw // 2]) - cv2.minMaxLoc(roi[sy:sy + sh, sx:sx + sw])[0] < (
+                        p.min_contrast):
+                    continue
+                self._candidate(gray, lab2, j + 1, (x + sx, y + sy, sw, sh), (x, y), out)
 
     def _dark_mask(self, gray: NDArray[np.uint8]) -> NDArray[np.uint8]:
         """Pixels darker than the local mean (a window of adaptive_block_frac of the image height) minus
