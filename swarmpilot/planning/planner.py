@@ -31,6 +31,10 @@ _PAIR_HYST_M = 0.03
 # a measured follower this much beyond its radius from an obstacle still lets the plan start, m
 MEASURED_START_MARGIN_M = 0.05
 _IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+#: The NLP aims this far inside the target sphere: a warm solve may end WARM_VIOL_TOL (m^2) outside
+#: its constraint and the re-integrated trajectory adds the gaps' residuals, so plans ended 1-2 mm
+#: outside, failed the exact target check and cost a second solve (corridor, 4 of 16 re-solves), m.
+_TARGET_MARGIN_M = 0.005
 
 
 # Built NLPs by (layout, solver, beta, max_iter), shared by every Planner of the process (the
@@ -557,7 +561,8 @@ class Planner:
         return {
             "x0": [*leader.pos_map_m, leader.heading_rad], "v_now": leader.v_h_m_s, "r_mig": info.r_mig,
             "r_min": info.r_min, "a_max": prm.a_max_m_s2, "dt": prm.dt_s, "target": target,
-            "r_target": target_radius_m, "r_a": prm.r_a_m + prm.nlp_margin_m, "r_s": prm.r_s_m,
+            "r_target": max(target_radius_m - _TARGET_MARGIN_M, 0.5 * target_radius_m),
+            "r_a": prm.r_a_m + prm.nlp_margin_m, "r_s": prm.r_s_m,
             "w_obs": prm.w_obs, "c_osc": prm.c_osc, "w_omega": prm.w_omega, "w_lam": prm.w_lambda,
         }
 

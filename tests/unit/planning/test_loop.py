@@ -427,8 +427,10 @@ def test_with_the_real_planner_a_small_world_is_flown_into_the_target_around_a_p
     plans = [s.plan for t, s in steps if s.plan is not None]
     assert len(plans) >= 5 and all(p.ok for p in plans)
     assert all(p.min_clearance_m >= prm.r_a_m - prm.check_tol_m for p in plans)
-    # every replan after the first is warm-started (one candidate unless the warm solve failed)
-    assert sum(p.candidates == 1 for p in plans[1:]) >= len(plans[1:]) // 2
+    # every replan after the first is warm: the previous plan's re-checked rest kept without a solve
+    # (0 candidates) or one warm solve (1 candidate), never the cold enumeration, unless that failed
+    warm = [(p.candidates == 0 and bool(p.diagnostics.get("reused"))) or p.candidates == 1 for p in plans[1:]]
+    assert sum(warm) >= len(plans[1:]) // 2
     # the (ideal) followers keep r_a from the pillar and stay in the world
     d = batch_point_distances(np.concatenate(fol), [pillar])
     assert float(d.min()) >= prm.r_a_m - prm.check_tol_m
