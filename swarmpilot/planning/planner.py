@@ -31,10 +31,12 @@ _PAIR_HYST_M = 0.03
 # a measured follower this much beyond its radius from an obstacle still lets the plan start, m
 MEASURED_START_MARGIN_M = 0.05
 _IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-#: The NLP aims this far inside the target sphere: a warm solve may end WARM_VIOL_TOL (m^2) outside
-#: its constraint and the re-integrated trajectory adds the gaps' residuals, so plans ended 1-2 mm
-#: outside, failed the exact target check and cost a second solve (corridor, 4 of 16 re-solves), m.
-_TARGET_MARGIN_M = 0.005
+#: A warm solve aims this far inside the target sphere: it may end WARM_VIOL_TOL (m^2) outside its
+#: constraint and the re-integrated trajectory adds the gaps' residuals, so plans ended 1-2 mm
+#: outside, failed the exact target check and cost a second solve (corridor, 4 of 16 re-solves).
+#: Cold solves (violation <= 1e-4) keep the true radius: with the margin there the U-turn arc of
+#: test_c1_decides_between_a_turn_on_the_spot_and_a_u_turn_arc came out infeasible, m.
+_WARM_TARGET_MARGIN_M = 0.005
 
 
 # Built NLPs by (layout, solver, beta, max_iter), shared by every Planner of the process (the
@@ -561,8 +563,7 @@ class Planner:
         return {
             "x0": [*leader.pos_map_m, leader.heading_rad], "v_now": leader.v_h_m_s, "r_mig": info.r_mig,
             "r_min": info.r_min, "a_max": prm.a_max_m_s2, "dt": prm.dt_s, "target": target,
-            "r_target": max(target_radius_m - _TARGET_MARGIN_M, 0.5 * target_radius_m),
-            "r_a": prm.r_a_m + prm.nlp_margin_m, "r_s": prm.r_s_m,
+            "r_target": target_radius_m, "r_a": prm.r_a_m + prm.nlp_margin_m, "r_s": prm.r_s_m,
             "w_obs": prm.w_obs, "c_osc": prm.c_osc, "w_omega": prm.w_omega, "w_lam": prm.w_lambda,
         }
 
@@ -613,6 +614,8 @@ class Planner:
             x0 = nlpmod.pack_x(lay, W, Xs, np.clip(taus[lay.n_ctrl:], prm.delta_min_s, prm.delta_max_s),
                                1.0)
         vals = self._values(leader, target, r_target, info)
+        if start is not None:
+            vals["r_target"] = max(r_target - _WARM_TARGET_MARGIN_M, 0.5 * r_target)
         vals["seg_on"] = self._seg_on(lay, flags)
         vals["turn_on"] = np.asarray(flags, dtype=float)
         # the guess's sample points, from the same model as the NLP (states are x0's own)
