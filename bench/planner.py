@@ -12,11 +12,23 @@ exactly on its own step grid, with its multipliers) and "baseline" (reuse_tol_m 
 the previous plan re-gridded on its knots, IPOPT started cold there; the method before the shift).
 Wall time (what a 0.5 s replan loop sees) and CPU time of this process are both printed: on a
 shared machine the wall time includes waiting for the CPU, the CPU time does not.
+--warm-ipopt '{"ipopt.mu_init": 1e-4}' overrides options of the warm IPOPT solver (A/B runs).
+
+Where a re-solve's time goes (corridor, 2026-12-18): 82 % inside IPOPT, about 16 ms fixed per replan
+(IPOPT start ~7 ms; Python ~9 ms, of it the exact GJK clearance check 4 ms) plus ~6.3 ms per
+iteration (exact Hessian 2.85 ms, constraint Jacobian 0.8, gradients 0.7, f and g 0.4, MUMPS and
+IPOPT ~2). Measured and not kept (recorded warm solves replayed): IPOPT limited-memory Hessian
+(iterations x2.8, CPU x2.2); a Gauss-Newton Hessian for the pair terms (132k instead of 330k
+instructions, but iterations +52 %, CPU +16 %); sqpmethod + qrqp (65 s for one warm solve); gcc
+-O1 on CasADi's generated code (1.6x faster evaluation, 10 s of CPU for the 0.9 MB gradient, the
+8.7 MB Hessian far more); cse (-2.5 % instructions). Pre-selecting pairs near the warm start cannot
+shrink the corridor's NLP: 115-126 of its 138 pairs are within r_s + 0.2 m there.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -35,6 +47,7 @@ from swarmpilot.formation import (  # noqa: E402
     straight_slots_map_m,
 )
 from swarmpilot.planning import LeaderState, Planner  # noqa: E402
+from swarmpilot.planning import nlp as nlp_mod  # noqa: E402
 from swarmpilot.planning import planner as planner_mod  # noqa: E402
 
 VERBOSE = False
@@ -126,7 +139,10 @@ def main() -> int:
     ap.add_argument("--warm", type=int, default=20, help="most warm replans per mission")
     ap.add_argument("--solver", default=None, help="override the NLP plugin (ipopt, sqpmethod, ...)")
     ap.add_argument("--verbose", action="store_true", help="print every warm replan")
+    ap.add_argument("--warm-ipopt", default=None, help="JSON options for the warm IPOPT solver")
     args = ap.parse_args()
+    if args.warm_ipopt:
+        nlp_mod.WARM_IPOPT.update(json.loads(args.warm_ipopt))
     global VERBOSE
     VERBOSE = args.verbose
     rows = [bench_mission(n, args.cold, args.warm, args.solver) for n in args.missions]
