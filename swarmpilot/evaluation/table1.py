@@ -16,6 +16,7 @@ import numpy as np
 
 from swarmpilot.errors import InputError
 from swarmpilot.evaluation.scenarios import GeneratorParams, generate_scenario
+from swarmpilot.evaluation.solve_memo import SolveMemo, memo_loop_factory
 
 C1_VALUES = (0.0, 25.0, 50.0, 75.0, 150.0, 300.0, 1000.0)
 
@@ -49,8 +50,10 @@ class Task:
     planner_overrides: tuple[tuple[str, float], ...] = ()
 
 
-def run_task(task: Task) -> dict:
-    """One closed-loop simulation of one scenario at one c1 (runs in a worker process)."""
+def run_task(task: Task, memo: SolveMemo | None = None) -> dict:
+    """One closed-loop simulation of one scenario at one c1 (runs in a worker process).
+
+    memo: NLP solves shared with the scenario's other c1 runs (evaluation.solve_memo; exact)."""
     from swarmpilot.config import load_mission
     from swarmpilot.simulation.closed_loop import SimOptions, simulate_mission
 
@@ -61,16 +64,27 @@ def run_task(task: Task) -> dict:
         mission = load_mission(task.mission_path)
         dist = float(np.linalg.norm(np.asarray(mission.target_pos_m) - np.asarray(mission.start_pos_m)))
         max_t = task.max_time_s if task.max_time_s is not None else 30.0 + 5.0 * dist
+        solves0, hits0 = (memo.solves, memo.hits) if memo is not None else (0, 0)
         res = simulate_mission(mission, SimOptions(c1=task.c1, seed=task.seed + task.scenario,
                                                    max_time_s=max_t,
-                                                   planner_overrides=dict(task.planner_overrides)))
+                                                   planner_overrides=dict(task.planner_overrides)),
+                               loop_factory=memo_loop_factory(memo) if memo is not None else None)
         rec.update({k: res.summary.get(k) for k in _KEEP})
+        if memo is not None:
+            rec["nlp_solves"] = memo.solves - solves0
+            rec["nlp_solves_reused"] = memo.hits - hits0
     except Exception as exc:  # a crash is a result too: recorded, counted, not retried forever
         rec.update({"exit_status": "error", "reached_target": False, "collided": False,
                     "message": f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"})
     rec["wall_s"] = round(time.perf_counter() - t0, 3)
     rec["cpu_s"] = round(time.process_time() - cpu0, 3)  # load-independent cost of the run
     return rec
+
+
+def run_scenario(tasks: Sequence[Task]) -> list[dict]:
+    """The c1 runs of one scenario in one process, one after another, sharing their NLP solves."""
+    memo = SolveMemo()
+    return [run_task(t, memo) for t in tasks]
 
 
 def _worker_init() -> None:
@@ -184,14 +198,21 @@ def run_study(out: Path, n_scenarios: int, seed: int, *, jobs: int | None = None
 
         if progress:
             _progress_bar(n_done, total, t_start, 0)
-        if jobs == 1 or len(tasks) <= 1:
-            for t in tasks:
-                record(run_task(t))
-        elif tasks:
+        # a scenario's c1 runs go to one process (they share their NLP solves), scenarios in parallel
+        groups: dict[int, list[Task]] = {}
+        for t in tasks:
+            groups.setdefault(t.scenario, []).append(t)
+        if jobs == 1 or len(groups) <= 1:
+            for g in groups.values():
+                memo = SolveMemo()
+                for t in g:
+                    record(run_task(t, memo))
+        elif groups:
             ctx = mp.get_context("fork")
             with ctx.Pool(jobs, initializer=_worker_init) as pool:
-                for rec in pool.imap_unordered(run_task, tasks, chunksize=1):
-                    record(rec)
+                for recs in pool.imap_unordered(run_scenario, list(groups.values()), chunksize=1):
+                    for rec in recs:
+                        record(rec)
     if progress:
         sys.stderr.write("\n")
     return [done[(i, float(c))] for i in range(n_scenarios) for c in c1_values if (i, float(c)) in done]
