@@ -5,7 +5,7 @@ regenerated alone. Each is written as ordinary world + mission files, so a singl
 repeated with `swarmpilot simulate DIR/scenarios/sNNN.yaml --c1 C`.
 
 The recipe (all numbers are GeneratorParams fields):
-- world: a box of size_m (default 12 x 12 x 3 m); the bounds are its walls, floor and ceiling;
+- world: a box of size_m (default 12 x 12 x 4 m); the bounds are its walls, floor and ceiling;
 - start: the virtual leader at a uniform point of the central square (margin start_margin_m from
   the walls) at height z_m, heading uniform in [-pi, pi);
 - target: at distance U(target_dist_m) and bearing (relative to the start heading) +-U(bearing_deg),
@@ -15,6 +15,7 @@ The recipe (all numbers are GeneratorParams fields):
   is centred in the band between start and target (along the segment at U(band_along) of its
   length, across it at U(-band_half_width_m, +band_half_width_m)), the rest anywhere in the world;
   each is kept clear_start_m from the start formation and clear_target_m from the target;
+- planner: the `planner:` section every scenario's mission carries (see TABLE1_PLANNER);
 - accepted when the mission loads (start/target feasibility, as for every mission file) and a grid
   path joins start and target in the map inflated by the formation envelope plus r_a (otherwise the
   next draw of the same generator is used, up to max_attempts).
@@ -34,10 +35,22 @@ import yaml
 from swarmpilot.errors import ConfigError, InputError
 
 
+#: The cost setting of the Table-I missions. c1 competes with the NLP cost a turn saves, and with
+#: the planner's defaults (r_s 0.6 m, w_obs 0.05) that is the flight time a turn saves plus a
+#: clearance term that vanishes 0.6 m from obstacles: 0.5-5 over the first replans of seed 7's
+#: scenarios, so from c1 = 25 on a turn was flown only where no turn-free plan existed and every
+#: row of Table I was the same. The paper's c1 range (25-1000) and its mean minimal obstacle
+#: distances (1.1-1.25 m) show an obstacle term that acts beyond 1.2 m and is worth hundreds:
+#: r_s 1.5 m with weight 1 makes the clearance a turn buys worth 1-400 on the same scenarios.
+#: select_range_m follows r_s (an obstacle the cost sees must be eligible for the NLP's pairs).
+TABLE1_PLANNER: tuple[tuple[str, float], ...] = (("r_s_m", 1.5), ("w_obs", 1.0), ("select_range_m", 2.0))
+
+
 @dataclass(frozen=True)
 class GeneratorParams:
-    size_m: tuple[float, float, float] = (12.0, 12.0, 3.0)
-    z_m: float = 1.5
+    # 4 m high, flown at 2 m: floor and ceiling stay beyond r_s (they are obstacles to the planner)
+    size_m: tuple[float, float, float] = (12.0, 12.0, 4.0)
+    z_m: float = 2.0
     start_margin_m: float = 3.0
     target_dist_m: tuple[float, float] = (4.5, 7.5)
     bearing_deg: tuple[float, float] = (45.0, 180.0)
@@ -52,6 +65,7 @@ class GeneratorParams:
     clear_target_m: float = 1.2
     grid_step_m: float = 0.1
     max_attempts: int = 200
+    planner: tuple[tuple[str, float], ...] = TABLE1_PLANNER
 
 
 @dataclass(frozen=True)
@@ -150,6 +164,7 @@ def generate_scenario(out_dir: str | Path, seed: int, index: int, formation_path
     from swarmpilot.planning.params import PlannerParams
 
     gp = gp or GeneratorParams()
+    planner_overrides = {**dict(gp.planner), **(planner_overrides or {})}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     formation_path = Path(formation_path).resolve()
