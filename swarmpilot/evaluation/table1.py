@@ -299,7 +299,12 @@ def table_markdown(rows: Sequence[dict], meta: dict) -> str:
               f"{meta.get('runs_cpu_min', '-')} min).", "",
               "Curvature: mean over followers of total turning / arc length of the moving parts of each "
               "path (a turn in place during a migration is a maneuver, not curvature); see "
-              "swarmpilot/evaluation/summary.py.", ""]
+              "swarmpilot/evaluation/summary.py.", "",
+              f"Every scenario's mission carries planner: {json.dumps(meta.get('scenario_planner', {}))} "
+              "(swarmpilot/evaluation/scenarios.py, TABLE1_PLANNER: the cost scale at which a turn's "
+              "clearance is worth the paper's range of c1). A scenario's c1 runs reuse their "
+              "bit-identical NLP solves (swarmpilot/evaluation/solve_memo.py), so the CPU time is "
+              "that of the distinct solves.", ""]
     return "\n".join(lines)
 
 
@@ -330,6 +335,7 @@ def plot_boxes(path: Path, records: Sequence[dict], c1_values: Sequence[float] =
 def write_outputs(out: Path, records: Sequence[dict], meta: dict,
                   c1_values: Sequence[float] = C1_VALUES) -> dict:
     rows = aggregate(records, c1_values)
+    meta = {"scenario_planner": dict(GeneratorParams().planner), **meta}
     data = {"meta": meta, "rows": rows,
             "paper": [{"c1": c, "maneuvers_2": v[0], "maneuvers_1": v[1], "maneuvers_0": v[2],
                        "mean_min_obstacle_distance_m": v[3], "mean_curvature_1_m": v[4]}
