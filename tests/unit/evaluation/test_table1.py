@@ -92,3 +92,16 @@ def test_outputs_hold_our_table_and_the_papers(tmp_path):
     assert len(data["rows"]) == 7
     assert json.loads((tmp_path / "table1.json").read_text())["paper"][0]["c1"] == 0
     assert (tmp_path / "fig11.png").stat().st_size > 0
+
+
+def test_a_scenario_mission_carries_the_table1_cost_setting_and_flies_above_floor_and_ceiling_reach(tmp_path):
+    from swarmpilot.evaluation.scenarios import TABLE1_PLANNER, GeneratorParams
+
+    m = load_mission(generate_scenario(tmp_path, 7, 0, FORMATION).mission_path)
+    for name, value in TABLE1_PLANNER:
+        assert getattr(m.planner, name) == pytest.approx(value)
+    # floor and ceiling (obstacles to the planner) lie beyond r_s from every follower's height
+    z = m.start_pos_m[2]
+    h = [f.h_m for f in m.formation.followers]
+    gp = GeneratorParams()
+    assert z + min(h) > m.planner.r_s_m and gp.size_m[2] - (z + max(h)) > m.planner.r_s_m
