@@ -43,11 +43,11 @@ from swarmpilot.errors import ConfigError, InputError
 #: distances (1.1-1.25 m) show an obstacle term that acts beyond 1.2 m and is worth hundreds:
 #: r_s 1.5 m with weight 1 makes the clearance a turn buys worth 1-400 on the same scenarios.
 #: select_range_m follows r_s (an obstacle the cost sees must be eligible for the NLP's pairs).
-#: arc_separation_margin_m 0.10 (as corridor-10.yaml): with the stronger clearance term the plans
-#: arc at R_min more often, and R_min from the default 0.05 m let followers 2 and 4 close to
-#: 0.2976 m < 2 * 0.15 m on arc entry (seed 7 s000, c1 25; 0.367 m with 0.10).
-TABLE1_PLANNER: tuple[tuple[str, float], ...] = (("r_s_m", 1.5), ("w_obs", 1.0), ("select_range_m", 2.0),
-                                                 ("arc_separation_margin_m", 0.1))
+#: (arc_separation_margin_m 0.10, as corridor-10.yaml, removes an arc-entry transient that closed
+#: followers 2 and 4 to 0.2976 m < 2 * 0.15 m in s000 at c1 >= 25, but its larger R_min leaves
+#: fewer turn-free plans: on scenarios 0-7 the 0-maneuver count at c1 >= 25 fell from 3 to 1 and
+#: s006 holds at the start. Not used.)
+TABLE1_PLANNER: tuple[tuple[str, float], ...] = (("r_s_m", 1.5), ("w_obs", 1.0), ("select_range_m", 2.0))
 
 
 @dataclass(frozen=True)
