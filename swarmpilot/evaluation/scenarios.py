@@ -34,7 +34,6 @@ import yaml
 
 from swarmpilot.errors import ConfigError, InputError
 
-
 #: The cost setting of the Table-I missions. c1 competes with the NLP cost a turn saves, and with
 #: the planner's defaults (r_s 0.6 m, w_obs 0.05) that is the flight time a turn saves plus a
 #: clearance term that vanishes 0.6 m from obstacles: 0.5-5 over the first replans of seed 7's

@@ -15,7 +15,8 @@ class _CountingSolver:
 
     def __call__(self, **kw):
         self.calls += 1
-        return {"x": 2.0 * np.asarray(kw["x0"]) + np.asarray(kw["p"]).sum(), "f": np.array([float(self.calls)])}
+        x = 2.0 * np.asarray(kw["x0"]) + np.asarray(kw["p"]).sum()
+        return {"x": x, "f": np.array([float(self.calls)])}
 
     def stats(self):
         return {"iter_count": 10 * self.calls, "success": True}

@@ -66,7 +66,8 @@ def test_study_appends_each_run_and_resumes_without_redoing_finished_ones(tmp_pa
 
 def test_planner_overrides_reach_every_run(tmp_path, monkeypatch):
     seen = []
-    monkeypatch.setattr(table1, "run_task", lambda t, memo=None: seen.append(t.planner_overrides) or _fake_run(t))
+    monkeypatch.setattr(table1, "run_task",
+                        lambda t, memo=None: seen.append(t.planner_overrides) or _fake_run(t))
     table1.run_study(tmp_path / "s", 1, seed=1, jobs=1, c1_values=(0.0, 75.0), progress=False,
                      planner_overrides={"replan_period_s": 1.0})
     assert seen == [(("replan_period_s", 1.0),)] * 2
