@@ -25,6 +25,20 @@ def make(tmp_path=None, **follower):
     return d, clk, bridge, session, gate
 
 
+class HeldJob(Worker):
+    """Runs every job at once except the named one, which the test runs when it says so."""
+
+    def __init__(self, name: str):
+        super().__init__(synchronous=True)
+        self.name, self.held = name, []
+
+    def submit(self, name, job):
+        if name == self.name:
+            self.held.append(job)
+        else:
+            super().submit(name, job)
+
+
 def run(d, clk, seconds, dt=0.04):
     for _ in range(int(round(seconds / dt))):
         clk.t += dt
@@ -212,20 +226,9 @@ def test_at_the_target_it_settles_then_lands_and_the_flight_log_records_it(tmp_p
 
 
 def test_the_landing_spot_is_computed_off_the_loop_which_streams_on_and_lands_only_once_it_is_known():
-    class Deferred(Worker):  # runs the landing-spot job only when the test says so
-        def __init__(self):
-            super().__init__(synchronous=True)
-            self.held = []
-
-        def submit(self, name, job):
-            if name == "landing_spot":
-                self.held.append(job)
-            else:
-                super().submit(name, job)
-
     clk = Clock()
     bridge, session, gate = FakeBridge(clk), FakeSession(), FakeGate()
-    d = VehicleDaemon(vehicle_config(), bridge=bridge, session=session, clock=clk, worker=Deferred())
+    d = VehicleDaemon(vehicle_config(), bridge=bridge, session=session, clock=clk, worker=HeldJob("landing_spot"))
     d.start(gate=gate)
     to_mission(d, clk)
     d.mission = mission_msg(target=(3.0, 1.0, 1.2))
@@ -577,25 +580,11 @@ def test_in_formation_a_vehicle_waits_above_its_takeoff_point_while_a_neighbour_
 
 
 
-class _HeldLand(Worker):
-    """Runs every job at once except the land job, which the test runs when it says so."""
-
-    def __init__(self):
-        super().__init__(synchronous=True)
-        self.held = []
-
-    def submit(self, name, job):
-        if name == "land":
-            self.held.append(job)
-        else:
-            super().submit(name, job)
-
-
 def _offboard_daemon():
     clk = Clock()
     bridge, session, gate = FakeBridge(clk), FakeSession(), FakeGate()
     bridge.streamer.running = True  # the stream runs: the autopilot flies it in OFFBOARD
-    d = VehicleDaemon(vehicle_config(), bridge=bridge, session=session, clock=clk, worker=_HeldLand())
+    d = VehicleDaemon(vehicle_config(), bridge=bridge, session=session, clock=clk, worker=HeldJob("land"))
     d.start(gate=gate)
     return d, clk, bridge
 
