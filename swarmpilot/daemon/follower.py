@@ -603,8 +603,9 @@ def landing_offset_of(vehicle_id: int, shape: FormationShape | None, path: Leade
 
     Stacked slots first land as they were spawned: the upper layers fly a formation length +
     LAND_LAYER_GAP_M back along the final heading (formation.stack_layers), or as far ahead, when every
-    such spot is clear (walls and bounds_m (min, max) by wall_clearance_m + LAND_LAYER_MARGIN_M); spread pairwise only, paper-10's ten spots
-    in a 1.8 m corridor moved up to 0.8 m sideways through each other and two vehicles met (/tmp/s10q)."""
+    such spot is clear (walls and bounds_m (min, max) by wall_clearance_m + LAND_LAYER_MARGIN_M);
+    spread pairwise only, paper-10's ten spots in a 1.8 m corridor moved up to 0.8 m sideways through
+    each other and two vehicles met (/tmp/s10q)."""
     push = np.zeros(3)
     if shape is None or path is None or vehicle_id not in shape.ids:
         return push

@@ -1034,7 +1034,8 @@ class VehicleDaemon:
         from firmware_bridge.modes import OFFBOARD_MODE
 
         try:
-            return bool(self.bridge.streamer.running) and self.bridge.mode == OFFBOARD_MODE[self.bridge.autopilot]
+            offboard = OFFBOARD_MODE[self.bridge.autopilot]
+            return bool(self.bridge.streamer.running) and self.bridge.mode == offboard
         except (AttributeError, KeyError, TypeError):
             return False
 

@@ -228,7 +228,8 @@ def test_at_the_target_it_settles_then_lands_and_the_flight_log_records_it(tmp_p
 def test_the_landing_spot_is_computed_off_the_loop_which_streams_on_and_lands_only_once_it_is_known():
     clk = Clock()
     bridge, session, gate = FakeBridge(clk), FakeSession(), FakeGate()
-    d = VehicleDaemon(vehicle_config(), bridge=bridge, session=session, clock=clk, worker=HeldJob("landing_spot"))
+    d = VehicleDaemon(vehicle_config(), bridge=bridge, session=session, clock=clk,
+                      worker=HeldJob("landing_spot"))
     d.start(gate=gate)
     to_mission(d, clk)
     d.mission = mission_msg(target=(3.0, 1.0, 1.2))
