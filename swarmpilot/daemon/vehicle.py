@@ -7,6 +7,7 @@ bridge's blocking sequences (link, preflight, takeoff, land) one at a time and r
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import math
@@ -981,6 +982,8 @@ class VehicleDaemon:
                 cmd = out.cmd
                 if state is State.MISSION:
                     cmd = self._toward_spot(cmd, now, est)
+                    if cmd is not out.cmd:  # the flight log records what was sent
+                        out = dataclasses.replace(out, cmd=cmd)
                 self._send(cmd)
             return out
         if state is State.LANDING and self._descent is not None:
