@@ -97,6 +97,7 @@ def _t3(a) -> tuple[float, float, float]:
 
 ACC_WINDOW_S = 0.25  # the leader's acceleration is differenced over this window, s
 BLEND_TAU_S = 0.5  # the command's offset from the slot decays exponentially over its last part, s
+BLEND_LEAD_MAX_S = 0.1  # a blend carries the last command on by its velocity for at most this, s
 
 
 def _ahead(sp: Setpoint, lead_s: float) -> Setpoint:
@@ -556,8 +557,12 @@ class FollowerCore:
         if self.blend_rate_m_s <= 0.0:
             return desired
         if (self._switched or not self._following) and self.last_cmd is not None:
-            # where the last command was heading by now, against the new slot
-            ahead = np.add(self.last_cmd.pos_map_m, np.multiply(self.last_cmd.vel_map_m_s, dt))
+            # where the last command was heading by now, against the new slot; carried on for at most
+            # BLEND_LEAD_MAX_S: after a 0.5 s loop stall at the formation's stop the last command's
+            # 0.5 m/s put the blended command 0.2 m past the stopped slot, and the rear follower
+            # overshot 0.24 m into the one ahead (/tmp/s19t_2)
+            ahead = np.add(self.last_cmd.pos_map_m,
+                           np.multiply(self.last_cmd.vel_map_m_s, min(dt, BLEND_LEAD_MAX_S)))
             jump = np.subtract(ahead, desired.pos_map_m)
             self._offset = jump if 0.01 < float(np.linalg.norm(jump)) < 5.0 else np.zeros(3)
             dt = 0.0  # the offset is measured now: it starts decaying from here

@@ -488,3 +488,20 @@ def test_an_upper_layer_whose_spots_behind_come_near_a_wall_lands_as_far_ahead_i
     spots = _stacked_landing_spots([wall], 0.4)
     assert spots[1][:2] == pytest.approx((3.5, 1.0), abs=1e-9)  # the lower member stays
     assert spots[2][:2] == pytest.approx((4.1, 1.0), abs=1e-9)
+
+
+def test_a_slot_that_stops_after_a_loop_stall_is_not_overrun_by_the_blend():
+    clk = Clock()
+    f = FollowerCore(1, stale_after_s=10.0, blend_rate_m_s=0.5, clock=clk)
+    f.set_trajectory(traj_msg([(30.0, 0.5, 0.0, 0.0)]))
+    clk.t = T0 + 1.0
+    before = f.step(None)  # flying at 0.5 m/s
+    # a replan that stops the leader where it is, seen only after a 0.5 s stall of the loop
+    stop = traj_msg([(0.1, 0.0, 0.0, 0.0)], start=(2.5, 1.0, 1.2), seq=1)
+    f.set_trajectory(stop)
+    clk.t = T0 + 1.5
+    after = f.step(None)
+    lead = after.cmd.pos_map_m[0] - after.desired.pos_map_m[0]
+    # the last command carried on for at most BLEND_LEAD_MAX_S (0.05 m at 0.5 m/s), not the whole 0.5 s
+    assert before.cmd.pos_map_m[0] + 0.5 * 0.1 - after.desired.pos_map_m[0] == pytest.approx(lead, abs=1e-6)
+    assert lead <= 0.5 * 0.1 + 1e-6
