@@ -171,8 +171,10 @@ def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, 
     moments of a ring whose band is no wider than the blur set its size by the levels, and levels fitted
     to a slightly small ellipse come out too dark, which keeps the ellipse small; fitted together with
     the scale, the levels are those of the best-fitting ring (the scale itself is left to the moments)."""
-    idx = np.flatnonzero(sel)
-    ys, xs = np.divmod(idx, sel.shape[1])
+    pts = cv2.findNonZero(sel.view(np.uint8))  # (x, y) rows, row-major like np.flatnonzero
+    if pts is None:
+        return None
+    xs, ys = pts[:, 0], pts[:, 1]
     e = _ellipse_coords(cu, cv, cov, xs, ys)
     if e is None:
         return None
@@ -180,37 +182,47 @@ def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, 
     k = 1.0 / (sigma_px * math.sqrt(2.0))
     near = dist_out < 1.2  # the face margin can be thinner than the mask: leave the background out
     rn, igk = r[near], inv_grad[near] * k
-    img = roi_f.ravel()[idx[near]].astype(np.float64)
+    img = roi_f[ys[near], xs[near]].astype(np.float64)
     if len(img) < 6:
         return None
 
-    def solve(scales: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+    n_px, s_img, s_img2 = float(len(img)), float(img.sum()), float(img @ img)
+
+    def solve(scales: NDArray[np.float64]) -> tuple[list[float], list[float], list[float]] | None:
         s = scales[:, None]
         ef = erf(np.concatenate([(rn - s) * igk, (rn - s * RHO) * igk]))
-        d = 0.5 * (ef[len(scales):] - ef[:len(scales)])  # ring coverage of each pixel
-        u = 1.0 - d
-        # least squares of I = w (1 - d) + b d: the 2x2 normal equations, one per scale
-        suu, sud, sdd = (u * u).sum(1), (u * d).sum(1), (d * d).sum(1)
-        su, sd = u @ img, d @ img
+        d = ef[len(scales):]
+        d -= ef[:len(scales)]
+        d *= 0.5  # ring coverage of each pixel
+        # least squares of I = w (1 - d) + b d: the 2x2 normal equations, one per scale, from the sums
+        # of d, d^2 and d I (u = 1 - d)
+        sd1, sdd, sd = d.sum(1), np.einsum("ij,ij->i", d, d), d @ img
+        suu, sud, su = n_px - 2.0 * sd1 + sdd, sd1 - sdd, s_img - sd
         det = suu * sdd - sud * sud
-        det = np.where(det > 1e-9, det, np.nan)
+        if not (det > 1e-9).all():
+            return None
         w, b = (sdd * su - sud * sd) / det, (suu * sd - sud * su) / det
-        return w, b, float(img @ img) - w * su - b * sd
+        return w.tolist(), b.tolist(), (s_img2 - w * su - b * sd).tolist()
 
     if fit_scale:
         step = 0.05
-        ws, bs, sse = solve(np.array([1.0 - step, 1.0, 1.0 + step]))
+        sol = solve(np.array([1.0 - step, 1.0, 1.0 + step]))
+        if sol is None:
+            return None
+        ws, bs, sse = sol
         curv = sse[0] - 2 * sse[1] + sse[2]
         t = 0.0  # the best scale, in steps from 1, from the parabola through the three misfits
-        if np.isfinite(sse).all() and curv > 0:
-            t = float(np.clip(0.5 * (sse[0] - sse[2]) / curv, -2.0, 2.0))
+        if all(map(math.isfinite, sse)) and curv > 0:
+            t = min(max(0.5 * (sse[0] - sse[2]) / curv, -2.0), 2.0)
         # the levels there, from the parabolas through the three solutions (smooth in the scale)
         c = (0.5 * t * (t - 1.0), 1.0 - t * t, 0.5 * t * (t + 1.0))
-        w = float(c[0] * ws[0] + c[1] * ws[1] + c[2] * ws[2])
-        b = float(c[0] * bs[0] + c[1] * bs[1] + c[2] * bs[2])
+        w = c[0] * ws[0] + c[1] * ws[1] + c[2] * ws[2]
+        b = c[0] * bs[0] + c[1] * bs[1] + c[2] * bs[2]
     else:
-        w_a, b_a, _ = solve(np.array([1.0]))
-        w, b = float(w_a[0]), float(b_a[0])
+        sol = solve(np.array([1.0]))
+        if sol is None:
+            return None
+        w, b = sol[0][0], sol[1][0]
     if not (math.isfinite(w) and math.isfinite(b)) or w - b < 5.0:
         return None
     return w, b
@@ -239,11 +251,13 @@ def _model_residual(roi_f: NDArray, sel: NDArray[np.bool_], outer: tuple[float, 
     'o' has the right axis ratio) leave residuals at their flat sides and corners that a ring does not.
     Large windows are subsampled to about max_px pixels (a regular stride keeps the mix of edge and flat
     pixels); both ellipses are evaluated in one stacked pass."""
-    idx = np.flatnonzero(sel)
-    if len(idx) > max_px:
-        idx = idx[:: len(idx) // max_px + 1]
-    ys, xs = np.divmod(idx, sel.shape[1])
-    vals = roi_f.ravel()[idx]
+    pts = cv2.findNonZero(sel.view(np.uint8))  # (x, y) rows, row-major like np.flatnonzero
+    if pts is None:
+        return math.inf
+    if len(pts) > max_px:
+        pts = pts[:: len(pts) // max_px + 1]
+    xs, ys = pts[:, 0], pts[:, 1]
+    vals = roi_f[ys, xs]
     rows = []
     for cu, cv, cov in (outer, inner):  # per ellipse: centre and (4 cov)^-1, as plain floats
         sxx, sxy, syy = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
@@ -471,9 +485,14 @@ class PatternDetector:
             dark = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
                                          block, p.threshold_offset)
             return np.asarray(dark, np.uint8)
-        small = cv2.resize(gray, (w // 8, h // 8), interpolation=cv2.INTER_AREA)
+        # three halvings (OpenCV's fast 2x path) instead of one 8x area resize, 4 times slower; the
+        # first rounds to whole levels (+1/8 on average, taken off), the others are in float
+        small = cv2.resize(gray[: h - h % 8, : w - w % 8], (w // 2 - w % 8 // 2, h // 2 - h % 8 // 2),
+                           interpolation=cv2.INTER_AREA).astype(np.float32)
+        for _ in range(2):
+            small = cv2.resize(small, (small.shape[1] // 2, small.shape[0] // 2), interpolation=cv2.INTER_AREA)
         k = max(1, int(round(block / 8.0)))
-        mean = cv2.blur(small, (k, k), borderType=cv2.BORDER_REPLICATE).astype(np.int16)
+        mean = np.rint(cv2.blur(small, (k, k), borderType=cv2.BORDER_REPLICATE) - 0.125).astype(np.int16)
         # the offset is taken on the small image: bilinear enlargement commutes with it
         thr = np.clip(mean - int(round(p.threshold_offset)), 0, 255).astype(np.uint8)
         thr_full = cv2.resize(thr, (w, h), interpolation=cv2.INTER_LINEAR)
