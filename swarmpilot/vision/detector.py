@@ -243,41 +243,58 @@ def _ellipse_coords(cu: float, cv: float, cov: NDArray[np.float64], xs: NDArray,
     return r, (r - 1.0) * inv_grad, inv_grad
 
 
-def _model_residual(roi_f: NDArray, sel: NDArray[np.bool_], outer: tuple[float, float, NDArray],
-                    inner: tuple[float, float, NDArray], sigma_px: float, white: float, black: float,
-                    max_px: int = 600) -> float:
-    """RMS difference between the window and the ideal blurred ring (measured outer and inner ellipses,
-    measured levels), relative to the contrast. Letters and squares that pass the moment tests (a bold
-    'o' has the right axis ratio) leave residuals at their flat sides and corners that a ring does not.
-    Large windows are subsampled to about max_px pixels (a regular stride keeps the mix of edge and flat
-    pixels); both ellipses are evaluated in one stacked pass."""
-    pts = cv2.findNonZero(sel.view(np.uint8))  # (x, y) rows, row-major like np.flatnonzero
-    if pts is None:
-        return math.inf
-    if len(pts) > max_px:
-        pts = pts[:: len(pts) // max_px + 1]
-    xs, ys = pts[:, 0], pts[:, 1]
-    vals = roi_f[ys, xs]
-    rows = []
-    for cu, cv, cov in (outer, inner):  # per ellipse: centre and (4 cov)^-1, as plain floats
-        sxx, sxy, syy = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
-        det = 16.0 * (sxx * syy - sxy * sxy)
-        if not det > 1e-12:
-            return math.inf
-        rows.append((cu, cv, 4.0 * syy / det, -4.0 * sxy / det, 4.0 * sxx / det))
-    cu_, cv_, ia, ib, ic = np.array(rows).T[:, :, None]  # each (2 ellipses, 1)
-    dx, dy = xs - cu_, ys - cv_  # (2, N)
+# window, mask, outer and inner ellipse (centre u, v, covariance), white, black
+_ResidualJob = tuple[NDArray[np.uint8], NDArray, tuple[float, float, NDArray],
+                     tuple[float, float, NDArray], float, float]
+
+
+def _model_residuals(jobs: list[_ResidualJob], sigma_px: float, max_px: int = 600) -> NDArray[np.float64]:
+    """Per job: RMS difference between the window and the ideal blurred ring (measured outer and inner
+    ellipses, measured levels) over the mask, relative to the contrast. Letters and squares that pass the
+    moment tests (a bold 'o' has the right axis ratio) leave residuals at their flat sides and corners that
+    a ring does not. Large masks are subsampled to about max_px pixels (a regular stride keeps the mix of
+    edge and flat pixels). All jobs and both ellipses are evaluated in one stacked pass: the cost is in
+    the number of numpy calls, not in the pixels."""
+    n_jobs = len(jobs)
+    pts_l, vals_l, coef = [], [], np.empty((n_jobs, 12))
+    bad = np.zeros(n_jobs, bool)
+    for j, (roi, sel, outer, inner, white, black) in enumerate(jobs):
+        pts = cv2.findNonZero(sel)  # (x, y) rows, row-major
+        if pts is None:
+            pts = np.zeros((0, 2), np.int32)
+        elif len(pts) > max_px:
+            pts = pts[:: len(pts) // max_px + 1]
+        pts_l.append(pts)
+        vals_l.append(roi[pts[:, 1], pts[:, 0]])
+        row = [white, black]
+        for cu, cv, cov in (outer, inner):  # per ellipse: centre and (4 cov)^-1, as plain floats
+            sxx, sxy, syy = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
+            det = 16.0 * (sxx * syy - sxy * sxy)
+            if not det > 1e-12:
+                bad[j], det = True, 1.0
+            row += [cu, cv, 4.0 * syy / det, -4.0 * sxy / det, 4.0 * sxx / det]
+        coef[j] = row
+    counts = [len(v) for v in pts_l]
+    jid = np.repeat(np.arange(n_jobs), counts)
+    pts = np.concatenate(pts_l).astype(np.float64)
+    vals = np.concatenate(vals_l).astype(np.float64)
+    c = coef[jid].T  # (12, N): white, black, then per ellipse u, v, ia, ib, ic
+    cu_, cv_, ia, ib, ic = c[2:].reshape(2, 5, -1).transpose(1, 0, 2)  # each (2 ellipses, N)
+    dx, dy = pts[:, 0] - cu_, pts[:, 1] - cv_
     gx, gy = ia * dx + ib * dy, ib * dx + ic * dy
     r = np.sqrt(np.maximum(dx * gx + dy * gy, 1e-12))
     dist = (r - 1.0) * r / np.maximum(np.hypot(gx, gy), 1e-9)  # px outside each edge
     near = dist[0] < 1.2  # leave the background beyond the face out
-    n_near = int(np.count_nonzero(near))
-    if n_near < 8:
-        return math.inf
     k = 1.0 / (max(sigma_px, 0.3) * math.sqrt(2.0))
     e = erf(dist[:, near] * -k)
-    res = vals[near] - (white - (white - black) * 0.5 * (e[0] - e[1]))
-    return math.sqrt(float(res @ res) / n_near) / max(white - black, 1e-6)
+    white, black = c[0, near], c[1, near]
+    res = (vals[near] - (white - (white - black) * 0.5 * (e[0] - e[1]))) / np.maximum(white - black, 1e-6)
+    jn = jid[near]
+    n_near = np.bincount(jn, minlength=n_jobs)
+    ss = np.bincount(jn, weights=res * res, minlength=n_jobs)
+    out = np.sqrt(ss / np.maximum(n_near, 1))
+    out[bad | (n_near < 8)] = math.inf
+    return out
 
 
 _SHIFT = 4  # cv2 drawing: sub-pixel bits
@@ -391,7 +408,7 @@ class PatternDetector:
         keep = self._encloses(labels, idx, st[idx], dark.shape[1], dark.shape[0])
         if (~keep).any():
             self.stats.rejected["no_hole"] = self.stats.rejected.get("no_hole", 0) + int((~keep).sum())
-        out: list[PatternDetection] = []
+        out: list[tuple[PatternDetection, _ResidualJob | None]] = []
         for i, (x, y, cw, ch) in zip(idx[keep].tolist(), st[idx[keep], :4].tolist(), strict=True):
             # a ring's hole centre is much lighter than its darkest pixel; noise specks are not
             if (int(gray_c[y + ch // 2, x + cw // 2])
@@ -401,12 +418,12 @@ class PatternDetector:
             self._candidate(gray, labels, i + 1, (x + ox, y + oy, cw, ch), (ox, oy), out)
         if solid.any():
             self._search_solid(gray, labels, np.nonzero(solid)[0], st, (ox, oy), out)
-        return out
+        return self._accept(gray, out)
 
     def _candidate(self, gray: NDArray[np.uint8], labels: NDArray, label: int, box: tuple[int, int, int, int],
-                   origin: tuple[int, int], out: list[PatternDetection]) -> None:
+                   origin: tuple[int, int], out: list[tuple[PatternDetection, _ResidualJob | None]]) -> None:
         """Verify one component (`label` in `labels`, whose pixel (0, 0) is image pixel `origin`; box in
-        image pixels) in a window around it, and add it to `out` unless a pattern there is known."""
+        image pixels) in a window around it; if it passes, add it to `out` for _accept."""
         h, w = gray.shape
         x, y, cw, ch = box
         ox, oy = origin
@@ -422,19 +439,35 @@ class PatternDetector:
             sx1, sy1 = min(x1 - ox, lw), min(y1 - oy, lh)
             ring[sy0 + oy - y0:sy1 + oy - y0, sx0 + ox - x0:sx1 + ox - x0] = np.equal(
                 labels[sy0:sy1, sx0:sx1], label)
-        det = self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch))
-        if det is not None and not det.from_inner and det.semi_axes_px[1] <= LARGE_RING_PX:
-            # what tracking measures (one pass; tracking converges further), and its shape test
-            refined = self._refine(gray, det, passes=1, check="shape")
-            if refined is False:
-                self.stats.reject("shape")
-                return
-            det = refined or det  # None: the window leaves the image
-        if det is not None and not any(self._same(det, o) for o in out):
-            out.append(det)
+        self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch), pending=out)
+
+    def _accept(self, gray: NDArray[np.uint8], pending: list[tuple[PatternDetection, _ResidualJob | None]]
+                ) -> list[PatternDetection]:
+        """The candidates that passed _verify, in order: the model-residual test (all at once), then for
+        small rings one refinement pass and its shape test, and the first of duplicates."""
+        p = self.params
+        jobs = [j for _, j in pending if j is not None]
+        res = iter(_model_residuals(jobs, math.sqrt(self._corr[0, 0])).tolist() if jobs else ())
+        out: list[PatternDetection] = []
+        for det, job in pending:
+            tol = p.residual_tolerance + p.residual_tolerance_px / det.semi_axes_px[1]
+            if job is not None and next(res) > tol:
+                self.stats.reject("residual")
+                continue
+            if not det.from_inner and det.semi_axes_px[1] <= LARGE_RING_PX:
+                # what tracking measures (one pass; tracking converges further), and its shape test
+                refined = self._refine(gray, det, passes=1, check="shape")
+                if refined is False:
+                    self.stats.reject("shape")
+                    continue
+                det = refined or det  # None: the window leaves the image
+            if not any(self._same(det, o) for o in out):
+                out.append(det)
+        return out
 
     def _search_solid(self, gray: NDArray[np.uint8], labels: NDArray, idx: NDArray, st: NDArray,
-                      origin: tuple[int, int], out: list[PatternDetection], max_solid: int = 8) -> None:
+                      origin: tuple[int, int], out: list[tuple[PatternDetection, _ResidualJob | None]],
+                      max_solid: int = 8) -> None:
         """Patterns inside solid dark components. A face in shadow, darker than its surroundings, falls
         below the local-mean threshold as a whole, with its ring and its hole (and often merged with a
         dark floor): such a component is segmented again halfway between its darkest pixel and the mean
@@ -487,10 +520,12 @@ class PatternDetector:
             return np.asarray(dark, np.uint8)
         # three halvings (OpenCV's fast 2x path) instead of one 8x area resize, 4 times slower; the
         # first rounds to whole levels (+1/8 on average, taken off), the others are in float
-        small = cv2.resize(gray[: h - h % 8, : w - w % 8], (w // 2 - w % 8 // 2, h // 2 - h % 8 // 2),
-                           interpolation=cv2.INTER_AREA).astype(np.float32)
+        w8, h8 = w - w % 8, h - h % 8
+        small: NDArray = cv2.resize(gray[:h8, :w8], (w8 // 2, h8 // 2), interpolation=cv2.INTER_AREA).astype(
+            np.float32)
         for _ in range(2):
-            small = cv2.resize(small, (small.shape[1] // 2, small.shape[0] // 2), interpolation=cv2.INTER_AREA)
+            small = cv2.resize(small, (small.shape[1] // 2, small.shape[0] // 2),
+                               interpolation=cv2.INTER_AREA)
         k = max(1, int(round(block / 8.0)))
         mean = np.rint(cv2.blur(small, (k, k), borderType=cv2.BORDER_REPLICATE) - 0.125).astype(np.int16)
         # the offset is taken on the small image: bilinear enlargement commutes with it
@@ -715,9 +750,13 @@ class PatternDetector:
 
     # --- verification and measurement ---------------------------------------------------------
     def _verify(self, gray: NDArray[np.uint8], ring: NDArray[np.uint8], x0: int, y0: int,
-                bbox: tuple[int, int, int, int], tracked: bool = False) -> PatternDetection | None:
+                bbox: tuple[int, int, int, int], tracked: bool = False,
+                pending: list[tuple[PatternDetection, _ResidualJob | None]] | None = None
+                ) -> PatternDetection | None:
         """Consistency tests on one dark component (mask `ring` at offset x0, y0) and measurement. A tracked
-        pattern passed the model-residual test when it was acquired; tracking skips that costly test."""
+        pattern passed the model-residual test when it was acquired; tracking skips that costly test.
+        Otherwise the detection and its residual test are appended to `pending` (given unless tracked),
+        and None is returned: the residuals of all candidates are computed together (_accept)."""
         p = self.params
         h, w = gray.shape
         rh, rw = ring.shape
@@ -805,17 +844,14 @@ class PatternDetector:
             consistent = (size_ok and conc_o <= p.concentricity_tolerance * a_o + 0.6
                           and round_o <= p.roundness_tolerance and a_o / b_o <= p.max_aspect)
         from_inner = False
+        job: _ResidualJob | None = None
         if consistent:
             a, b, ang = ax_o  # type: ignore[misc]  # consistent implies ax_o is not None
             c_out = (mo[1], mo[2])
             s_out = mo[3] - corr
-            res = 0.0 if tracked else _model_residual(
-                roi_f, out2.view(bool), (mo[1] - x0, mo[2] - y0, s_out),
-                (mi[1] - x0, mi[2] - y0, mi[3] - corr),
-                math.sqrt(corr[0, 0]), white, black)
-            if res > p.residual_tolerance + p.residual_tolerance_px / b:
-                self.stats.reject("residual")
-                return None
+            if not tracked:  # the model residual, for all candidates of the frame at once
+                job = (roi, out2, (mo[1] - x0, mo[2] - y0, s_out), (mi[1] - x0, mi[2] - y0, mi[3] - corr),
+                       white, black)
             # large rings: the refinement's shape test on these moments (as precise here: a bold 'o'
             # measures 0.20 against at most 0.06 for rendered rings), and no refinement pass
             if b > LARGE_RING_PX and not tracked and (abs(a_i / a - b_i / b) / RHO > p.similarity_tolerance
@@ -853,6 +889,11 @@ class PatternDetector:
                 cu, cv = mo[1], mo[2]
         s = ((float(s_out[0, 0]) * 4, float(s_out[0, 1]) * 4),
              (float(s_out[1, 0]) * 4, float(s_out[1, 1]) * 4))
-        return PatternDetection(float(cu), float(cv), (float(c_out[0]), float(c_out[1])), s,
-                                (float(mi[1]), float(mi[2])), (float(a), float(b)), float(ang),
-                                black, white, from_inner, bool(touches))
+        det = PatternDetection(float(cu), float(cv), (float(c_out[0]), float(c_out[1])), s,
+                               (float(mi[1]), float(mi[2])), (float(a), float(b)), float(ang),
+                               black, white, from_inner, bool(touches))
+        if tracked:
+            return det
+        assert pending is not None  # internal: a full search always collects its candidates
+        pending.append((det, job))
+        return None
