@@ -389,20 +389,24 @@ class PatternDetector:
         if n <= 1:
             return []
         st = stats[1:]
-        bw, bh, area = st[:, 2].astype(float), st[:, 3].astype(float), st[:, 4].astype(float)
+        # the tests below on the components of 8 pixels or more only (noise specks are most of the
+        # components: the threshold's noise on a flat floor)
+        cand = np.flatnonzero(st[:, 4] >= 8)
+        sc = st[cand]
+        bw, bh, area = sc[:, 2].astype(float), sc[:, 3].astype(float), sc[:, 4].astype(float)
         dmin = p.min_outer_diameter_px * 0.6
         dmax = p.max_outer_diameter_frac * h
         big, small = np.maximum(bw, bh), np.maximum(np.minimum(bw, bh), 1.0)
         fill = area / (bw * bh)
-        ok = ((big >= dmin) & (big <= dmax) & (area >= 8) & (big / small <= p.max_aspect * 1.3)
+        ok = ((big >= dmin) & (big <= dmax) & (big / small <= p.max_aspect * 1.3)
               & (fill >= 0.12) & (fill <= 0.9))
         # a ring has a hole: its bounding-box centre (always inside the image) is not dark
-        centre_dark = dark[st[:, 1] + st[:, 3] // 2, st[:, 0] + st[:, 2] // 2] != 0
-        solid = ~ok & centre_dark & (big >= 3.0 * dmin) & (area >= 40)
+        centre_dark = dark[sc[:, 1] + sc[:, 3] // 2, sc[:, 0] + sc[:, 2] // 2] != 0
+        solid = cand[~ok & centre_dark & (big >= 3.0 * dmin) & (area >= 40)]
         ok &= ~centre_dark
-        idx = np.nonzero(ok)[0]
+        idx = cand[ok]
         if len(idx) > p.max_candidates:
-            idx = idx[np.argsort(-area[idx])[: p.max_candidates]]
+            idx = idx[np.argsort(-area[ok])[: p.max_candidates]]
         self.stats.candidates += len(idx)
         # (components cut by the crop's edge pass the enclosure pre-test, like those cut by the image's)
         keep = self._encloses(labels, idx, st[idx], dark.shape[1], dark.shape[0])
@@ -416,8 +420,8 @@ class PatternDetector:
                 self.stats.reject("contrast")
                 continue
             self._candidate(gray, labels, i + 1, (x + ox, y + oy, cw, ch), (ox, oy), out)
-        if solid.any():
-            self._search_solid(gray, labels, np.nonzero(solid)[0], st, (ox, oy), out)
+        if len(solid):
+            self._search_solid(gray, labels, solid, st, (ox, oy), out)
         return self._accept(gray, out)
 
     def _candidate(self, gray: NDArray[np.uint8], labels: NDArray, label: int, box: tuple[int, int, int, int],
