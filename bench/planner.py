@@ -140,14 +140,21 @@ def main() -> int:
     ap.add_argument("--solver", default=None, help="override the NLP plugin (ipopt, sqpmethod, ...)")
     ap.add_argument("--verbose", action="store_true", help="print every warm replan")
     ap.add_argument("--warm-ipopt", default=None, help="JSON options for the warm IPOPT solver")
+    ap.add_argument("--pairs", nargs="+", default=[nlp_mod.PAIR_MODE], choices=["map", "inline"],
+                    help="clearance pair formulation(s) to run, each in turn (nlp.PAIR_MODE)")
     args = ap.parse_args()
     if args.warm_ipopt:
         nlp_mod.WARM_IPOPT.update(json.loads(args.warm_ipopt))
     global VERBOSE
     VERBOSE = args.verbose
-    rows = [bench_mission(n, args.cold, args.warm, args.solver) for n in args.missions]
+    rows = []
+    for mode in args.pairs:
+        nlp_mod.PAIR_MODE = mode
+        for n in args.missions:
+            rows.append(bench_mission(n, args.cold, args.warm, args.solver))
+            rows[-1]["pairs"] = mode
     print("planner replan times, ms (p50 / p95 / max); wall = elapsed, cpu = this process")
-    hdr = (f"{'mission':<12} {'n':>2} {'status':<7} {'build s':>7} {'horizon':>7} {'turns':>5} {'cand':>4} "
+    hdr = (f"{'mission':<12} {'pairs':<6} {'n':>2} {'status':<7} {'build s':>7} {'horizon':>7} {'turns':>5} {'cand':>4} "
            f"{'cold cpu':>14} {'reuse cpu':>12} {'re-solve wall':>14} {'re-solve cpu':>14} {'it':>3} "
            f"{'baseline cpu':>14} {'it':>3} {'nw':>3} {'fail':>4}")
     print(hdr)
@@ -163,7 +170,7 @@ def main() -> int:
 
     for r in rows:
         hz = f"{r['horizon_s']:.1f}s" if math.isfinite(r["horizon_s"]) else "-"
-        print(f"{r['mission']:<12} {r['n']:>2} {r['status']:<7} {r['build_s']:>7.1f} {hz:>7} "
+        print(f"{r['mission']:<12} {r['pairs']:<6} {r['n']:>2} {r['status']:<7} {r['build_s']:>7.1f} {hz:>7} "
               f"{r['maneuvers']:>5} {r['candidates']:>4} {f3(r['cold_cpu']):>14} {f3(r['warm_cpu']):>12} "
               f"{f3(r['solve_wall']):>14} {f3(r['solve_cpu']):>14} {r['solve_iter']:>3.0f} "
               f"{f3(r['base_cpu']):>14} {r['base_iter']:>3.0f} {r['solve_n']:>3} "

@@ -10,13 +10,21 @@ faces), so one solver serves every replan of a mission.
 
 from __future__ import annotations
 
+import hashlib
+import logging
+import os
+import subprocess
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from swarmpilot.planning.model import arc, smooth_segment_distance, turn
+
+_log = logging.getLogger(__name__)
 
 #: A padded face: zero normal, slack -1e3, contributes exp(-huge) = 0 to the log-sum-exp.
 PAD_OFFSET = 1.0e3
@@ -162,133 +170,426 @@ WARM_IPOPT: dict[str, Any] = {
 }
 
 
+#: How the clearance pairs enter the NLP: "map" (one small per-pair casadi.Function, its value,
+#: gradient and Hessian evaluated for all pairs through Function.map, compiled with the C compiler;
+#: IPOPT gets the assembled derivatives) or "inline" (every pair expanded into one SX graph). Both
+#: give the same values and derivatives; "map" applies to IPOPT only (the others always inline).
+PAIR_MODE = "map"
+#: Where compiled pair functions are cached (keyed by a hash of their C code).
+JIT_CACHE_ENV = "SWARMPILOT_JIT_CACHE"
+#: C compiler flags: -O1 compiles the pair functions in a few seconds and evaluates them about as
+#: fast as -O2 here.
+JIT_CFLAGS = ("-O1", "-fPIC", "-shared")
+
+
 def build(lay: Layout, beta: float, solver: str = "ipopt", opts: dict | None = None,
-          warm_opts: dict | None = None) -> Nlp:
+          warm_opts: dict | None = None, pairs: str | None = None) -> Nlp:
     """Build the multiple-shooting NLP for `lay` with a CasADi plugin (ipopt, sqpmethod, ...).
 
     The gap constraints X_{k+1} - F(X_k, w_k) = 0 keep every clearance term a function of one step,
-    so the Jacobian and the Hessian of the Lagrangian stay sparse and cheap.
+    so the Jacobian and the Hessian of the Lagrangian stay sparse and cheap. pairs: PAIR_MODE if None.
     """
     import time
 
     t_build = time.perf_counter()
-    x = ca.SX.sym("x", lay.n_x)
-    sizes = param_sizes(lay)
-    p = ca.SX.sym("p", sum(s for _, s in sizes))
-    P: dict[str, ca.SX] = {}
-    off = 0
-    for name, size in sizes:
-        P[name] = p[off:off + size]
-        off += size
-
-    W, X, delta, lam = unpack_x(lay, x)
-    taus = [P["dt"][0]] * lay.n_ctrl + [delta[j] for j in range(lay.n_plan)]
-    r_mig = P["r_mig"][0]
-    g: list[ca.SX] = []
-    lbg: list[float] = []
-    ubg: list[float] = []
-
-    def leq(expr):  # expr <= 0
-        g.append(expr)
-        lbg.append(-np.inf)
-        ubg.append(0.0)
-
-    prev_state = ca.vertcat(P["x0"], 0)
-    states = [prev_state]
-    samples: list[tuple[ca.SX, ca.SX, ca.SX]] = []  # (leader position, heading, cumulative turn)
-    step_ids, fracs = lay.sample_steps()
-    for k in range(lay.n_steps):
-        vv, vh, om, al = W[k][0], W[k][1], W[k][2], W[k][3]
-        pos, phi, A = prev_state[0:3], prev_state[3], prev_state[4]
-        pos_t, phi_t = turn(pos, phi, al, r_mig)
-        A_t = A + al
-        for si in np.nonzero(step_ids == k)[0]:
-            if fracs[si] < 1.0:
-                sp, sphi = arc(pos_t, phi_t, vh, vv, om, taus[k] * float(fracs[si]))
-                samples.append((sp, sphi, A_t))
-            else:
-                samples.append((X[k][0:3], X[k][3], X[k][4]))  # the step's end state
-        pos_e, phi_e = arc(pos_t, phi_t, vh, vv, om, taus[k])
-        g.append(X[k] - ca.vertcat(pos_e, phi_e, A_t))
-        lbg += [0.0] * NX
-        ubg += [0.0] * NX
-        prev_state = X[k]
-        states.append(X[k])
-
-    # C_inputs: |omega| <= v_h / R_min (the other input bounds are variable bounds).
-    for k in range(lay.n_steps):
-        leq(W[k][2] * P["r_min"][0] - W[k][1])
-        leq(-W[k][2] * P["r_min"][0] - W[k][1])
-    # C_acc with the corrected indexing: the change into step k is bounded by a_max * tau_k. Into a
-    # turn step it is bounded by a_max * dt: the leader stands still during the turn, so a long turn
-    # step would otherwise let it stop dead from up to a_max * delta_max, and the followers
-    # overshot their stopped slots (towards the corner's wall) by their braking distance.
-    prev = P["v_now"][0]
-    for k in range(lay.n_steps):
-        dv = W[k][1] - prev
-        on = P["turn_on"][k]
-        tau_acc = on * P["dt"][0] + (1 - on) * taus[k]
-        leq(dv - P["a_max"][0] * tau_acc)
-        leq(-dv - P["a_max"][0] * tau_acc)
-        prev = W[k][1]
-    # C_target.
-    d_end = states[-1][0:3] - P["target"]
-    leq(ca.dot(d_end, d_end) - P["r_target"][0] ** 2)
-
-    # Clearance: per sample, K (follower, obstacle) pairs chosen outside. The distance is a smooth
-    # lower bound over the segment from the follower's point at the previous sample (face slacks are
-    # linear along a segment); seg_on = 0 (the first sample after a turn) reduces it to the end point.
-    F, K = lay.n_faces, lay.k_pairs
-    r_a, r_s = P["r_a"][0], P["r_s"][0]
-    obs_cost = ca.SX(0)
-    prev_s = (P["x0"][0:3], P["x0"][3], ca.SX(0))
-    for s, (sp, sphi, sA) in enumerate(samples):
-        left = ca.vertcat(-ca.sin(sphi), ca.cos(sphi), 0)
-        pp, pphi, pA = prev_s
-        left_a = ca.vertcat(-ca.sin(pphi), ca.cos(pphi), 0)
-        cb, sb = ca.cos(sA), ca.sin(sA)
-        ca_, sa_ = ca.cos(pA), ca.sin(pA)
-        on = P["seg_on"][s]
-        for kk in range(K):
-            j = s * K + kk
-            ox, oy, h = P["pair_fol"][3 * j], P["pair_fol"][3 * j + 1], P["pair_fol"][3 * j + 2]
-            up = ca.vertcat(0, 0, h)
-            pt_b = sp + lam * (-sb * ox + cb * oy) * left + up
-            pt_a = pp + lam * (-sa_ * ox + ca_ * oy) * left_a + up
-            pt_a = on * pt_a + (1 - on) * pt_b
-            base = j * F * 4
-            blk = ca.reshape(P["pair_obs"][base:base + 4 * F], 4, F).T  # (F, 4): nx ny nz b
-            d = smooth_segment_distance(pt_a, pt_b, blk[:, 0:3], blk[:, 3], beta, P["pair_ref"][j])
-            act = P["pair_act"][j]
-            leq(r_a - d - RELAX_M * (1 - act))
-            pen = ca.fmax(r_s - d, 0) / ca.fmax(d - r_a, 0.02)
-            obs_cost = obs_cost + act * pen * pen
-        prev_s = (sp, sphi, sA)
-    obs_cost = P["w_obs"][0] * obs_cost
-
-    time_cost = ca.sum1(delta)
-    osc = ca.SX(0)
-    for k in range(lay.n_steps - 1):
-        dw = W[k + 1] - W[k]
-        osc = osc + dw[0] ** 2 + dw[1] ** 2 + P["w_omega"][0] * dw[2] ** 2
-    osc = P["c_osc"][0] * osc
-    lam_cost = P["w_lam"][0] * (1 - lam) ** 2
-    f = obs_cost + time_cost + osc + lam_cost
-
-    nlp = {"x": x, "p": p, "f": f, "g": ca.vertcat(*g)}
-    if solver == "none":  # the symbolic problem only (size studies, tests)
-        return nlp  # type: ignore[return-value]
+    mode = PAIR_MODE if pairs is None else pairs
+    if mode not in ("map", "inline"):
+        raise ValueError(f"pairs must be 'map' or 'inline', not {mode!r}")
+    if solver != "ipopt":
+        mode = "inline"
+    core = _Core(lay)
+    if mode == "inline":
+        obs_cost, g_pairs = core.inline_pairs(beta)
+        f = obs_cost + core.time_cost + core.osc + core.lam_cost
+        nlp = {"x": core.x, "p": core.p, "f": f, "g": ca.vertcat(*core.g, *g_pairs)}
+        if solver == "none":  # the symbolic problem only (size studies, tests)
+            return nlp  # type: ignore[return-value]
+        extra: dict[str, Any] = {}
+        cost_fn = ca.Function("cost", [core.x, core.p],
+                              [ca.vertcat(f, obs_cost, core.time_cost, core.osc, core.lam_cost)])
+    else:
+        nlp, extra, cost_fn = _MappedPairs(core, beta).problem()
+    lbg = np.array(core.lbg + [-np.inf] * lay.n_samples * lay.k_pairs)
+    ubg = np.array(core.ubg + [0.0] * lay.n_samples * lay.k_pairs)
     base_opts = dict(opts or solver_options(solver, 200))
-    slv = ca.nlpsol("mpc", solver, nlp, base_opts)
+    if mode == "map":
+        base_opts["expand"] = False  # the compiled pair functions cannot be expanded to SX
+    slv = ca.nlpsol("mpc", solver, nlp, {**base_opts, **extra})
     warm = None
     if solver == "ipopt":
-        warm = ca.nlpsol("mpc_warm", solver, nlp, {**base_opts, **WARM_IPOPT, **(warm_opts or {})})
-    traj_fn = ca.Function("traj", [x, p], [ca.horzcat(*states), ca.horzcat(*[s[0] for s in samples]),
-                                          ca.vertcat(*[s[1] for s in samples]),
-                                          ca.vertcat(*[s[2] for s in samples])])
-    cost_fn = ca.Function("cost", [x, p], [ca.vertcat(f, obs_cost, time_cost, osc, lam_cost)])
-    return Nlp(lay, slv, np.array(lbg), np.array(ubg), traj_fn, cost_fn, solver,
-               time.perf_counter() - t_build, warm)
+        warm = ca.nlpsol("mpc_warm", solver, nlp, {**base_opts, **WARM_IPOPT, **(warm_opts or {}), **extra})
+    samples = core.samples
+    traj_fn = ca.Function("traj", [core.x, core.p],
+                          [ca.horzcat(*core.states), ca.horzcat(*[s[0] for s in samples]),
+                           ca.vertcat(*[s[1] for s in samples]), ca.vertcat(*[s[2] for s in samples])])
+    return Nlp(lay, slv, lbg, ubg, traj_fn, cost_fn, solver, time.perf_counter() - t_build, warm)
+
+
+class _Core:
+    """Everything of the NLP but the clearance pairs, in SX: dynamics, input, acceleration and target
+    constraints, time, oscillation and shape costs, and the clearance samples."""
+
+    def __init__(self, lay: Layout):
+        self.lay = lay
+        x = self.x = ca.SX.sym("x", lay.n_x)
+        sizes = param_sizes(lay)
+        p = self.p = ca.SX.sym("p", sum(s for _, s in sizes))
+        P: dict[str, ca.SX] = {}
+        self.p_off: dict[str, int] = {}
+        off = 0
+        for name, size in sizes:
+            P[name] = p[off:off + size]
+            self.p_off[name] = off
+            off += size
+        self.P = P
+        W, X, delta, lam = unpack_x(lay, x)
+        self.lam = lam
+        taus = [P["dt"][0]] * lay.n_ctrl + [delta[j] for j in range(lay.n_plan)]
+        r_mig = P["r_mig"][0]
+        g: list[ca.SX] = []
+        lbg: list[float] = []
+        ubg: list[float] = []
+
+        def leq(expr):  # expr <= 0
+            g.append(expr)
+            lbg.append(-np.inf)
+            ubg.append(0.0)
+
+        prev_state = ca.vertcat(P["x0"], 0)
+        states = [prev_state]
+        samples: list[tuple[ca.SX, ca.SX, ca.SX]] = []  # (leader position, heading, cumulative turn)
+        step_ids, fracs = lay.sample_steps()
+        self.step_ids, self.fracs = step_ids, fracs
+        for k in range(lay.n_steps):
+            vv, vh, om, al = W[k][0], W[k][1], W[k][2], W[k][3]
+            pos, phi, A = prev_state[0:3], prev_state[3], prev_state[4]
+            pos_t, phi_t = turn(pos, phi, al, r_mig)
+            A_t = A + al
+            for si in np.nonzero(step_ids == k)[0]:
+                if fracs[si] < 1.0:
+                    sp, sphi = arc(pos_t, phi_t, vh, vv, om, taus[k] * float(fracs[si]))
+                    samples.append((sp, sphi, A_t))
+                else:
+                    samples.append((X[k][0:3], X[k][3], X[k][4]))  # the step's end state
+            pos_e, phi_e = arc(pos_t, phi_t, vh, vv, om, taus[k])
+            g.append(X[k] - ca.vertcat(pos_e, phi_e, A_t))
+            lbg += [0.0] * NX
+            ubg += [0.0] * NX
+            prev_state = X[k]
+            states.append(X[k])
+
+        # C_inputs: |omega| <= v_h / R_min (the other input bounds are variable bounds).
+        for k in range(lay.n_steps):
+            leq(W[k][2] * P["r_min"][0] - W[k][1])
+            leq(-W[k][2] * P["r_min"][0] - W[k][1])
+        # C_acc with the corrected indexing: the change into step k is bounded by a_max * tau_k. Into a
+        # turn step it is bounded by a_max * dt: the leader stands still during the turn, so a long turn
+        # step would otherwise let it stop dead from up to a_max * delta_max, and the followers
+        # overshot their stopped slots (towards the corner's wall) by their braking distance.
+        prev = P["v_now"][0]
+        for k in range(lay.n_steps):
+            dv = W[k][1] - prev
+            on = P["turn_on"][k]
+            tau_acc = on * P["dt"][0] + (1 - on) * taus[k]
+            leq(dv - P["a_max"][0] * tau_acc)
+            leq(-dv - P["a_max"][0] * tau_acc)
+            prev = W[k][1]
+        # C_target.
+        d_end = states[-1][0:3] - P["target"]
+        leq(ca.dot(d_end, d_end) - P["r_target"][0] ** 2)
+        self.g, self.lbg, self.ubg = g, lbg, ubg
+        self.states, self.samples = states, samples
+
+        self.time_cost = ca.sum1(delta)
+        osc = ca.SX(0)
+        for k in range(lay.n_steps - 1):
+            dw = W[k + 1] - W[k]
+            osc = osc + dw[0] ** 2 + dw[1] ** 2 + P["w_omega"][0] * dw[2] ** 2
+        self.osc = P["c_osc"][0] * osc
+        self.lam_cost = P["w_lam"][0] * (1 - lam) ** 2
+
+    def inline_pairs(self, beta: float) -> tuple[ca.SX, list[ca.SX]]:
+        """The obstacle cost and the clearance constraints with every pair written out in SX."""
+        lay, P, lam = self.lay, self.P, self.lam
+        # Clearance: per sample, K (follower, obstacle) pairs chosen outside. The distance is a smooth
+        # lower bound over the segment from the follower's point at the previous sample (face slacks
+        # are linear along a segment); seg_on = 0 (the first sample after a turn) reduces it to the
+        # end point.
+        F, K = lay.n_faces, lay.k_pairs
+        r_a, r_s = P["r_a"][0], P["r_s"][0]
+        g: list[ca.SX] = []
+        obs_cost = ca.SX(0)
+        prev_s = (P["x0"][0:3], P["x0"][3], ca.SX(0))
+        for s, (sp, sphi, sA) in enumerate(self.samples):
+            on = P["seg_on"][s]
+            for kk in range(K):
+                j = s * K + kk
+                q_fol = P["pair_fol"][3 * j:3 * j + 3]
+                blk = P["pair_obs"][j * F * 4:(j + 1) * F * 4]
+                d, pen = pair_distance((sp, sphi, sA), prev_s, lam, q_fol, on, blk, P["pair_ref"][j],
+                                       r_a, r_s, F, beta)
+                act = P["pair_act"][j]
+                g.append(r_a - d - RELAX_M * (1 - act))
+                obs_cost = obs_cost + act * pen * pen
+            prev_s = (sp, sphi, sA)
+        return P["w_obs"][0] * obs_cost, g
+
+
+def pair_distance(sample_b, sample_a, lam, fol, seg_on, obs_blk, ref, r_a, r_s, n_faces: int, beta: float):
+    """One (follower, obstacle) pair of a clearance sample: (smooth distance, penalty ratio).
+
+    sample_b, sample_a: (leader position, heading, cumulative turn) at the sample and at the one
+    before; fol: the follower's body offset (o_x, o_y) and height h; obs_blk: 4 F values [nx ny nz b]
+    per face. The penalty ratio's square, times the pair's weight, is its obstacle cost.
+    """
+    sp, sphi, sA = sample_b
+    pp, pphi, pA = sample_a
+    left = ca.vertcat(-ca.sin(sphi), ca.cos(sphi), 0)
+    left_a = ca.vertcat(-ca.sin(pphi), ca.cos(pphi), 0)
+    cb, sb = ca.cos(sA), ca.sin(sA)
+    ca_, sa_ = ca.cos(pA), ca.sin(pA)
+    ox, oy, h = fol[0], fol[1], fol[2]
+    up = ca.vertcat(0, 0, h)
+    pt_b = sp + lam * (-sb * ox + cb * oy) * left + up
+    pt_a = pp + lam * (-sa_ * ox + ca_ * oy) * left_a + up
+    pt_a = seg_on * pt_a + (1 - seg_on) * pt_b
+    blk = ca.reshape(obs_blk, 4, n_faces).T  # (F, 4): nx ny nz b
+    d = smooth_segment_distance(pt_a, pt_b, blk[:, 0:3], blk[:, 3], beta, ref)
+    pen = ca.fmax(r_s - d, 0) / ca.fmax(d - r_a, 0.02)
+    return d, pen
+
+
+#: Local variables of a pair function: the state before the sample's step, its inputs and duration,
+#: the state after it, lambda. Every clearance sample and the one before it are functions of these.
+_Z_XP, _Z_W, _Z_TAU, _Z_XE, _Z_LAM, _NZ = 0, 5, 9, 10, 15, 16
+#: Pair parameters: offset (ox, oy, h), seg_on, ref, r_mig, r_a, r_s, fraction of the sample and of
+#: the sample before it, then the obstacle block.
+_NQ0 = 10
+
+
+class _MappedPairs:
+    """The clearance pairs as one small function per kind of sample, mapped over the pairs.
+
+    A pair at step k depends on z = [X_{k-1}, w_k, tau_k, X_k, lambda] only: its sample is the step's
+    end state ("end") or a fraction of the step's arc ("frac"); the sample before it is the step's
+    start ("start", X_{k-1}; x0 for k = 0) or another fraction. One function per (before, sample) kind,
+    so the derivatives keep their exact sparsity; IPOPT gets the gradient, the Jacobian and the
+    Hessian of the Lagrangian assembled from the pairs' local ones (z is 16 values) plus the SX
+    derivatives of the rest.
+    """
+
+    def __init__(self, core: _Core, beta: float):
+        self.core, self.beta = core, beta
+        lay = core.lay
+        self.n_x, self.n_p = lay.n_x, core.p.numel()
+        nb, ns = NW + NX, lay.n_steps
+        po = core.p_off
+        F, K = lay.n_faces, lay.k_pairs
+        # the gather vector v = [x; p; constants]: constants 0 (A before the first step) and fractions
+        consts = [0.0] + sorted({float(f) for f in core.fracs} | {1.0})
+        c_at = {c: self.n_x + self.n_p + i for i, c in enumerate(consts)}
+        self.consts = np.array(consts)
+        groups: dict[tuple[str, str], list[tuple[int, list[int], list[int]]]] = {}
+        for s in range(lay.n_samples):
+            k, fb = int(core.step_ids[s]), float(core.fracs[s])
+            first = s == 0 or int(core.step_ids[s - 1]) != k
+            kind = ("start" if first else "frac", "end" if fb >= 1.0 else "frac")
+            fa = 1.0 if first else float(core.fracs[s - 1])
+            if k == 0:
+                xp = [po["x0"] + i + self.n_x for i in range(4)] + [c_at[0.0]]
+            else:
+                xp = list(range(nb * (k - 1) + NW, nb * k))
+            tau = po["dt"] + self.n_x if k < lay.n_ctrl else nb * ns + (k - lay.n_ctrl)
+            z = xp + list(range(nb * k, nb * k + NW)) + [tau] + list(range(nb * k + NW, nb * (k + 1))) \
+                + [nb * ns + lay.n_plan]
+            for kk in range(K):
+                j = s * K + kk
+                q = [po["pair_fol"] + 3 * j, po["pair_fol"] + 3 * j + 1, po["pair_fol"] + 3 * j + 2,
+                     po["seg_on"] + s, po["pair_ref"] + j, po["r_mig"], po["r_a"], po["r_s"]]
+                q = [i + self.n_x for i in q] + [c_at[fb], c_at[fa]]
+                q += [po["pair_obs"] + self.n_x + j * 4 * F + i for i in range(4 * F)]
+                groups.setdefault(kind, []).append((j, z, q))
+        self.groups = groups
+
+    def pair_function(self, kind: tuple[str, str]) -> ca.Function:
+        lay, beta = self.core.lay, self.beta
+        z = ca.SX.sym("z", _NZ)
+        q = ca.SX.sym("q", _NQ0 + 4 * lay.n_faces)
+        xp, w, tau, xe, lam = z[0:5], z[5:9], z[9], z[10:15], z[15]
+        r_mig, r_a, r_s, f_b, f_a = q[5], q[6], q[7], q[8], q[9]
+
+        def at(which, frac):
+            if which == "start":
+                return xp[0:3], xp[3], xp[4]
+            if which == "end":
+                return xe[0:3], xe[3], xe[4]
+            pos_t, phi_t = turn(xp[0:3], xp[3], w[3], r_mig)
+            sp, sphi = arc(pos_t, phi_t, w[1], w[0], w[2], tau * frac)
+            return sp, sphi, xp[4] + w[3]
+
+        d, pen = pair_distance(at(kind[1], f_b), at(kind[0], f_a), lam, q[0:3], q[3], q[_NQ0:], q[4],
+                               r_a, r_s, lay.n_faces, beta)
+        return ca.Function("pair_" + "_".join(kind), [z, q], [d, pen * pen])
+
+    def problem(self):
+        core, lay = self.core, self.core.lay
+        n_x, n_rest = self.n_x, len(core.lbg)
+        n_pairs = lay.n_samples * lay.k_pairs
+        x, p = ca.MX.sym("x", n_x), ca.MX.sym("p", self.n_p)
+        v = ca.vertcat(x, p, ca.DM(self.consts))
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_rest + n_pairs)
+        po = core.p_off
+        w_obs, r_a = p[po["w_obs"]], p[po["r_a"]]
+        act_p = p[po["pair_act"]:po["pair_act"] + n_pairs]  # each pair's weight in the obstacle cost
+        # the rest, SX
+        xs, ps = core.x, core.p
+        f_rest = core.time_cost + core.osc + core.lam_cost
+        g_rest = ca.vertcat(*core.g)
+        lf_s, lg_s = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", n_rest)
+        rest_f = ca.Function("rest_f", [xs, ps], [f_rest, ca.densify(ca.gradient(f_rest, xs))])
+        rest_g = ca.Function("rest_g", [xs, ps], [g_rest, ca.jacobian(g_rest, xs)])
+        rest_h = ca.Function("rest_h", [xs, ps, lf_s, lg_s],
+                             [ca.triu(ca.hessian(lf_s * f_rest + ca.dot(lg_s, g_rest), xs)[0])])
+        rest_c = ca.Function("rest_c", [xs, ps], [core.time_cost, core.osc, core.lam_cost])
+        # the pairs: value, value and gradient, Hessian per kind, each mapped over the kind's pairs
+        sx_funs, plan = [], []
+        for kind, members in self.groups.items():
+            fn = self.pair_function(kind)
+            zs, qs = fn.sx_in(0), fn.sx_in(1)
+            d, pen2 = fn(zs, qs)
+            wd, wp = ca.SX.sym("wd"), ca.SX.sym("wp")
+            hz = ca.triu(ca.hessian(wd * d + wp * pen2, zs)[0])
+            n, name = len(members), fn.name()
+            ev = ca.Function(name + "_v", [zs, qs], [d, pen2])
+            gr = ca.Function(name + "_g", [zs, qs], [d, pen2, ca.densify(ca.gradient(d, zs)),
+                                                     ca.densify(ca.gradient(pen2, zs))])
+            he = ca.Function(name + "_h", [zs, qs, wd, wp], [hz.nz[:]])
+            sx_funs += [f.map(f.name() + "_map", "serial", n, [], []) for f in (ev, gr, he)]
+            dep = ca.jacobian(ca.vertcat(d, pen2), zs).sparsity()
+            plan.append((name, members, hz.sparsity(), [i for i in range(_NZ) if dep.colind()[i + 1] >
+                                                        dep.colind()[i]]))
+        fmap = {f.name(): f for f in _compile(sx_funs)}
+        order: list[int] = []
+        vals, grads, hess_parts = [], [], []
+        g_rows, g_cols, h_rc, h_cols = [], [], [], []  # scatter of local entries into x
+        off_g = off_h = 0
+        for name, members, hsp, dep in plan:
+            n = len(members)
+            js = [m[0] for m in members]
+            zi = np.array([m[1] for m in members])  # (n, 16) indices into v
+            qi = np.array([m[2] for m in members])
+            Z = ca.reshape(v[zi.reshape(-1).tolist()], _NZ, n)  # column m: pair m's z
+            Q = ca.reshape(v[qi.reshape(-1).tolist()], qi.shape[1], n)
+            order += js
+            vals.append(fmap[name + "_v_map"](Z, Q))
+            grads.append(fmap[name + "_g_map"](Z, Q))
+            wd = -lam_g[[n_rest + j for j in js]].T  # c = r_a - d - ...: its multiplier weighs -d
+            wp = lam_f * w_obs * act_p[js].T
+            hess_parts.append(ca.vec(fmap[name + "_h_map"](Z, Q, wd, wp)))
+            for m in range(n):
+                for i in dep:
+                    if zi[m, i] < n_x:
+                        g_rows.append(js[m])
+                        g_cols.append(int(zi[m, i]))
+            hr, hc = hsp.get_triplet()
+            for m in range(n):
+                for t, (a, b) in enumerate(zip(hr, hc)):
+                    ga, gb = int(zi[m, a]), int(zi[m, b])
+                    if ga < n_x and gb < n_x:
+                        h_rc.append((min(ga, gb), max(ga, gb)))
+                        h_cols.append(off_h + m * len(hr) + t)
+            off_h += n * len(hr)
+        perm = np.argsort(np.array(order)).tolist()
+
+        def pair_order(parts):  # (1, n) rows per group -> (n_pairs, 1) in pair order
+            return ca.vertcat(*[ca.vec(q) for q in parts])[perm]
+
+        def f_and_g(d, pen2):
+            obs = w_obs * ca.dot(act_p, pen2)
+            return obs, r_a - d - RELAX_M * (1 - act_p)
+
+        obs_cost, g_pairs = f_and_g(pair_order([a[0] for a in vals]), pair_order([a[1] for a in vals]))
+        fr, _ = rest_f(x, p)
+        gr_, _ = rest_g(x, p)
+        f = obs_cost + fr
+        nlp = {"x": x, "p": p, "f": f, "g": ca.vertcat(gr_, g_pairs)}
+        # gradient of f and Jacobian of g: local gradients (16 per pair) scattered into x
+        obs2, g_pairs2 = f_and_g(pair_order([a[0] for a in grads]), pair_order([a[1] for a in grads]))
+        gd = ca.vertcat(*[ca.vec(a[2]) for a in grads])  # pair by pair, 16 each, in group order
+        gp = ca.vertcat(*[ca.vec(a[3]) for a in grads])
+        # entry (pair j, x index) <- position of that local entry in gd/gp
+        src = {}
+        pos = 0
+        for name, members, hsp, dep in plan:
+            for m, (j, zi, _) in enumerate(members):
+                for i in dep:
+                    if zi[i] < n_x:
+                        src[(j, zi[i])] = pos + m * _NZ + i
+            pos += len(members) * _NZ
+        keys = sorted(src, key=lambda jc: (jc[1], jc[0]))  # column-major order of the Jacobian
+        sp_j = ca.Sparsity.triplet(n_pairs, n_x, [k[0] for k in keys], [k[1] for k in keys])
+        J_pairs = ca.MX(sp_j, -gd[[src[k] for k in keys]])
+        fr2, dfr = rest_f(x, p)
+        # d obs / dx = w_obs sum_j act_j dpen2_j/dx: the Jacobian's pattern with pen2's gradient
+        sp_row = ca.MX(sp_j, gp[[src[k] for k in keys]])
+        grad = ca.densify(dfr + w_obs * ca.mtimes(sp_row.T, act_p))
+        grad_f = ca.Function("nlp_grad_f", [x, p], [obs2 + fr2, grad])
+        g2, jr = rest_g(x, p)
+        jac_g = ca.Function("nlp_jac_g", [x, p], [ca.vertcat(g2, g_pairs2), ca.vertcat(jr, J_pairs)])
+        # Hessian of the Lagrangian, upper triangle: the rest's plus the pairs' local ones
+        hkeys = sorted(set(h_rc), key=lambda rc: (rc[1], rc[0]))
+        hidx = {rc: i for i, rc in enumerate(hkeys)}
+        sp_h = ca.Sparsity.triplet(n_x, n_x, [rc[0] for rc in hkeys], [rc[1] for rc in hkeys])
+        S_h = ca.DM(ca.Sparsity.triplet(len(hkeys), off_h, [hidx[rc] for rc in h_rc], h_cols), 1.0)
+        H_pairs = ca.MX(sp_h, ca.mtimes(S_h, ca.vertcat(*hess_parts)))
+        hess_lag = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g],
+                               [rest_h(x, p, lam_f, lam_g[:n_rest]) + H_pairs])
+        tc, oc, lc = rest_c(x, p)
+        cost_fn = ca.Function("cost", [x, p], [ca.vertcat(f, obs_cost, tc, oc, lc)])
+        # calc_lam_p off: IPOPT's interface would differentiate f and g once more (in MX) for the
+        # multipliers of p, which nobody reads
+        extra = {"grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag, "calc_lam_p": False,
+                 "calc_lam_x": False, "calc_f": False, "calc_g": False}
+        return nlp, extra, cost_fn
+
+
+def _jit_cache_dir() -> Path:
+    env = os.environ.get(JIT_CACHE_ENV)
+    return Path(env) if env else Path.home() / ".cache" / "swarmpilot" / "nlp"
+
+
+def _compile(funs: list[ca.Function]) -> list[ca.Function]:
+    """funs compiled to one shared library (cached by the hash of its C code), or funs themselves
+    when that fails (no compiler, a read-only cache): slower, never wrong."""
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            gen = ca.CodeGenerator("pairs.c", {"with_header": False})
+            for f in funs:
+                gen.add(f)
+                if f.name().endswith("_v_map"):  # casadi.external finds "jac_<name>": the NLP
+                    gen.add(f.jacobian())        # interface builds (never calls) a gradient of f, g
+            gen.generate(tmp + os.sep)
+            code = Path(tmp, "pairs.c").read_bytes()
+        digest = hashlib.sha256(code + " ".join(JIT_CFLAGS).encode()).hexdigest()[:20]
+        cache = _jit_cache_dir()
+        lib = cache / f"pairs_{digest}.so"
+        if not lib.exists():
+            cache.mkdir(parents=True, exist_ok=True)
+            src = cache / f"pairs_{digest}_{os.getpid()}.c"
+            src.write_bytes(code)
+            tmp_lib = cache / f"pairs_{digest}_{os.getpid()}.so"
+            cc = os.environ.get("CC", "cc")
+            try:
+                subprocess.run([cc, *JIT_CFLAGS, "-o", str(tmp_lib), str(src), "-lm"], check=True,
+                               capture_output=True, timeout=300)
+                os.replace(tmp_lib, lib)  # atomic: concurrent builders never load a partial file
+            finally:
+                src.unlink(missing_ok=True)
+                tmp_lib.unlink(missing_ok=True)
+        return [ca.external(f.name(), str(lib)) for f in funs]
+    except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
+        _log.warning("compiling the pair functions failed (%s); using them uncompiled", exc)
+        return funs
 
 
 def obstacle_block(normals: np.ndarray, offsets: np.ndarray, n_faces: int) -> np.ndarray:
