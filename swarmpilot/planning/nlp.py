@@ -362,20 +362,21 @@ def pair_distance(sample_b, sample_a, lam, fol, seg_on, obs_blk, ref, r_a, r_s, 
 #: Local variables of a pair function: the state before the sample's step, its inputs and duration,
 #: the state after it, lambda. Every clearance sample and the one before it are functions of these.
 _Z_XP, _Z_W, _Z_TAU, _Z_XE, _Z_LAM, _NZ = 0, 5, 9, 10, 15, 16
-#: Pair parameters: offset (ox, oy, h), seg_on, ref, r_mig, r_a, r_s, fraction of the sample and of
-#: the sample before it, then the obstacle block.
-_NQ0 = 10
+#: Sample parameters: seg_on, r_mig, r_a, r_s, fraction of the sample and of the sample before it;
+#: then per pair the follower's offset (ox, oy, h), ref and the obstacle block.
+_NQ0 = 6
 
 
 class _MappedPairs:
-    """The clearance pairs as one small function per kind of sample, mapped over the pairs.
+    """The clearance pairs as one small function per kind of sample, mapped over the samples.
 
-    A pair at step k depends on z = [X_{k-1}, w_k, tau_k, X_k, lambda] only: its sample is the step's
-    end state ("end") or a fraction of the step's arc ("frac"); the sample before it is the step's
-    start ("start", X_{k-1}; x0 for k = 0) or another fraction. One function per (before, sample) kind,
-    so the derivatives keep their exact sparsity; IPOPT gets the gradient, the Jacobian and the
-    Hessian of the Lagrangian assembled from the pairs' local ones (z is 16 values) plus the SX
-    derivatives of the rest.
+    A sample's K pairs at step k depend on z = [X_{k-1}, w_k, tau_k, X_k, lambda] only: the sample is
+    the step's end state ("end") or a fraction of the step's arc ("frac"); the sample before it is
+    the step's start ("start", X_{k-1}; x0 for k = 0) or another fraction. One function per (before,
+    sample) kind, so the derivatives keep their exact sparsity, and per sample rather than per pair,
+    so its K pairs share the sample's arc and its derivatives. IPOPT gets the gradient, the Jacobian
+    and the Hessian of the Lagrangian assembled from the samples' local ones (z is 16 values) plus
+    the SX derivatives of the rest. The pairs' weights (pair_act) multiply outside the functions.
     """
 
     def __init__(self, core: _Core, beta: float):
@@ -389,7 +390,7 @@ class _MappedPairs:
         consts = [0.0] + sorted({float(f) for f in core.fracs} | {1.0})
         c_at = {c: self.n_x + self.n_p + i for i, c in enumerate(consts)}
         self.consts = np.array(consts)
-        groups: dict[tuple[str, str], list[tuple[int, list[int], list[int]]]] = {}
+        groups: dict[tuple[str, str], list[tuple[list[int], list[int], list[int]]]] = {}
         for s in range(lay.n_samples):
             k, fb = int(core.step_ids[s]), float(core.fracs[s])
             first = s == 0 or int(core.step_ids[s - 1]) != k
@@ -402,21 +403,25 @@ class _MappedPairs:
             tau = po["dt"] + self.n_x if k < lay.n_ctrl else nb * ns + (k - lay.n_ctrl)
             z = xp + list(range(nb * k, nb * k + NW)) + [tau] + list(range(nb * k + NW, nb * (k + 1))) \
                 + [nb * ns + lay.n_plan]
-            for kk in range(K):
-                j = s * K + kk
-                q = [po["pair_fol"] + 3 * j, po["pair_fol"] + 3 * j + 1, po["pair_fol"] + 3 * j + 2,
-                     po["seg_on"] + s, po["pair_ref"] + j, po["r_mig"], po["r_a"], po["r_s"]]
-                q = [i + self.n_x for i in q] + [c_at[fb], c_at[fa]]
+            q = [i + self.n_x for i in (po["seg_on"] + s, po["r_mig"], po["r_a"], po["r_s"])]
+            q += [c_at[fb], c_at[fa]]
+            js = [s * K + kk for kk in range(K)]
+            for j in js:
+                q += [i + self.n_x for i in (po["pair_fol"] + 3 * j, po["pair_fol"] + 3 * j + 1,
+                                             po["pair_fol"] + 3 * j + 2, po["pair_ref"] + j)]
                 q += [po["pair_obs"] + self.n_x + j * 4 * F + i for i in range(4 * F)]
-                groups.setdefault(kind, []).append((j, z, q))
+            groups.setdefault(kind, []).append((js, z, q))
         self.groups = groups
 
-    def pair_function(self, kind: tuple[str, str]) -> ca.Function:
+    def sample_function(self, kind: tuple[str, str]) -> ca.Function:
+        """(z, q) -> (d, pen2), K each: the sample's pairs' distances and squared penalty ratios."""
         lay, beta = self.core.lay, self.beta
+        F, K = lay.n_faces, lay.k_pairs
+        nq_pair = 4 + 4 * F
         z = ca.SX.sym("z", _NZ)
-        q = ca.SX.sym("q", _NQ0 + 4 * lay.n_faces)
+        q = ca.SX.sym("q", _NQ0 + K * nq_pair)
         xp, w, tau, xe, lam = z[0:5], z[5:9], z[9], z[10:15], z[15]
-        r_mig, r_a, r_s, f_b, f_a = q[5], q[6], q[7], q[8], q[9]
+        seg_on, r_mig, r_a, r_s, f_b, f_a = q[0], q[1], q[2], q[3], q[4], q[5]
 
         def at(which, frac):
             if which == "start":
@@ -427,14 +432,19 @@ class _MappedPairs:
             sp, sphi = arc(pos_t, phi_t, w[1], w[0], w[2], tau * frac)
             return sp, sphi, xp[4] + w[3]
 
-        d, pen = pair_distance(at(kind[1], f_b), at(kind[0], f_a), lam, q[0:3], q[3], q[_NQ0:], q[4],
-                               r_a, r_s, lay.n_faces, beta)
-        return ca.Function("pair_" + "_".join(kind), [z, q], [d, pen * pen])
+        sb, sa = at(kind[1], f_b), at(kind[0], f_a)
+        ds, pens = [], []
+        for kk in range(K):
+            qk = q[_NQ0 + kk * nq_pair:_NQ0 + (kk + 1) * nq_pair]
+            d, pen = pair_distance(sb, sa, lam, qk[0:3], seg_on, qk[4:], qk[3], r_a, r_s, F, beta)
+            ds.append(d)
+            pens.append(pen * pen)
+        return ca.Function("pairs_" + "_".join(kind), [z, q], [ca.vertcat(*ds), ca.vertcat(*pens)])
 
     def problem(self):
         core, lay = self.core, self.core.lay
-        n_x, n_rest = self.n_x, len(core.lbg)
-        n_pairs = lay.n_samples * lay.k_pairs
+        n_x, n_rest, K = self.n_x, len(core.lbg), lay.k_pairs
+        n_pairs = lay.n_samples * K
         x, p = ca.MX.sym("x", n_x), ca.MX.sym("p", self.n_p)
         v = ca.vertcat(x, p, ca.DM(self.consts))
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_rest + n_pairs)
@@ -451,46 +461,42 @@ class _MappedPairs:
         rest_h = ca.Function("rest_h", [xs, ps, lf_s, lg_s],
                              [ca.triu(ca.hessian(lf_s * f_rest + ca.dot(lg_s, g_rest), xs)[0])])
         rest_c = ca.Function("rest_c", [xs, ps], [core.time_cost, core.osc, core.lam_cost])
-        # the pairs: value, value and gradient, Hessian per kind, each mapped over the kind's pairs
+        # per kind: values; values and gradients; Hessian, each mapped over the kind's samples
         sx_funs, plan = [], []
         for kind, members in self.groups.items():
-            fn = self.pair_function(kind)
+            fn = self.sample_function(kind)
             zs, qs = fn.sx_in(0), fn.sx_in(1)
             d, pen2 = fn(zs, qs)
-            wd, wp = ca.SX.sym("wd"), ca.SX.sym("wp")
-            hz = ca.triu(ca.hessian(wd * d + wp * pen2, zs)[0])
+            wd, wp = ca.SX.sym("wd", K), ca.SX.sym("wp", K)
+            hz = ca.triu(ca.hessian(ca.dot(wd, d) + ca.dot(wp, pen2), zs)[0])
             n, name = len(members), fn.name()
             ev = ca.Function(name + "_v", [zs, qs], [d, pen2])
-            gr = ca.Function(name + "_g", [zs, qs], [d, pen2, ca.densify(ca.gradient(d, zs)),
-                                                     ca.densify(ca.gradient(pen2, zs))])
+            gr = ca.Function(name + "_g", [zs, qs], [d, pen2, ca.densify(ca.jacobian(d, zs).T),
+                                                     ca.densify(ca.jacobian(pen2, zs).T)])
             he = ca.Function(name + "_h", [zs, qs, wd, wp], [hz.nz[:]])
             sx_funs += [f.map(f.name() + "_map", "serial", n, [], []) for f in (ev, gr, he)]
             dep = ca.jacobian(ca.vertcat(d, pen2), zs).sparsity()
-            plan.append((name, members, hz.sparsity(), [i for i in range(_NZ) if dep.colind()[i + 1] >
-                                                        dep.colind()[i]]))
+            deps = [[i for i in range(_NZ) if dep.has_nz(kk, i) or dep.has_nz(K + kk, i)] for kk in range(K)]
+            plan.append((name, members, hz.sparsity(), deps))
         fmap = {f.name(): f for f in _compile(sx_funs)}
         order: list[int] = []
         vals, grads, hess_parts = [], [], []
-        g_rows, g_cols, h_rc, h_cols = [], [], [], []  # scatter of local entries into x
-        off_g = off_h = 0
-        for name, members, hsp, dep in plan:
+        h_rc, h_cols = [], []  # the Hessian's local nonzeros -> upper triangle of x
+        src: dict[tuple[int, int], int] = {}  # (pair, x index) -> position in the stacked gradients
+        off_h = off_g = 0
+        for name, members, hsp, deps in plan:
             n = len(members)
-            js = [m[0] for m in members]
+            js = [j for m in members for j in m[0]]  # sample by sample, its K pairs
             zi = np.array([m[1] for m in members])  # (n, 16) indices into v
             qi = np.array([m[2] for m in members])
-            Z = ca.reshape(v[zi.reshape(-1).tolist()], _NZ, n)  # column m: pair m's z
+            Z = ca.reshape(v[zi.reshape(-1).tolist()], _NZ, n)  # column m: sample m's z
             Q = ca.reshape(v[qi.reshape(-1).tolist()], qi.shape[1], n)
             order += js
             vals.append(fmap[name + "_v_map"](Z, Q))
             grads.append(fmap[name + "_g_map"](Z, Q))
-            wd = -lam_g[[n_rest + j for j in js]].T  # c = r_a - d - ...: its multiplier weighs -d
-            wp = lam_f * w_obs * act_p[js].T
+            wd = ca.reshape(-lam_g[[n_rest + j for j in js]], K, n)  # c = r_a - d - ...: -d
+            wp = lam_f * w_obs * ca.reshape(act_p[js], K, n)
             hess_parts.append(ca.vec(fmap[name + "_h_map"](Z, Q, wd, wp)))
-            for m in range(n):
-                for i in dep:
-                    if zi[m, i] < n_x:
-                        g_rows.append(js[m])
-                        g_cols.append(int(zi[m, i]))
             hr, hc = hsp.get_triplet()
             for m in range(n):
                 for t, (a, b) in enumerate(zip(hr, hc)):
@@ -498,15 +504,19 @@ class _MappedPairs:
                     if ga < n_x and gb < n_x:
                         h_rc.append((min(ga, gb), max(ga, gb)))
                         h_cols.append(off_h + m * len(hr) + t)
+                for kk in range(K):
+                    for i in deps[kk]:
+                        if zi[m, i] < n_x:
+                            src[(js[m * K + kk], int(zi[m, i]))] = off_g + (m * K + kk) * _NZ + i
             off_h += n * len(hr)
+            off_g += n * K * _NZ
         perm = np.argsort(np.array(order)).tolist()
 
-        def pair_order(parts):  # (1, n) rows per group -> (n_pairs, 1) in pair order
+        def pair_order(parts):  # (K, n) per kind -> (n_pairs, 1) in pair order
             return ca.vertcat(*[ca.vec(q) for q in parts])[perm]
 
         def f_and_g(d, pen2):
-            obs = w_obs * ca.dot(act_p, pen2)
-            return obs, r_a - d - RELAX_M * (1 - act_p)
+            return w_obs * ca.dot(act_p, pen2), r_a - d - RELAX_M * (1 - act_p)
 
         obs_cost, g_pairs = f_and_g(pair_order([a[0] for a in vals]), pair_order([a[1] for a in vals]))
         fr, _ = rest_f(x, p)
@@ -515,28 +525,19 @@ class _MappedPairs:
         nlp = {"x": x, "p": p, "f": f, "g": ca.vertcat(gr_, g_pairs)}
         # gradient of f and Jacobian of g: local gradients (16 per pair) scattered into x
         obs2, g_pairs2 = f_and_g(pair_order([a[0] for a in grads]), pair_order([a[1] for a in grads]))
-        gd = ca.vertcat(*[ca.vec(a[2]) for a in grads])  # pair by pair, 16 each, in group order
+        gd = ca.vertcat(*[ca.vec(a[2]) for a in grads])  # pair by pair, 16 each, in kind order
         gp = ca.vertcat(*[ca.vec(a[3]) for a in grads])
-        # entry (pair j, x index) <- position of that local entry in gd/gp
-        src = {}
-        pos = 0
-        for name, members, hsp, dep in plan:
-            for m, (j, zi, _) in enumerate(members):
-                for i in dep:
-                    if zi[i] < n_x:
-                        src[(j, zi[i])] = pos + m * _NZ + i
-            pos += len(members) * _NZ
         keys = sorted(src, key=lambda jc: (jc[1], jc[0]))  # column-major order of the Jacobian
         sp_j = ca.Sparsity.triplet(n_pairs, n_x, [k[0] for k in keys], [k[1] for k in keys])
         J_pairs = ca.MX(sp_j, -gd[[src[k] for k in keys]])
         fr2, dfr = rest_f(x, p)
-        # d obs / dx = w_obs sum_j act_j dpen2_j/dx: the Jacobian's pattern with pen2's gradient
-        sp_row = ca.MX(sp_j, gp[[src[k] for k in keys]])
-        grad = ca.densify(dfr + w_obs * ca.mtimes(sp_row.T, act_p))
+        # d obs / dx = w_obs sum_j act_j dpen2_j/dx: the Jacobian's pattern with pen2's gradients
+        pen_jac = ca.MX(sp_j, gp[[src[k] for k in keys]])
+        grad = ca.densify(dfr + w_obs * ca.mtimes(pen_jac.T, act_p))
         grad_f = ca.Function("nlp_grad_f", [x, p], [obs2 + fr2, grad])
         g2, jr = rest_g(x, p)
         jac_g = ca.Function("nlp_jac_g", [x, p], [ca.vertcat(g2, g_pairs2), ca.vertcat(jr, J_pairs)])
-        # Hessian of the Lagrangian, upper triangle: the rest's plus the pairs' local ones
+        # Hessian of the Lagrangian, upper triangle: the rest's plus the samples' local ones
         hkeys = sorted(set(h_rc), key=lambda rc: (rc[1], rc[0]))
         hidx = {rc: i for i, rc in enumerate(hkeys)}
         sp_h = ca.Sparsity.triplet(n_x, n_x, [rc[0] for rc in hkeys], [rc[1] for rc in hkeys])
@@ -546,8 +547,8 @@ class _MappedPairs:
                                [rest_h(x, p, lam_f, lam_g[:n_rest]) + H_pairs])
         tc, oc, lc = rest_c(x, p)
         cost_fn = ca.Function("cost", [x, p], [ca.vertcat(f, obs_cost, tc, oc, lc)])
-        # calc_lam_p off: IPOPT's interface would differentiate f and g once more (in MX) for the
-        # multipliers of p, which nobody reads
+        # calc_*: off, IPOPT's interface would differentiate f and g once more (in MX) for
+        # multipliers and values it already has
         extra = {"grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag, "calc_lam_p": False,
                  "calc_lam_x": False, "calc_f": False, "calc_g": False}
         return nlp, extra, cost_fn
