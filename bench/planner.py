@@ -13,6 +13,7 @@ the previous plan re-gridded on its knots, IPOPT started cold there; the method 
 Wall time (what a 0.5 s replan loop sees) and CPU time of this process are both printed: on a
 shared machine the wall time includes waiting for the CPU, the CPU time does not.
 --warm-ipopt '{"ipopt.mu_init": 1e-4}' overrides options of the warm IPOPT solver (A/B runs).
+--pairs inline map runs every mission with each clearance formulation (nlp.PAIR_MODE) in turn.
 
 Where a re-solve's time goes (corridor, 2026-12-18): 82 % inside IPOPT, about 16 ms fixed per replan
 (IPOPT start ~7 ms; Python ~9 ms, of it the exact GJK clearance check 4 ms) plus ~6.3 ms per
@@ -23,6 +24,17 @@ instructions, but iterations +52 %, CPU +16 %); sqpmethod + qrqp (65 s for one w
 -O1 on CasADi's generated code (1.6x faster evaluation, 10 s of CPU for the 0.9 MB gradient, the
 8.7 MB Hessian far more); cse (-2.5 % instructions). Pre-selecting pairs near the warm start cannot
 shrink the corridor's NLP: 115-126 of its 138 pairs are within r_s + 0.2 m there.
+
+Clearance pairs mapped (nlp.PAIR_MODE "map", 2026-12-18): one small function per kind of sample
+(its K pairs), its value, gradient and Hessian mapped over the samples and compiled by cc -O1 (4.7 s
+of compiler CPU once, cached by the code's hash); IPOPT gets the derivatives assembled from them
+and the rest's SX ones. Same sparsity, values within 1e-13 (tests/unit/planning/test_nlp_pairs.py).
+`taskset -c 1 ... --missions corridor --cold 3 --warm 16 --pairs inline map`, CPU ms p50/p95/max:
+build 5.4 -> 0.7 s (cache hit), cold 314 -> 153, re-solve 47/152/165 -> 27/67/71 (same 4 iterations
+median), baseline 222/277/314 -> 103/131/142. Per call (IPOPT stats over 18 warm solves, 120
+iterations): Hessian 2.90 -> 0.44 ms, constraint Jacobian 0.82 -> 0.15, gradient 0.35 -> 0.12, g 0.21
+-> 0.15, f 0.19 -> 0.07. -O2 instead of -O1: no faster; compiling the rest's derivatives too (10k
+instructions, 3 s of cc): no measurable change; per pair instead of per sample: the same.
 """
 
 from __future__ import annotations
