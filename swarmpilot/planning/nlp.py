@@ -519,8 +519,9 @@ class _MappedPairs:
             return w_obs * ca.dot(act_p, pen2), r_a - d - RELAX_M * (1 - act_p)
 
         obs_cost, g_pairs = f_and_g(pair_order([a[0] for a in vals]), pair_order([a[1] for a in vals]))
-        fr, _ = rest_f(x, p)
-        gr_, _ = rest_g(x, p)
+        # values only: an SX function computes all its outputs, used or not
+        fr = ca.Function("rest_fv", [xs, ps], [f_rest])(x, p)
+        gr_ = ca.Function("rest_gv", [xs, ps], [g_rest])(x, p)
         f = obs_cost + fr
         nlp = {"x": x, "p": p, "f": f, "g": ca.vertcat(gr_, g_pairs)}
         # gradient of f and Jacobian of g: local gradients (16 per pair) scattered into x
