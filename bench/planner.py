@@ -166,7 +166,8 @@ def main() -> int:
             rows.append(bench_mission(n, args.cold, args.warm, args.solver))
             rows[-1]["pairs"] = mode
     print("planner replan times, ms (p50 / p95 / max); wall = elapsed, cpu = this process")
-    hdr = (f"{'mission':<12} {'pairs':<6} {'n':>2} {'status':<7} {'build s':>7} {'horizon':>7} {'turns':>5} {'cand':>4} "
+    hdr = (f"{'mission':<12} {'pairs':<6} {'n':>2} {'status':<7} {'build s':>7} {'horizon':>7} {'turns':>5} "
+           f"{'cand':>4} "
            f"{'cold cpu':>14} {'reuse cpu':>12} {'re-solve wall':>14} {'re-solve cpu':>14} {'it':>3} "
            f"{'baseline cpu':>14} {'it':>3} {'nw':>3} {'fail':>4}")
     print(hdr)

@@ -170,15 +170,17 @@ WARM_IPOPT: dict[str, Any] = {
 }
 
 
-#: How the clearance pairs enter the NLP: "map" (one small per-pair casadi.Function, its value,
-#: gradient and Hessian evaluated for all pairs through Function.map, compiled with the C compiler;
-#: IPOPT gets the assembled derivatives) or "inline" (every pair expanded into one SX graph). Both
-#: give the same values and derivatives; "map" applies to IPOPT only (the others always inline).
+#: How the clearance pairs enter the NLP: "map" (one small casadi.Function per kind of clearance
+#: sample for its K pairs, its value, gradient and Hessian evaluated for all samples through
+#: Function.map and compiled with the C compiler; IPOPT gets the assembled derivatives) or "inline"
+#: (every pair expanded into one SX graph, whose exact Hessian took 2.9 ms per evaluation on the
+#: corridor against 0.44). Both give the same values and derivatives (to rounding); "map" applies
+#: to IPOPT only (the other plugins always inline).
 PAIR_MODE = "map"
 #: Where compiled pair functions are cached (keyed by a hash of their C code).
 JIT_CACHE_ENV = "SWARMPILOT_JIT_CACHE"
-#: C compiler flags: -O1 compiles the pair functions in a few seconds and evaluates them about as
-#: fast as -O2 here.
+#: C compiler flags: -O1 compiles the pair functions in ~5 s of CPU (once per layout: cached) and
+#: evaluates them as fast as -O2 here.
 JIT_CFLAGS = ("-O1", "-fPIC", "-shared")
 
 
@@ -359,9 +361,9 @@ def pair_distance(sample_b, sample_a, lam, fol, seg_on, obs_blk, ref, r_a, r_s, 
     return d, pen
 
 
-#: Local variables of a pair function: the state before the sample's step, its inputs and duration,
-#: the state after it, lambda. Every clearance sample and the one before it are functions of these.
-_Z_XP, _Z_W, _Z_TAU, _Z_XE, _Z_LAM, _NZ = 0, 5, 9, 10, 15, 16
+#: Local variables z of a sample function: the state before the sample's step (5), its inputs (4)
+#: and duration, the state after it (5), lambda. A sample and the one before it depend on these only.
+_NZ = 16
 #: Sample parameters: seg_on, r_mig, r_a, r_s, fraction of the sample and of the sample before it;
 #: then per pair the follower's offset (ox, oy, h), ref and the obstacle block.
 _NQ0 = 6
@@ -499,7 +501,7 @@ class _MappedPairs:
             hess_parts.append(ca.vec(fmap[name + "_h_map"](Z, Q, wd, wp)))
             hr, hc = hsp.get_triplet()
             for m in range(n):
-                for t, (a, b) in enumerate(zip(hr, hc)):
+                for t, (a, b) in enumerate(zip(hr, hc, strict=True)):
                     ga, gb = int(zi[m, a]), int(zi[m, b])
                     if ga < n_x and gb < n_x:
                         h_rc.append((min(ga, gb), max(ga, gb)))
