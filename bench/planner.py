@@ -34,7 +34,11 @@ build 5.4 -> 0.7 s (cache hit), cold 314 -> 153, re-solve 47/152/165 -> 27/67/71
 median), baseline 222/277/314 -> 103/131/142. Per call (IPOPT stats over 18 warm solves, 120
 iterations): Hessian 2.90 -> 0.44 ms, constraint Jacobian 0.82 -> 0.15, gradient 0.35 -> 0.12, g 0.21
 -> 0.15, f 0.19 -> 0.07. -O2 instead of -O1: no faster; compiling the rest's derivatives too (10k
-instructions, 3 s of cc): no measurable change; per pair instead of per sample: the same.
+instructions, 3 s of cc): no measurable change; per pair instead of per sample: the same; the
+whole derivative functions (MX assembly included) compiled: 22 s of cc, no faster. Office and
+corridor-10 in one run: re-solve 138/241/283 -> 66/116/140 and 110/199/312 -> 83/144/236, cold
+409 -> 235 and 5423 -> 1412. The closed loop (swarmpilot simulate, corridor, office, corridor-10,
+tight-corner) reaches the target with the same migrations at the same times either way.
 """
 
 from __future__ import annotations
