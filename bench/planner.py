@@ -13,6 +13,7 @@ the previous plan re-gridded on its knots, IPOPT started cold there; the method 
 Wall time (what a 0.5 s replan loop sees) and CPU time of this process are both printed: on a
 shared machine the wall time includes waiting for the CPU, the CPU time does not.
 --warm-ipopt '{"ipopt.mu_init": 1e-4}' overrides options of the warm IPOPT solver (A/B runs).
+--pairs inline map runs every mission with each clearance formulation (nlp.PAIR_MODE) in turn.
 
 Where a re-solve's time goes (corridor, 2026-12-18): 82 % inside IPOPT, about 16 ms fixed per replan
 (IPOPT start ~7 ms; Python ~9 ms, of it the exact GJK clearance check 4 ms) plus ~6.3 ms per
@@ -23,6 +24,21 @@ instructions, but iterations +52 %, CPU +16 %); sqpmethod + qrqp (65 s for one w
 -O1 on CasADi's generated code (1.6x faster evaluation, 10 s of CPU for the 0.9 MB gradient, the
 8.7 MB Hessian far more); cse (-2.5 % instructions). Pre-selecting pairs near the warm start cannot
 shrink the corridor's NLP: 115-126 of its 138 pairs are within r_s + 0.2 m there.
+
+Clearance pairs mapped (nlp.PAIR_MODE "map", 2026-12-18): one small function per kind of sample
+(its K pairs), its value, gradient and Hessian mapped over the samples and compiled by cc -O1 (4.7 s
+of compiler CPU once, cached by the code's hash); IPOPT gets the derivatives assembled from them
+and the rest's SX ones. Same sparsity, values within 1e-13 (tests/unit/planning/test_nlp_pairs.py).
+`taskset -c 1 ... --missions corridor --cold 3 --warm 16 --pairs inline map`, CPU ms p50/p95/max:
+build 5.4 -> 0.7 s (cache hit), cold 314 -> 153, re-solve 47/152/165 -> 27/67/71 (same 4 iterations
+median), baseline 222/277/314 -> 103/131/142. Per call (IPOPT stats over 18 warm solves, 120
+iterations): Hessian 2.90 -> 0.44 ms, constraint Jacobian 0.82 -> 0.15, gradient 0.35 -> 0.12, g 0.21
+-> 0.15, f 0.19 -> 0.07. -O2 instead of -O1: no faster; compiling the rest's derivatives too (10k
+instructions, 3 s of cc): no measurable change; per pair instead of per sample: the same; the
+whole derivative functions (MX assembly included) compiled: 22 s of cc, no faster. Office and
+corridor-10 in one run: re-solve 138/241/283 -> 66/116/140 and 110/199/312 -> 83/144/236, cold
+409 -> 235 and 5423 -> 1412. The closed loop (swarmpilot simulate, corridor, office, corridor-10,
+tight-corner) reaches the target with the same migrations at the same times either way.
 """
 
 from __future__ import annotations
@@ -140,14 +156,22 @@ def main() -> int:
     ap.add_argument("--solver", default=None, help="override the NLP plugin (ipopt, sqpmethod, ...)")
     ap.add_argument("--verbose", action="store_true", help="print every warm replan")
     ap.add_argument("--warm-ipopt", default=None, help="JSON options for the warm IPOPT solver")
+    ap.add_argument("--pairs", nargs="+", default=[nlp_mod.PAIR_MODE], choices=["map", "inline"],
+                    help="clearance pair formulation(s) to run, each in turn (nlp.PAIR_MODE)")
     args = ap.parse_args()
     if args.warm_ipopt:
         nlp_mod.WARM_IPOPT.update(json.loads(args.warm_ipopt))
     global VERBOSE
     VERBOSE = args.verbose
-    rows = [bench_mission(n, args.cold, args.warm, args.solver) for n in args.missions]
+    rows = []
+    for mode in args.pairs:
+        nlp_mod.PAIR_MODE = mode
+        for n in args.missions:
+            rows.append(bench_mission(n, args.cold, args.warm, args.solver))
+            rows[-1]["pairs"] = mode
     print("planner replan times, ms (p50 / p95 / max); wall = elapsed, cpu = this process")
-    hdr = (f"{'mission':<12} {'n':>2} {'status':<7} {'build s':>7} {'horizon':>7} {'turns':>5} {'cand':>4} "
+    hdr = (f"{'mission':<12} {'pairs':<6} {'n':>2} {'status':<7} {'build s':>7} {'horizon':>7} {'turns':>5} "
+           f"{'cand':>4} "
            f"{'cold cpu':>14} {'reuse cpu':>12} {'re-solve wall':>14} {'re-solve cpu':>14} {'it':>3} "
            f"{'baseline cpu':>14} {'it':>3} {'nw':>3} {'fail':>4}")
     print(hdr)
@@ -163,7 +187,7 @@ def main() -> int:
 
     for r in rows:
         hz = f"{r['horizon_s']:.1f}s" if math.isfinite(r["horizon_s"]) else "-"
-        print(f"{r['mission']:<12} {r['n']:>2} {r['status']:<7} {r['build_s']:>7.1f} {hz:>7} "
+        print(f"{r['mission']:<12} {r['pairs']:<6} {r['n']:>2} {r['status']:<7} {r['build_s']:>7.1f} {hz:>7} "
               f"{r['maneuvers']:>5} {r['candidates']:>4} {f3(r['cold_cpu']):>14} {f3(r['warm_cpu']):>12} "
               f"{f3(r['solve_wall']):>14} {f3(r['solve_cpu']):>14} {r['solve_iter']:>3.0f} "
               f"{f3(r['base_cpu']):>14} {r['base_iter']:>3.0f} {r['solve_n']:>3} "
