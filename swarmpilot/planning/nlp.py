@@ -155,10 +155,9 @@ WARM_VIOL_TOL = 1e-3
 WARM_IPOPT: dict[str, Any] = {
     "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
     "ipopt.warm_start_slack_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
-    # mu_init 1e-4 rather than 1e-5: the corner re-solves, whose new clearance pairs start with no
-    # multiplier, took 13 % fewer iterations on the corridor and 11 % on office (replayed solves,
-    # objective within 0.03 %); IPOPT then needs fewer tiny steps near the boundary
-    "ipopt.mu_init": 1e-4, "ipopt.mu_strategy": "monotone", "ipopt.tol": 1e-3,
+    # mu_init 1e-4 took 11-13 % fewer iterations in replayed corridor/office re-solves, but in closed
+    # loop it changed corridor's c1 = 0 plan from three migrations to none (simulate --c1 0 --seed 1)
+    "ipopt.mu_init": 1e-5, "ipopt.mu_strategy": "monotone", "ipopt.tol": 1e-3,
     # stop once the objective stalls (relative change < 3e-4) at a point feasible to WARM_VIOL_TOL:
     # the shifted problem differs a little from the last one (samples, pairs), and chasing the last
     # 0.1-0.5 % of cost costs 10-20 iterations; the next replan continues from here
