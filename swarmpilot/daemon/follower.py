@@ -100,6 +100,19 @@ BLEND_TAU_S = 0.5  # the command's offset from the slot decays exponentially ove
 BLEND_LEAD_MAX_S = 0.1  # a blend carries the last command on by its velocity for at most this, s
 
 
+def ramp_toward(cur: np.ndarray, goal: np.ndarray, max_speed_m_s: float, tau_s: float, dt_s: float,
+                snap_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """cur moved towards goal at max_speed_m_s, slowing over its last tau_s (an exponential tail), for
+    dt_s: (new, its velocity). Reached in this step, or within snap_m: goal, at rest."""
+    d = np.subtract(goal, cur)
+    n = float(np.linalg.norm(d))
+    speed = min(max_speed_m_s, n / tau_s)
+    step = speed * dt_s
+    if step >= n or n < snap_m:
+        return np.array(goal, dtype=float), np.zeros(3)
+    return cur + d * (step / n), d * (speed / n)
+
+
 def _ahead(sp: Setpoint, lead_s: float) -> Setpoint:
     """The setpoint extrapolated lead_s ahead with its own velocity and acceleration."""
     if lead_s <= 0.0:
@@ -567,22 +580,17 @@ class FollowerCore:
             self._offset = jump if 0.01 < float(np.linalg.norm(jump)) < 5.0 else np.zeros(3)
             dt = 0.0  # the offset is measured now: it starts decaying from here
         self._switched = False
-        norm = float(np.linalg.norm(self._offset))
-        if norm <= 1e-9:
+        if float(np.linalg.norm(self._offset)) <= 1e-9:
             return desired
         # The offset closes at blend_rate_m_s, slowing down over its last BLEND_TAU_S (an exponential
         # tail): cut off at full rate, the command's velocity stopped dead and the vehicles overshot
         # a 0.18 m lateral step by 0.1 m into their neighbours (/tmp/srK3).
-        speed = min(self.blend_rate_m_s, norm / BLEND_TAU_S)
-        step = speed * dt
-        if step >= norm or norm < 0.005:
-            self._offset = np.zeros(3)
+        self._offset, rate = ramp_toward(self._offset, np.zeros(3), self.blend_rate_m_s, BLEND_TAU_S, dt,
+                                         0.005)
+        if not self._offset.any():
             return desired
-        self._offset *= (norm - step) / norm
-        unit = self._offset / float(np.linalg.norm(self._offset))
-        vel = np.add(desired.vel_map_m_s, -speed * unit)
-        return Setpoint(_t3(np.add(desired.pos_map_m, self._offset)), _t3(vel), desired.acc_map_m_s2,
-                        desired.yaw_rad)
+        return Setpoint(_t3(np.add(desired.pos_map_m, self._offset)), _t3(np.add(desired.vel_map_m_s, rate)),
+                        desired.acc_map_m_s2, desired.yaw_rad)
 
     def landing_offset(self, spacing_m: float, obstacles: Sequence[Obstacle] = (),
                        wall_clearance_m: float = 0.0) -> np.ndarray:

@@ -16,12 +16,19 @@ import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
 from swarmpilot.comms.messages import Command, CommandAck, LeaderTrajectory, Mission, Obstacle, VehicleState
-from swarmpilot.daemon.follower import Estimate, FollowerCore, FollowerOutput, ObstacleBoxes, Setpoint
+from swarmpilot.daemon.follower import (
+    Estimate,
+    FollowerCore,
+    FollowerOutput,
+    ObstacleBoxes,
+    Setpoint,
+    ramp_toward,
+)
 from swarmpilot.daemon.lifecycle import AIRBORNE, WIRE_NAME, Event, Lifecycle, State, Transition
 from swarmpilot.errors import InputError
 
@@ -141,6 +148,17 @@ def column_blocked(obstacles: list[Obstacle], pos_map_m, radius_m: float,
     return None
 
 
+class _Descent(NamedTuple):
+    """LANDING's offboard descent: straight down from (x_m, y_m, z0_m) at t0_s to z_goal_m (map)."""
+
+    x_m: float
+    y_m: float
+    z0_m: float
+    t0_s: float
+    z_goal_m: float
+    yaw_rad: float
+
+
 class VehicleDaemon:
     """swarmpilotd for one vehicle. Constructing does no I/O; start() opens, tick() runs one loop period.
 
@@ -234,8 +252,7 @@ class VehicleDaemon:
         self._land_applied = np.zeros(3)  # the part of it in the command (it ramps at LAND_MOVE_M_S)
         self._land_ramp_t_s: float | None = None
         self._last_sp: Setpoint | None = None  # the last map setpoint sent
-        # LANDING's offboard descent: (x, y, z at the start, t start, z goal, yaw), None: LAND at once
-        self._descent: tuple[float, float, float, float, float, float] | None = None
+        self._descent: _Descent | None = None  # LANDING's offboard descent; None: LAND at once
         self._land_spot: tuple[int, np.ndarray] | None = None  # the worker's (generation, result)
         self._spot_gen = 0
         self._spot_pending = False  # the worker computes the landing spot
@@ -409,7 +426,7 @@ class VehicleDaemon:
         d = self._descent
         if d is not None:
             # the loop streams the descent; LAND from the handover height (or after a generous time)
-            timeout_s = (d[2] - d[4]) / LAND_DESCENT_M_S + 10.0
+            timeout_s = (d.z0_m - d.z_goal_m) / LAND_DESCENT_M_S + 10.0
             if not self.bridge.telemetry.wait_for(self._descent_done, timeout_s):
                 self.counters["descent_timeout"] += 1
             if self.lifecycle.state is not State.LANDING:
@@ -996,27 +1013,19 @@ class VehicleDaemon:
         goal = np.zeros(3) if self._land_offset is None else np.asarray(self._land_offset, dtype=float)
         dt = 0.0 if self._land_ramp_t_s is None else min(max(now - self._land_ramp_t_s, 0.0), 0.5)
         self._land_ramp_t_s = now
-        d = goal - self._land_applied
-        n = float(np.linalg.norm(d))
-        if n < 1e-9 and not self._land_applied.any():
+        if not goal.any() and not self._land_applied.any():
             return cmd
         # full speed, then an exponential tail over its last LAND_MOVE_TAU_S: cut off at full speed, the
         # vehicle overshot its spot by 0.3 m and began to land still moving (/tmp/s13t_1)
-        speed = min(LAND_MOVE_M_S, n / LAND_MOVE_TAU_S)
-        step = speed * dt
-        vff = np.zeros(3)
-        if n <= step or n < 0.002:
-            self._land_applied = goal.copy()
-        else:
-            self._land_applied = self._land_applied + d * (step / n)
-            vff = d * (speed / n)
+        self._land_applied, vff = ramp_toward(self._land_applied, goal, LAND_MOVE_M_S, LAND_MOVE_TAU_S, dt,
+                                              0.002)
         sp = Setpoint(_t3(np.add(cmd.pos_map_m, self._land_applied)), _t3(np.add(cmd.vel_map_m_s, vff)),
                       cmd.acc_map_m_s2, cmd.yaw_rad)
         sp, _rep = self.follower.safety.apply(sp, now, est.pos_map_m if est else None,
                                               est.vel_map_m_s if est else None)
         return sp
 
-    def _plan_descent(self, now: float) -> tuple[float, float, float, float, float, float] | None:
+    def _plan_descent(self, now: float) -> _Descent | None:
         """LANDING's offboard descent from the last setpoint, or None (LAND at once): no estimate or
         setpoint, already low, or a mapped obstacle below (the autopilot's LAND senses the ground)."""
         est, sp = self.estimate(), self._last_sp
@@ -1030,7 +1039,7 @@ class VehicleDaemon:
                           floor) is not None:
             return None
         x, y, z = sp.pos_map_m
-        return (x, y, max(z, z_goal), now, z_goal, sp.yaw_rad)
+        return _Descent(x, y, max(z, z_goal), now, z_goal, sp.yaw_rad)
 
     def _in_offboard(self) -> bool:
         """The autopilot flies the setpoint stream (its offboard mode, the stream running)."""
@@ -1043,10 +1052,11 @@ class VehicleDaemon:
             return False
 
     def _send_descent(self, now: float, est: Estimate | None) -> FollowerOutput:
-        x, y, z0, t0, z_goal, yaw = self._descent
-        z = max(z_goal, z0 - LAND_DESCENT_M_S * max(now - t0, 0.0))
-        vz = -LAND_DESCENT_M_S if z > z_goal else 0.0
-        sp, rep = self.follower.safety.apply(Setpoint((x, y, z), (0.0, 0.0, vz), (0.0, 0.0, 0.0), yaw), now,
+        d = self._descent
+        z = max(d.z_goal_m, d.z0_m - LAND_DESCENT_M_S * max(now - d.t0_s, 0.0))
+        vz = -LAND_DESCENT_M_S if z > d.z_goal_m else 0.0
+        sp, rep = self.follower.safety.apply(Setpoint((d.x_m, d.y_m, z), (0.0, 0.0, vz), (0.0, 0.0, 0.0),
+                                                      d.yaw_rad), now,
                                              est.pos_map_m if est else None, est.vel_map_m_s if est else None)
         self._send(sp)
         return FollowerOutput(sp, None, None, safety=rep)
@@ -1057,7 +1067,7 @@ class VehicleDaemon:
         if d is None:
             return True
         ap = self.autopilot_estimate()
-        return ap is not None and ap.pos_map_m[2] <= d[4] + LAND_HANDOVER_TOL_M
+        return ap is not None and ap.pos_map_m[2] <= d.z_goal_m + LAND_HANDOVER_TOL_M
 
     def landing_offset(self) -> np.ndarray:
         """Horizontal move from the final slot to this vehicle's landing spot, as the worker computes it."""
