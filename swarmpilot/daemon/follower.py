@@ -113,6 +113,25 @@ def ramp_toward(cur: np.ndarray, goal: np.ndarray, max_speed_m_s: float, tau_s: 
     return cur + d * (step / n), d * (speed / n)
 
 
+def same_motion_until(a: LeaderTrajectory, b: LeaderTrajectory, t_s: float) -> bool:
+    """True if trajectories a and b move the leader (and the shape) identically up to time t_s: b is
+    a republication of a, or a replan that changes only what comes after t_s. The segment running at
+    t_s may be cut short in b (a replan starts mid-segment) as long as both still run it at t_s."""
+    if (a.t0_s, a.start_pos_map_m, a.start_heading_rad, a.start_v_h_m_s, a.shape, a.migration_radius_m) != (
+            b.t0_s, b.start_pos_map_m, b.start_heading_rad, b.start_v_h_m_s, b.shape, b.migration_radius_m):
+        return False
+    t = a.t0_s
+    for sa, sb in zip(a.segments, b.segments, strict=False):
+        if t >= t_s:
+            return True
+        if sa != sb:
+            same_inputs = (sa.v_h_m_s, sa.v_v_m_s, sa.omega_rad_s, sa.alpha_rad) == (
+                sb.v_h_m_s, sb.v_v_m_s, sb.omega_rad_s, sb.alpha_rad)
+            return same_inputs and sa.alpha_rad == 0.0 and t + min(sa.duration_s, sb.duration_s) >= t_s
+        t += sa.duration_s
+    return t >= t_s or len(a.segments) == len(b.segments)
+
+
 def _ahead(sp: Setpoint, lead_s: float) -> Setpoint:
     """The setpoint extrapolated lead_s ahead with its own velocity and acceleration."""
     if lead_s <= 0.0:
@@ -412,6 +431,7 @@ class FollowerCore:
         self._offset = np.zeros(3)  # command - slot, decaying at blend_rate_m_s
         self._following = False
         self._switched = False  # a new trajectory since the last step
+        self._continuous = True  # every switch since the last step kept the motion up to that step
         self._last_step_s: float | None = None
 
     # inputs ------------------------------------------------------------------------------------
@@ -421,17 +441,7 @@ class FollowerCore:
         old, path = self.traj_msg, self._path
         if old is None or path is None or len(path) == 0:
             return False
-        if (old.t0_s, old.start_pos_map_m, old.start_heading_rad, old.shape, old.migration_radius_m) != (
-                msg.t0_s, msg.start_pos_map_m, msg.start_heading_rad, msg.shape, msg.migration_radius_m):
-            return False
-        t_built, t = path.end_t_s, old.t0_s
-        for a, b in zip(old.segments, msg.segments, strict=False):
-            if a != b:
-                return False
-            t += a.duration_s
-            if t > t_built:
-                return True
-        return len(old.segments) == len(msg.segments)
+        return same_motion_until(old, msg, path.end_t_s)
 
     def set_trajectory(self, msg: LeaderTrajectory) -> bool:
         """Adopt a gate-accepted trajectory; False (and counted) if the formation model refuses it.
@@ -452,6 +462,7 @@ class FollowerCore:
         except (InputError, ValueError, IndexError):
             self.counters["bad_trajectory"] += 1
             return False
+        self._continuous = same and (self._continuous or not self._switched)
         self.traj_msg, self._traj, self._shape, self._path = msg, traj, shape, path
         self._received_s = self._clock()
         self._switched = True
@@ -569,7 +580,13 @@ class FollowerCore:
         its rate fed forward. The slot itself (`desired`, the formation error's reference) is untouched."""
         if self.blend_rate_m_s <= 0.0:
             return desired
-        if (self._switched or not self._following) and self.last_cmd is not None:
+        switched = self._switched and not (self._continuous and self._following)
+        # A receding-horizon replan (or a republication) that keeps the motion up to the last step is
+        # continuous: the offset is not measured again. Measured against the last command carried on
+        # for BLEND_LEAD_MAX_S, every replan after a 0.2-0.3 s loop gap at 0.6 m/s left a fresh 0.06 m
+        # offset whose closing rate (0.12 m/s) was fed forward, and a rear follower ran 0.2 m ahead of
+        # its slot into the one ahead (/tmp/s23t_1, 0.307 m; contact at 0.30 m).
+        if (switched or not self._following) and self.last_cmd is not None:
             # where the last command was heading by now, against the new slot; carried on for at most
             # BLEND_LEAD_MAX_S: after a 0.5 s loop stall at the formation's stop the last command's
             # 0.5 m/s put the blended command 0.2 m past the stopped slot, and the rear follower

@@ -505,3 +505,33 @@ def test_a_slot_that_stops_after_a_loop_stall_is_not_overrun_by_the_blend():
     # the last command carried on for at most BLEND_LEAD_MAX_S (0.05 m at 0.5 m/s), not the whole 0.5 s
     assert before.cmd.pos_map_m[0] + 0.5 * 0.1 - after.desired.pos_map_m[0] == pytest.approx(lead, abs=1e-6)
     assert lead <= 0.5 * 0.1 + 1e-6
+
+
+def test_a_replan_that_changes_only_the_future_leaves_the_command_on_the_slot_after_a_loop_gap():
+    clk = Clock()
+    f = FollowerCore(1, stale_after_s=10.0, blend_rate_m_s=0.5, lead_s=0.12, clock=clk)
+    f.set_trajectory(traj_msg([(30.0, 0.6, 0.0, 0.0)]))
+    clk.t = T0 + 2.0
+    f.step(None)
+    # 0.3 s later (a starved loop) a replan arrives that brakes from T0 + 3.0 on, and a republication
+    replan = traj_msg([(3.0, 0.6, 0.0, 0.0), (1.0, 0.3, 0.0, 0.0)], seq=1)
+    for msg in (replan, traj_msg([(3.0, 0.6, 0.0, 0.0), (1.0, 0.3, 0.0, 0.0)], seq=2)):
+        clk.t += 0.3
+        f.set_trajectory(msg)
+        out = f.step(None)
+        assert out.cmd.pos_map_m[0] == pytest.approx(out.desired.pos_map_m[0] + 0.6 * 0.12, abs=1e-9)
+        assert out.cmd.vel_map_m_s[0] == pytest.approx(0.6, abs=1e-9)  # no closing rate fed forward
+
+
+def test_same_motion_until_tells_a_replan_of_the_future_from_one_that_rewrites_the_past():
+    from swarmpilot.daemon.follower import same_motion_until
+
+    old = traj_msg([(30.0, 0.6, 0.0, 0.0)])
+    cut = traj_msg([(3.0, 0.6, 0.0, 0.0), (1.0, 0.3, 0.0, 0.0)], seq=1)  # brakes from T0 + 3
+    assert same_motion_until(old, cut, T0 + 2.9) and same_motion_until(old, old, T0 + 100.0)
+    assert not same_motion_until(old, cut, T0 + 3.1)
+    assert not same_motion_until(old, traj_msg([(30.0, 0.6, 0.0, 0.0)], start=(2.0, 1.05, 1.2)), T0 + 0.5)
+    assert not same_motion_until(old, traj_msg([(30.0, 0.6, 0.0, 0.0)], t0=T0 + 0.1), T0 + 0.5)
+    assert not same_motion_until(old, traj_msg([(30.0, 0.6, 0.0, 0.05)]), T0 + 0.5)
+    short = traj_msg([(1.0, 0.6, 0.0, 0.0)])  # ends (stands) at T0 + 1
+    assert not same_motion_until(short, old, T0 + 1.5) and same_motion_until(short, old, T0 + 0.9)
