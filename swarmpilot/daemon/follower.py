@@ -511,7 +511,12 @@ class FollowerCore:
         ahead, behind = self._traj.state_at(now + h), self._traj.state_at(now - h)
         a_h = (ahead.v_h_m_s - behind.v_h_m_s) / ACC_WINDOW_S
         a_v = (ahead.v_v_m_s - behind.v_v_m_s) / ACC_WINDOW_S
-        des = follower_desired_states(shape, self._path, st.v_h_m_s, st.v_v_m_s, a_h, a_v)
+        # The same window for the speed steps of followers off the path's axis where its curvature
+        # steps: a rear follower at q = -0.5 whose slot braked from 0.6 to 0.37 m/s in one step at a
+        # corner overshot it by 0.19 m towards the one ahead (/tmp/s32t_2, 0.308 m; contact at 0.30 m).
+        w_m = h * abs(st.v_h_m_s)
+        des = follower_desired_states(shape, self._path, st.v_h_m_s, st.v_v_m_s, a_h, a_v,
+                                      curvature_window_m=w_m if w_m > 1e-4 else None)
         k = shape.index_of(self.vehicle_id)
         vel = np.array(des.vel_map_m_s[k], dtype=float)
         acc = np.array(des.acc_map_m_s2[k], dtype=float)

@@ -42,6 +42,7 @@ def follower_desired_states(
     fixed_yaw_rad=None,
     lateral_rate_m_s=None,
     lateral_acc_m_s2=None,
+    curvature_window_m=None,
 ) -> FollowerStates:
     """Every follower's desired state, exactly DESIGN 4, with the exact time derivatives.
 
@@ -58,6 +59,11 @@ def follower_desired_states(
     While the shape deforms (q_i scaled by lambda(t), DESIGN 5), pass dq_i/dt and d2q_i/dt2 as
     ``lateral_rate_m_s`` / ``lateral_acc_m_s2`` (broadcast to (..., n)); they add q' n to the velocity
     and q'' n - 2 q' k v_h T to the acceleration.
+
+    ``curvature_window_m`` (w > 0) adds the rate of f over the arc s_i - w .. s_i + w to the tangential
+    acceleration, v_h^2 (f(s_i + w) - f(s_i - w)) / 2w: k is piecewise constant, so a follower off the
+    path's axis changes speed in a step where k does, and the central difference spreads that step's
+    acceleration over the window (for a feed-forward; the exact velocity is unchanged).
     """
     s_l = np.asarray(path.end_arc_m if leader_arc_m is None else leader_arc_m, dtype=float)
     z_l = np.asarray(path.end_pos_map_m[2] if leader_z_m is None else leader_z_m, dtype=float)
@@ -90,6 +96,11 @@ def follower_desired_states(
         vel[..., 1] += qd * c
         an = an + qdd
         at = at - 2.0 * qd * kap * v_h
+    if curvature_window_m is not None and curvature_window_m > 0.0:
+        w = float(curvature_window_m)
+        kap_ahead = path._eval(s_l[..., None] - p + w)[3]
+        kap_behind = path._eval(s_l[..., None] - p - w)[3]
+        at = at - q * (kap_ahead - kap_behind) / (2.0 * w) * v_h * v_h
     acc = np.empty_like(pos)
     acc[..., 0] = at * c - an * sn
     acc[..., 1] = at * sn + an * c

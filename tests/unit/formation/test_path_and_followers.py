@@ -255,6 +255,33 @@ def test_feed_forward_equals_finite_differences_of_positions():
     np.testing.assert_allclose(f0.yaw_rate_rad_s, yaw_fd, atol=1e-7)
 
 
+def test_curvature_window_spreads_an_off_axis_followers_speed_step_into_its_acceleration():
+    # straight, then a right arc (k = -1): the follower at q = -0.5 (inside) slows from 0.6 to 0.3 m/s
+    shape = FormationShape("one", 0.15, (FollowerSlot(1, 1.0, -0.5, 0.0),))
+    v = 0.6
+    segs = (LeaderSegment(2.0, v, 0.0, 0.0), LeaderSegment(3.0, v, 0.0, -v))
+    tr = LeaderTrajectory(0.0, (0.0, 0.0, 1.0), 0.0, segs)
+    w = 0.05
+    step_s = 1.2 + 1.0  # the leader's arc when the follower (p = 1) reaches the arc's start
+
+    def tangential_acc(s_leader, window):
+        path = LeaderPath()
+        path.append_trajectory(tr, s_leader / v)
+        fs = follower_desired_states(shape, path, v, curvature_window_m=window)
+        vel = fs.vel_map_m_s[0, :2]
+        return float(fs.acc_map_m_s2[0, :2] @ (vel / np.linalg.norm(vel))), float(np.linalg.norm(vel))
+
+    assert tangential_acc(step_s - 0.02, None)[0] == pytest.approx(0.0, abs=1e-9)  # exact: no rate yet
+    for ds in (-0.04, -0.01, 0.01, 0.04):  # inside the window: v^2 * (f_after - f_before) / 2w
+        acc, _speed = tangential_acc(step_s + ds, w)
+        assert acc == pytest.approx(v * v * (0.5 - 1.0) / (2 * w), rel=1e-6)
+    for ds in (-0.06, 0.06):  # outside it: none
+        assert tangential_acc(step_s + ds, w)[0] == pytest.approx(0.0, abs=1e-9)
+    # over the window (2w of arc at v: 2w / v seconds) the acceleration adds up to the speed step
+    assert v * v * (0.5 - 1.0) / (2 * w) * (2 * w / v) == pytest.approx(
+        tangential_acc(step_s + 0.1, None)[1] - tangential_acc(step_s - 0.1, None)[1], rel=1e-9)
+
+
 def test_vectorised_times_equal_one_call_per_time_and_fixed_yaw():
     shape = load_shape("paper-4")
     tr = LeaderTrajectory(
