@@ -106,7 +106,8 @@ class SimRunOptions:
 SITL_NICE = -15
 PLANNER_NICE = 5
 PLANNER_READY_S = 240.0  # how long sim run waits for a planner whose solver is built (before takeoff), s
-SIM_RUN_LEAD_S = 0.12  # follower.lead_s of the simulated vehicles (see VehicleConfigs)
+SIM_RUN_STALE_AFTER_S = 2.0  # follower.stale_after_s of the simulated vehicles (see VehicleConfigs)
+SIM_RUN_LEAD_S = 0.06  # follower.lead_s of the simulated vehicles (see VehicleConfigs)
 
 
 def _renice(pid: int, nice: int) -> int:
@@ -375,8 +376,15 @@ class SimRun:
             # lead_s: on straights at 0.7 m/s the vehicles trailed their commands by 0.10 m (0.14 s;
             # truth against the command at the same wall time, /tmp/srX1) while a bare bridge tracks
             # a 0.7 m/s ramp on the sitl to 0.01 m; commanding the slot 0.12 s ahead put the truth on
-            # the slot along track (srX2: formation error mean 0.0995 -> 0.080 m)
-            data["follower"] = {"drag_ff_1_s": self._drag_ff_1_s(), "lead_s": SIM_RUN_LEAD_S}
+            # the slot along track (srX2: formation error mean 0.0995 -> 0.080 m). Since the acceleration
+            # feed-forward gain (1 + MPC_XY_VEL_D_ACC) they track their commands within 0.01-0.04 m, and
+            # 0.12 s put them 0.02-0.14 m (median) ahead of their slots (/tmp/s34c_1, s35t_1): 0.06 s.
+            # stale_after_s: the planner runs at nice PLANNER_NICE beside ten daemons on two cores; a
+            # 1.2 s gap in its publications stopped corridor-10 dead at 0.5 m/s in a corner, and the
+            # re-blend 0.15 s later pushed a rear follower to 0.16 m from the wall (/tmp/s36t_1). Every
+            # plan runs seconds past its publication (to the target), and leader loss holds at once.
+            data["follower"] = {"drag_ff_1_s": self._drag_ff_1_s(), "lead_s": SIM_RUN_LEAD_S,
+                                "stale_after_s": SIM_RUN_STALE_AFTER_S}
             if self.mission.global_fix is not None:
                 # The autopilot's flow estimate drifts (0.2-0.5 m in a flight at the sitl's defaults): the
                 # daemons fly it corrected by the drift observed against the mission's global fixes (the
