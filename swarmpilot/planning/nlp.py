@@ -299,7 +299,7 @@ class _Core:
         d_end = states[-1][0:3] - P["target"]
         leq(ca.dot(d_end, d_end) - P["r_target"][0] ** 2)
         self.g, self.lbg, self.ubg = g, lbg, ubg
-        self.states, self.samples = states, samples
+        self.states, self.samples, self.taus = states, samples, taus
 
         self.time_cost = ca.sum1(delta)
         osc = ca.SX(0)
@@ -323,6 +323,8 @@ class _Core:
         prev_s = (P["x0"][0:3], P["x0"][3], ca.SX(0))
         for s, (sp, sphi, sA) in enumerate(self.samples):
             on = P["seg_on"][s]
+            k = int(self.step_ids[s])
+            wt = sample_time_weight(self.taus[k], P["dt"][0], lay.n_sub if k >= lay.n_ctrl else 1)
             for kk in range(K):
                 j = s * K + kk
                 q_fol = P["pair_fol"][3 * j:3 * j + 3]
@@ -331,9 +333,19 @@ class _Core:
                                        r_a, r_s, F, beta)
                 act = P["pair_act"][j]
                 g.append(r_a - d - RELAX_M * (1 - act))
-                obs_cost = obs_cost + act * pen * pen
+                obs_cost = obs_cost + act * pen * pen * wt
             prev_s = (sp, sphi, sA)
         return P["w_obs"][0] * obs_cost, g
+
+
+def sample_time_weight(tau, dt, n_in_step: int):
+    """The weight of a clearance sample's obstacle penalty: the time it stands for (its step's
+    duration over the step's samples) in units of dt, so that clutter costs the same per second in the
+    control and in the planning horizon. Summed per sample, a plan that hovered through the dense
+    control samples and crossed the clutter in a few long planning steps was cheaper, and the warm MPC
+    postponed the crossing replan after replan (Table I's rows went flat from c1 = 50). Control
+    samples weigh exactly 1."""
+    return tau * (1.0 / n_in_step) / dt
 
 
 def pair_distance(sample_b, sample_a, lam, fol, seg_on, obs_blk, ref, r_a, r_s, n_faces: int, beta: float):
@@ -363,9 +375,10 @@ def pair_distance(sample_b, sample_a, lam, fol, seg_on, obs_blk, ref, r_a, r_s, 
 #: Local variables z of a sample function: the state before the sample's step (5), its inputs (4)
 #: and duration, the state after it (5), lambda. A sample and the one before it depend on these only.
 _NZ = 16
-#: Sample parameters: seg_on, r_mig, r_a, r_s, fraction of the sample and of the sample before it;
-#: then per pair the follower's offset (ox, oy, h), ref and the obstacle block.
-_NQ0 = 6
+#: Sample parameters: seg_on, r_mig, r_a, r_s, fraction of the sample and of the sample before it,
+#: dt and the number of samples of the sample's step (its penalty's time weight); then per pair the
+#: follower's offset (ox, oy, h), ref and the obstacle block.
+_NQ0 = 8
 
 
 class _MappedPairs:
@@ -388,7 +401,7 @@ class _MappedPairs:
         po = core.p_off
         F, K = lay.n_faces, lay.k_pairs
         # the gather vector v = [x; p; constants]: constants 0 (A before the first step) and fractions
-        consts = [0.0] + sorted({float(f) for f in core.fracs} | {1.0})
+        consts = [0.0] + sorted({float(f) for f in core.fracs} | {1.0, float(lay.n_sub)})
         c_at = {c: self.n_x + self.n_p + i for i, c in enumerate(consts)}
         self.consts = np.array(consts)
         groups: dict[tuple[str, str], list[tuple[list[int], list[int], list[int]]]] = {}
@@ -405,7 +418,8 @@ class _MappedPairs:
             z = xp + list(range(nb * k, nb * k + NW)) + [tau] + list(range(nb * k + NW, nb * (k + 1))) \
                 + [nb * ns + lay.n_plan]
             q = [i + self.n_x for i in (po["seg_on"] + s, po["r_mig"], po["r_a"], po["r_s"])]
-            q += [c_at[fb], c_at[fa]]
+            n_in = float(lay.n_sub if k >= lay.n_ctrl else 1)
+            q += [c_at[fb], c_at[fa], po["dt"] + self.n_x, c_at[n_in]]
             js = [s * K + kk for kk in range(K)]
             for j in js:
                 q += [i + self.n_x for i in (po["pair_fol"] + 3 * j, po["pair_fol"] + 3 * j + 1,
@@ -415,14 +429,15 @@ class _MappedPairs:
         self.groups = groups
 
     def sample_function(self, kind: tuple[str, str]) -> ca.Function:
-        """(z, q) -> (d, pen2), K each: the sample's pairs' distances and squared penalty ratios."""
+        """(z, q) -> (d, pen2), K each: the sample's pairs' distances and time-weighted squared penalty
+        ratios (sample_time_weight)."""
         lay, beta = self.core.lay, self.beta
         F, K = lay.n_faces, lay.k_pairs
         nq_pair = 4 + 4 * F
         z = ca.SX.sym("z", _NZ)
         q = ca.SX.sym("q", _NQ0 + K * nq_pair)
         xp, w, tau, xe, lam = z[0:5], z[5:9], z[9], z[10:15], z[15]
-        seg_on, r_mig, r_a, r_s, f_b, f_a = q[0], q[1], q[2], q[3], q[4], q[5]
+        seg_on, r_mig, r_a, r_s, f_b, f_a, dt, n_in = q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7]
 
         def at(which, frac):
             if which == "start":
@@ -434,12 +449,13 @@ class _MappedPairs:
             return sp, sphi, xp[4] + w[3]
 
         sb, sa = at(kind[1], f_b), at(kind[0], f_a)
+        wt = tau * (1.0 / n_in) / dt  # sample_time_weight with the step's sample count as data
         ds, pens = [], []
         for kk in range(K):
             qk = q[_NQ0 + kk * nq_pair:_NQ0 + (kk + 1) * nq_pair]
             d, pen = pair_distance(sb, sa, lam, qk[0:3], seg_on, qk[4:], qk[3], r_a, r_s, F, beta)
             ds.append(d)
-            pens.append(pen * pen)
+            pens.append(pen * pen * wt)
         return ca.Function("pairs_" + "_".join(kind), [z, q], [ca.vertcat(*ds), ca.vertcat(*pens)])
 
     def problem(self):
