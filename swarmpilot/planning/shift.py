@@ -134,6 +134,16 @@ def shift(lay: nlpmod.Layout, st: SolverState, now_s: float, dt_s: float, delta_
         # lies in (those before a turn, which moves to the next piece)
         exact = False
         turns_in = [j for j in range(ka + 1, kb + 1) if st.flags[j]]
+        if st.flags[ka] and abs(a - T[ka]) < _EPS_S:
+            # a turn step shorter than dt that starts on this boundary (a turn in the first planning
+            # step lands on a control boundary of every shift by whole dt): this piece makes the turn
+            # and stands for dt. It used to take the inputs of the step after, which dropped the turn
+            # and chased the pivoted position in one arc (tight-corner, c1 75, the replan at 6 s:
+            # v_h 1.5, omega 11; infeasible, and every later replan held at the wall)
+            if turns_in:
+                return None
+            pieces.append([a, b, ka, True, True])
+            continue
         if len(turns_in) > 1:
             return None
         src = ka if turns_in else step_of(0.5 * (a + b))
