@@ -138,3 +138,20 @@ def test_a_turn_whose_start_falls_inside_a_control_step_moves_to_the_next_step_b
     nW, _, _, _ = nlpmod.unpack_x(LAY, sh.x0)
     assert sh.flags.sum() == 1 and int(np.nonzero(sh.flags)[0][0]) == LAY.n_ctrl
     assert nW[LAY.n_ctrl, 3] == pytest.approx(0.7) and nW[LAY.n_ctrl, 1] == 0.0
+
+
+def test_a_short_turn_step_that_starts_on_a_new_control_boundary_keeps_its_turn():
+    # the turn is the first planning step and shorter than dt: a shift by whole control steps puts
+    # its start exactly on a new control boundary (tight-corner's replan at 6 s dropped it)
+    flags = [False] * LAY.n_steps
+    flags[LAY.n_ctrl] = True
+    st, W, X, taus = _solution([0.1, 0.6, 0.8, 1.1], flags)
+    sh = shift(LAY, st, 10.0 + 2 * DT, DT, 0.1, 3.0, X[1].copy(), (-0.5, 0.5), 1.0)
+    assert sh is not None and not sh.exact
+    nW, nX, _, _ = nlpmod.unpack_x(LAY, sh.x0)
+    k = LAY.n_ctrl - 2
+    assert sh.flags.sum() == 1 and bool(sh.flags[k])
+    assert nW[k, 3] == pytest.approx(0.7) and nW[k, 1] == 0.0 and nW[k, 2] == 0.0
+    # the pivot puts the leader where the old turn did, and the inputs stay within their bounds
+    np.testing.assert_allclose(nX[k, :2], X[LAY.n_ctrl, :2], atol=1e-9)
+    assert np.all(nW[:, 1] <= 1.0 + 1e-12)
