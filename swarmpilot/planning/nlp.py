@@ -324,7 +324,7 @@ class _Core:
         for s, (sp, sphi, sA) in enumerate(self.samples):
             on = P["seg_on"][s]
             k = int(self.step_ids[s])
-            wt = sample_time_weight(self.taus[k], P["dt"][0])
+            wt = sample_time_weight(self.taus[k], P["dt"][0], lay.n_sub if k >= lay.n_ctrl else 1)
             for kk in range(K):
                 j = s * K + kk
                 q_fol = P["pair_fol"][3 * j:3 * j + 3]
@@ -338,17 +338,14 @@ class _Core:
         return P["w_obs"][0] * obs_cost, g
 
 
-def sample_time_weight(tau, dt):
-    """The weight of a clearance sample's obstacle penalty: its step's duration in units of dt.
-
-    Summed per sample, a plan that hovered through the dense control samples and crossed the clutter
-    in a few long planning steps was cheaper, and the warm MPC postponed the crossing replan after
-    replan (Table I's rows went flat from c1 = 50). Each sample is charged for its whole step, so a
-    second of clutter costs at least as much in the planning horizon (n_sub samples per step) as in
-    the control horizon: postponing a crossing never pays. The exact time integral (tau / n_sub per
-    planning sample) kept the rows flat from c1 = 50 to 1000 (20 scenarios, seed 7: 0-maneuver
-    solutions 2/5/7/7/7/7/7). Control samples weigh exactly 1."""
-    return tau / dt
+def sample_time_weight(tau, dt, n_in_step: int):
+    """The weight of a clearance sample's obstacle penalty: the time it stands for (its step's
+    duration over the step's samples) in units of dt, so that clutter costs the same per second in the
+    control and in the planning horizon. Summed per sample, a plan that hovered through the dense
+    control samples and crossed the clutter in a few long planning steps was cheaper, and the warm MPC
+    postponed the crossing replan after replan (Table I's rows went flat from c1 = 50). Control
+    samples weigh exactly 1."""
+    return tau * (1.0 / n_in_step) / dt
 
 
 def pair_distance(sample_b, sample_a, lam, fol, seg_on, obs_blk, ref, r_a, r_s, n_faces: int, beta: float):
@@ -379,9 +376,9 @@ def pair_distance(sample_b, sample_a, lam, fol, seg_on, obs_blk, ref, r_a, r_s, 
 #: and duration, the state after it (5), lambda. A sample and the one before it depend on these only.
 _NZ = 16
 #: Sample parameters: seg_on, r_mig, r_a, r_s, fraction of the sample and of the sample before it,
-#: dt (the penalty's time weight); then per pair the follower's offset (ox, oy, h), ref and the
-#: obstacle block.
-_NQ0 = 7
+#: dt and the number of samples of the sample's step (its penalty's time weight); then per pair the
+#: follower's offset (ox, oy, h), ref and the obstacle block.
+_NQ0 = 8
 
 
 class _MappedPairs:
@@ -404,7 +401,7 @@ class _MappedPairs:
         po = core.p_off
         F, K = lay.n_faces, lay.k_pairs
         # the gather vector v = [x; p; constants]: constants 0 (A before the first step) and fractions
-        consts = [0.0] + sorted({float(f) for f in core.fracs} | {1.0})
+        consts = [0.0] + sorted({float(f) for f in core.fracs} | {1.0, float(lay.n_sub)})
         c_at = {c: self.n_x + self.n_p + i for i, c in enumerate(consts)}
         self.consts = np.array(consts)
         groups: dict[tuple[str, str], list[tuple[list[int], list[int], list[int]]]] = {}
@@ -421,7 +418,8 @@ class _MappedPairs:
             z = xp + list(range(nb * k, nb * k + NW)) + [tau] + list(range(nb * k + NW, nb * (k + 1))) \
                 + [nb * ns + lay.n_plan]
             q = [i + self.n_x for i in (po["seg_on"] + s, po["r_mig"], po["r_a"], po["r_s"])]
-            q += [c_at[fb], c_at[fa], po["dt"] + self.n_x]
+            n_in = float(lay.n_sub if k >= lay.n_ctrl else 1)
+            q += [c_at[fb], c_at[fa], po["dt"] + self.n_x, c_at[n_in]]
             js = [s * K + kk for kk in range(K)]
             for j in js:
                 q += [i + self.n_x for i in (po["pair_fol"] + 3 * j, po["pair_fol"] + 3 * j + 1,
@@ -439,7 +437,7 @@ class _MappedPairs:
         z = ca.SX.sym("z", _NZ)
         q = ca.SX.sym("q", _NQ0 + K * nq_pair)
         xp, w, tau, xe, lam = z[0:5], z[5:9], z[9], z[10:15], z[15]
-        seg_on, r_mig, r_a, r_s, f_b, f_a, dt = q[0], q[1], q[2], q[3], q[4], q[5], q[6]
+        seg_on, r_mig, r_a, r_s, f_b, f_a, dt, n_in = q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7]
 
         def at(which, frac):
             if which == "start":
@@ -451,7 +449,7 @@ class _MappedPairs:
             return sp, sphi, xp[4] + w[3]
 
         sb, sa = at(kind[1], f_b), at(kind[0], f_a)
-        wt = sample_time_weight(tau, dt)
+        wt = tau * (1.0 / n_in) / dt  # sample_time_weight with the step's sample count as data
         ds, pens = [], []
         for kk in range(K):
             qk = q[_NQ0 + kk * nq_pair:_NQ0 + (kk + 1) * nq_pair]
