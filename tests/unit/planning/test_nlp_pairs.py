@@ -120,7 +120,7 @@ def test_a_corridor_replan_reaches_the_same_optimum_with_either_formulation(monk
     # relative as well: x holds positions of up to 10 m, and the obstacle penalty's time weight
     # (a product with the step duration) moves the optimum by rounding alone by 1.2e-8 at 2.1 m
     np.testing.assert_allclose(b.solver_state.x, a.solver_state.x, rtol=1e-8, atol=1e-8)
-    np.testing.assert_allclose(b.t_end_s, a.t_end_s, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.t_end_s, a.t_end_s, rtol=0, atol=1e-8)  # the sum of the deltas
     st = a.solver_state
     ca_, cb = np.asarray(nlps["inline"].cost_fn(st.x, st.p)), np.asarray(nlps["map"].cost_fn(st.x, st.p))
     np.testing.assert_allclose(cb, ca_, rtol=1e-12, atol=1e-12)
