@@ -138,32 +138,28 @@ def _pct(values: NDArray, q: float) -> float:
     return float(np.partition(values, k)[k])
 
 
-def _moments(weight: NDArray[np.float64], x0: int, y0: int
-             ) -> tuple[float, float, float, NDArray[np.float64]] | None:
+# a covariance as plain floats (xx, xy, yy): the 2x2 arithmetic on them in Python costs less than
+# numpy calls on 2x2 arrays
+Cov = tuple[float, float, float]
+
+
+def _moments(weight: NDArray[np.float32], x0: int, y0: int) -> tuple[float, float, float, Cov] | None:
     """Mass, centroid (image coords) and covariance of a weight image whose origin is (x0, y0)."""
     m = cv2.moments(weight, binaryImage=False)
     m00 = m["m00"]
     if m00 <= 1e-6:
         return None
-    cx, cy = m["m10"] / m00, m["m01"] / m00
-    cov = np.array([[m["mu20"], m["mu11"]], [m["mu11"], m["mu02"]]]) / m00
-    return m00, cx + x0, cy + y0, cov
+    return (m00, m["m10"] / m00 + x0, m["m01"] / m00 + y0,
+            (m["mu20"] / m00, m["mu11"] / m00, m["mu02"] / m00))
 
 
-def _axes(cov_true: NDArray[np.float64]) -> tuple[float, float, float] | None:
-    """Semi-axes (major, minor) and angle of the uniform ellipse with this covariance (S = 4 cov)."""
-    tr = cov_true[0, 0] + cov_true[1, 1]
-    det = cov_true[0, 0] * cov_true[1, 1] - cov_true[0, 1] ** 2
-    disc = math.sqrt(max(tr * tr / 4 - det, 0.0))
-    l1, l2 = tr / 2 + disc, tr / 2 - disc
-    if l2 <= 0:
-        return None
-    ang = 0.5 * math.atan2(2 * cov_true[0, 1], cov_true[0, 0] - cov_true[1, 1])
-    return 2 * math.sqrt(l1), 2 * math.sqrt(l2), ang
+# the outer and inner edges' scales of _fit_levels's ring models, as a column: scale 1 -+ 0.05, and 1
+_EDGES_3 = np.array([1.0 - 0.05, 1.0, 1.0 + 0.05, (1.0 - 0.05) * RHO, RHO, (1.0 + 0.05) * RHO])[:, None]
+_EDGES_1 = np.array([1.0, RHO])[:, None]
 
 
 def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, cv: float,
-                cov: NDArray[np.float64], sigma_px: float, fit_scale: bool = False
+                cov: Cov, sigma_px: float, fit_scale: bool = False
                 ) -> tuple[float, float] | None:
     """Least-squares white and black levels for the ring model with this geometry (window coords).
 
@@ -188,25 +184,29 @@ def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, 
 
     n_px, s_img, s_img2 = float(len(img)), float(img.sum()), float(img @ img)
 
-    def solve(scales: NDArray[np.float64]) -> tuple[list[float], list[float], list[float]] | None:
-        s = scales[:, None]
-        ef = erf(np.concatenate([(rn - s) * igk, (rn - s * RHO) * igk]))
-        d = ef[len(scales):]
-        d -= ef[:len(scales)]
+    def solve(edges: NDArray[np.float64]) -> tuple[list[float], list[float], list[float]] | None:
+        n = len(edges) // 2
+        ef = erf((rn - edges) * igk)
+        d = ef[n:]
+        d -= ef[:n]
         d *= 0.5  # ring coverage of each pixel
         # least squares of I = w (1 - d) + b d: the 2x2 normal equations, one per scale, from the sums
-        # of d, d^2 and d I (u = 1 - d)
-        sd1, sdd, sd = d.sum(1), np.einsum("ij,ij->i", d, d), d @ img
-        suu, sud, su = n_px - 2.0 * sd1 + sdd, sd1 - sdd, s_img - sd
-        det = suu * sdd - sud * sud
-        if not (det > 1e-9).all():
-            return None
-        w, b = (sdd * su - sud * sd) / det, (suu * sd - sud * su) / det
-        return w.tolist(), b.tolist(), (s_img2 - w * su - b * sd).tolist()
+        # of d, d^2 and d I (u = 1 - d); the few scalars in Python, cheaper than numpy calls on them
+        ws, bs, sse = [], [], []
+        for sd1, sdd, sd in zip(d.sum(1).tolist(), np.einsum("ij,ij->i", d, d).tolist(), (d @ img).tolist(),
+                                strict=True):
+            suu, sud, su = n_px - 2.0 * sd1 + sdd, sd1 - sdd, s_img - sd
+            det = suu * sdd - sud * sud
+            if not det > 1e-9:
+                return None
+            w, b = (sdd * su - sud * sd) / det, (suu * sd - sud * su) / det
+            ws.append(w)
+            bs.append(b)
+            sse.append(s_img2 - w * su - b * sd)
+        return ws, bs, sse
 
     if fit_scale:
-        step = 0.05
-        sol = solve(np.array([1.0 - step, 1.0, 1.0 + step]))
+        sol = solve(_EDGES_3)
         if sol is None:
             return None
         ws, bs, sse = sol
@@ -219,7 +219,7 @@ def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, 
         w = c[0] * ws[0] + c[1] * ws[1] + c[2] * ws[2]
         b = c[0] * bs[0] + c[1] * bs[1] + c[2] * bs[2]
     else:
-        sol = solve(np.array([1.0]))
+        sol = solve(_EDGES_1)
         if sol is None:
             return None
         w, b = sol[0][0], sol[1][0]
@@ -228,14 +228,15 @@ def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, 
     return w, b
 
 
-def _ellipse_coords(cu: float, cv: float, cov: NDArray[np.float64], xs: NDArray, ys: NDArray
+def _ellipse_coords(cu: float, cv: float, cov: Cov, xs: NDArray, ys: NDArray
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
     """Normalized radius r (1 on the edge of the uniform ellipse with this covariance) of pixels, and their
     signed distance outside the edge in pixels (first order), and the pixels per unit of r there."""
-    det = 16.0 * (cov[0, 0] * cov[1, 1] - cov[0, 1] * cov[1, 0])
+    sxx, sxy, syy = cov
+    det = 16.0 * (sxx * syy - sxy * sxy)
     if not det > 1e-12:
         return None
-    ia, ib, ic = 4.0 * cov[1, 1] / det, -4.0 * cov[0, 1] / det, 4.0 * cov[0, 0] / det  # (4 cov)^-1
+    ia, ib, ic = 4.0 * syy / det, -4.0 * sxy / det, 4.0 * sxx / det  # (4 cov)^-1
     dx, dy = xs - cu, ys - cv
     gx, gy = ia * dx + ib * dy, ib * dx + ic * dy
     r = np.sqrt(np.maximum(dx * gx + dy * gy, 1e-12))
@@ -244,8 +245,8 @@ def _ellipse_coords(cu: float, cv: float, cov: NDArray[np.float64], xs: NDArray,
 
 
 # window, mask, outer and inner ellipse (centre u, v, covariance), white, black
-_ResidualJob = tuple[NDArray[np.uint8], NDArray, tuple[float, float, NDArray],
-                     tuple[float, float, NDArray], float, float]
+_ResidualJob = tuple[NDArray[np.uint8], NDArray, tuple[float, float, Cov], tuple[float, float, Cov], float,
+                     float]
 
 
 def _model_residuals(jobs: list[_ResidualJob], sigma_px: float, max_px: int = 600) -> NDArray[np.float64]:
@@ -268,7 +269,7 @@ def _model_residuals(jobs: list[_ResidualJob], sigma_px: float, max_px: int = 60
         vals_l.append(roi[pts[:, 1], pts[:, 0]])
         row = [white, black]
         for cu, cv, cov in (outer, inner):  # per ellipse: centre and (4 cov)^-1, as plain floats
-            sxx, sxy, syy = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
+            sxx, sxy, syy = cov
             det = 16.0 * (sxx * syy - sxy * sxy)
             if not det > 1e-12:
                 bad[j], det = True, 1.0
@@ -317,7 +318,7 @@ class PatternDetector:
                  clock: Callable[[], float] = time.perf_counter) -> None:
         self.params = params or DetectorParams()
         # moments of a blurred, pixel-sampled disc exceed the disc's by this covariance
-        self._corr = (1.0 / 12.0 + self.params.psf_sigma_px**2) * np.eye(2)
+        self._var_c = 1.0 / 12.0 + self.params.psf_sigma_px**2
         self.stats = DetectorStats()
         self._tracks: list[PatternDetection] = []
         self._clock = clock
@@ -451,7 +452,7 @@ class PatternDetector:
         small rings one refinement pass and its shape test, and the first of duplicates."""
         p = self.params
         jobs = [j for _, j in pending if j is not None]
-        res = iter(_model_residuals(jobs, math.sqrt(self._corr[0, 0])).tolist() if jobs else ())
+        res = iter(_model_residuals(jobs, math.sqrt(self._var_c)).tolist() if jobs else ())
         out: list[PatternDetection] = []
         for det, job in pending:
             tol = p.residual_tolerance + p.residual_tolerance_px / det.semi_axes_px[1]
@@ -809,26 +810,28 @@ class PatternDetector:
         hole_d = cv2.dilate(hole, _K3, iterations=1)
         inner_sel = cv2.bitwise_and(hole_d, filled)
         roi_f = roi.astype(np.float32)
-        corr = self._corr
+        vc = self._var_c
         mask = out1
         for it in range(3):
             mo, mi = self._disc_moments(roi, white, black, hole_d, inner_sel, mask, x0, y0)
             if mo is None or mi is None:
                 self.stats.reject("moments")
                 return None
-            ax_o = _axes3(mo[3][0, 0] - corr[0, 0], mo[3][0, 1], mo[3][1, 1] - corr[1, 1])
+            s_out = (mo[3][0] - vc, mo[3][1], mo[3][2] - vc)
+            ax_o = _axes3(*s_out)
             # small rings: the levels decide the size, so refit them to the ellipse model (linear in W, B)
             if it == 1 or ax_o is None or ax_o[1] > SMALL_RING_PX:
                 break
-            levels = _fit_levels(roi_f, out2.view(bool), mo[1] - x0, mo[2] - y0, mo[3] - corr,
-                                 math.sqrt(corr[0, 0]), fit_scale=True)
+            levels = _fit_levels(roi_f, out2.view(bool), mo[1] - x0, mo[2] - y0, s_out, math.sqrt(vc),
+                                 fit_scale=True)
             if levels is None:
                 break
             white, black = levels
             mask = out2  # with fitted levels, a wider window keeps all of the blurred edge
-        ax_i = _axes3(mi[3][0, 0] - corr[0, 0], mi[3][0, 1], mi[3][1, 1] - corr[1, 1])
+        s_in = (mi[3][0] - vc, mi[3][1], mi[3][2] - vc)
+        ax_i = _axes3(*s_in)
         if ax_i is None:
-            ax_i = _axes(mi[3])
+            ax_i = _axes3(*mi[3])
         if ax_i is None:
             self.stats.reject("inner_shape")
             return None
@@ -852,10 +855,9 @@ class PatternDetector:
         if consistent:
             a, b, ang = ax_o  # type: ignore[misc]  # consistent implies ax_o is not None
             c_out = (mo[1], mo[2])
-            s_out = mo[3] - corr
             if not tracked:  # the model residual, for all candidates of the frame at once
-                job = (roi, out2, (mo[1] - x0, mo[2] - y0, s_out), (mi[1] - x0, mi[2] - y0, mi[3] - corr),
-                       white, black)
+                job = (roi, out2, (mo[1] - x0, mo[2] - y0, s_out), (mi[1] - x0, mi[2] - y0, s_in), white,
+                       black)
             # large rings: the refinement's shape test on these moments (as precise here: a bold 'o'
             # measures 0.20 against at most 0.06 for rendered rings), and no refinement pass
             if b > LARGE_RING_PX and not tracked and (abs(a_i / a - b_i / b) / RHO > p.similarity_tolerance
@@ -871,14 +873,14 @@ class PatternDetector:
                     and touches):
                 self.stats.reject("inconsistent")
                 return None
-            if not self._cut_ring_ok(roi_f, hole, (mi[1] - x0, mi[2] - y0, mi[3] - corr), b_i, white, black,
+            if not self._cut_ring_ok(roi_f, hole, (mi[1] - x0, mi[2] - y0, s_in), b_i, white, black,
                                      p.annulus_dark_min):
                 self.stats.reject("cut_ring")
                 return None
             from_inner = True
             a, b, ang = a_i / RHO, b_i / RHO, ang_i
             c_out = (mi[1], mi[2])
-            s_out = (mi[3] - corr) / RHO2
+            s_out = (s_in[0] / RHO2, s_in[1] / RHO2, s_in[2] / RHO2)
         if 2 * a < p.min_outer_diameter_px or 2 * a > p.max_outer_diameter_frac * h:
             self.stats.reject("size")
             return None
@@ -891,11 +893,10 @@ class PatternDetector:
             cv = mo[2] - (mo[2] - mi[2]) * k
             if math.hypot(cu - mo[1], cv - mo[2]) > 0.1 * a + 0.5:  # noise, not perspective
                 cu, cv = mo[1], mo[2]
-        s = ((float(s_out[0, 0]) * 4, float(s_out[0, 1]) * 4),
-             (float(s_out[1, 0]) * 4, float(s_out[1, 1]) * 4))
-        det = PatternDetection(float(cu), float(cv), (float(c_out[0]), float(c_out[1])), s,
-                               (float(mi[1]), float(mi[2])), (float(a), float(b)), float(ang),
-                               black, white, from_inner, bool(touches))
+        sxy4 = s_out[1] * 4
+        s = ((s_out[0] * 4, sxy4), (sxy4, s_out[2] * 4))
+        det = PatternDetection(cu, cv, c_out, s, (mi[1], mi[2]), (a, b), ang, black, white, from_inner,
+                               bool(touches))
         if tracked:
             return det
         assert pending is not None  # internal: a full search always collects its candidates
