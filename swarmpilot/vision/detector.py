@@ -158,7 +158,7 @@ _EDGES_3 = np.array([1.0 - 0.05, 1.0, 1.0 + 0.05, (1.0 - 0.05) * RHO, RHO, (1.0 
 _EDGES_1 = np.array([1.0, RHO])[:, None]
 
 
-def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, cv: float,
+def _fit_levels(roi: NDArray[np.uint8], sel: NDArray[np.bool_], cu: float, cv: float,
                 cov: Cov, sigma_px: float, fit_scale: bool = False
                 ) -> tuple[float, float] | None:
     """Least-squares white and black levels for the ring model with this geometry (window coords).
@@ -178,7 +178,7 @@ def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, 
     k = 1.0 / (sigma_px * math.sqrt(2.0))
     near = dist_out < 1.2  # the face margin can be thinner than the mask: leave the background out
     rn, igk = r[near], inv_grad[near] * k
-    img = roi_f[ys[near], xs[near]].astype(np.float64)
+    img = roi[ys[near], xs[near]].astype(np.float64)
     if len(img) < 6:
         return None
 
@@ -249,6 +249,26 @@ _ResidualJob = tuple[NDArray[np.uint8], NDArray, tuple[float, float, Cov], tuple
                      float]
 
 
+def _erf_approx(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """erf to within 5e-4 (Abramowitz and Stegun 7.1.27), about 3 times faster than scipy's on the model
+    residual's few thousand values: the residual is a test statistic (tolerances 0.17 and up), so this
+    error is immaterial; the level fit, whose result is a measurement, keeps the exact erf."""
+    a = np.abs(x)
+    p = a * 0.078108
+    p += 0.000972
+    p *= a
+    p += 0.230389
+    p *= a
+    p += 0.278393
+    p *= a
+    p += 1.0
+    p *= p
+    p *= p
+    np.reciprocal(p, out=p)
+    np.subtract(1.0, p, out=p)
+    return np.copysign(p, x, out=p)
+
+
 def _model_residuals(jobs: list[_ResidualJob], sigma_px: float, max_px: int = 600) -> NDArray[np.float64]:
     """Per job: RMS difference between the window and the ideal blurred ring (measured outer and inner
     ellipses, measured levels) over the mask, relative to the contrast. Letters and squares that pass the
@@ -287,7 +307,7 @@ def _model_residuals(jobs: list[_ResidualJob], sigma_px: float, max_px: int = 60
     dist = (r - 1.0) * r / np.maximum(np.hypot(gx, gy), 1e-9)  # px outside each edge
     near = dist[0] < 1.2  # leave the background beyond the face out
     k = 1.0 / (max(sigma_px, 0.3) * math.sqrt(2.0))
-    e = erf(dist[:, near] * -k)
+    e = _erf_approx(dist[:, near] * -k)
     white, black = c[0, near], c[1, near]
     res = (vals[near] - (white - (white - black) * 0.5 * (e[0] - e[1]))) / np.maximum(white - black, 1e-6)
     jn = jid[near]
@@ -532,9 +552,10 @@ class PatternDetector:
             small = cv2.resize(small, (small.shape[1] // 2, small.shape[0] // 2),
                                interpolation=cv2.INTER_AREA)
         k = max(1, int(round(block / 8.0)))
-        mean = np.rint(cv2.blur(small, (k, k), borderType=cv2.BORDER_REPLICATE) - 0.125).astype(np.int16)
-        # the offset is taken on the small image: bilinear enlargement commutes with it
-        thr = np.clip(mean - int(round(p.threshold_offset)), 0, 255).astype(np.uint8)
+        # the offset is taken on the small image: bilinear enlargement commutes with it; one cv2 call
+        # rounds (half to even, like np.rint) and saturates to 0..255
+        thr = cv2.subtract(cv2.blur(small, (k, k), borderType=cv2.BORDER_REPLICATE),
+                           0.125 + int(round(p.threshold_offset)), dtype=cv2.CV_8U)
         thr_full = cv2.resize(thr, (w, h), interpolation=cv2.INTER_LINEAR)
         return np.asarray(cv2.compare(gray, thr_full, cv2.CMP_LT), np.uint8)
 
@@ -610,7 +631,7 @@ class PatternDetector:
         inner_w = cv2.multiply(cv2.LUT(roi, wlut), inner_sel, dtype=cv2.CV_32F)
         return _moments(outer_w, x0, y0), _moments(inner_w, x0, y0)
 
-    def _cut_ring_ok(self, roi_f: NDArray, hole: NDArray[np.uint8], inner: tuple[float, float, NDArray],
+    def _cut_ring_ok(self, roi: NDArray[np.uint8], hole: NDArray[np.uint8], inner: tuple[float, float, Cov],
                      b_i: float, white: float, black: float, need: float) -> bool:
         """A cut pattern still shows an elliptic hole (squares and letters do not) inside a mostly dark
         annulus where the ring should be (thin drawn circles do not)."""
@@ -622,7 +643,7 @@ class PatternDetector:
         dev = e[0] * b_i
         if _pct(dev, 95) - _pct(dev, 5) > 1.6 + 0.05 * b_i:
             return False
-        hh, ww = roi_f.shape
+        hh, ww = roi.shape
         yy, xx = np.mgrid[0:hh, 0:ww]
         ea = _ellipse_coords(inner[0], inner[1], inner[2], xx.ravel(), yy.ravel())
         if ea is None:
@@ -630,7 +651,7 @@ class PatternDetector:
         ann = (ea[0] > 1.25) & (ea[0] < 0.85 / RHO)
         if ann.sum() < 8:
             return False
-        dark = roi_f.ravel()[ann] < 0.5 * (white + black)
+        dark = roi.ravel()[ann] < 0.5 * (white + black)
         return float(dark.mean()) >= need
 
     # --- refinement on drawn masks -----------------------------------------------------------
@@ -809,7 +830,6 @@ class PatternDetector:
             return None
         hole_d = cv2.dilate(hole, _K3, iterations=1)
         inner_sel = cv2.bitwise_and(hole_d, filled)
-        roi_f = roi.astype(np.float32)
         vc = self._var_c
         mask = out1
         for it in range(3):
@@ -822,7 +842,7 @@ class PatternDetector:
             # small rings: the levels decide the size, so refit them to the ellipse model (linear in W, B)
             if it == 1 or ax_o is None or ax_o[1] > SMALL_RING_PX:
                 break
-            levels = _fit_levels(roi_f, out2.view(bool), mo[1] - x0, mo[2] - y0, s_out, math.sqrt(vc),
+            levels = _fit_levels(roi, out2.view(bool), mo[1] - x0, mo[2] - y0, s_out, math.sqrt(vc),
                                  fit_scale=True)
             if levels is None:
                 break
@@ -873,7 +893,7 @@ class PatternDetector:
                     and touches):
                 self.stats.reject("inconsistent")
                 return None
-            if not self._cut_ring_ok(roi_f, hole, (mi[1] - x0, mi[2] - y0, s_in), b_i, white, black,
+            if not self._cut_ring_ok(roi, hole, (mi[1] - x0, mi[2] - y0, s_in), b_i, white, black,
                                      p.annulus_dark_min):
                 self.stats.reject("cut_ring")
                 return None
