@@ -110,7 +110,6 @@ class DetectorStats:
 
 
 _K3 = np.ones((3, 3), np.uint8)
-_K2 = np.ones((2, 2), np.uint8)
 CROP_MARGIN_PX = 12
 
 
@@ -397,10 +396,15 @@ class PatternDetector:
         # connected components only in the box of the dark structures 2 px thick (flat sky and floor leave
         # specks only, and labelling costs about 3 ns a pixel), widened by a margin that holds the thin
         # parts of a ring whose thick parts are inside (min_outer_diameter_px gives a band >= 2 px in the
-        # dark mask)
-        bx, by, bw_, bh_ = cv2.boundingRect(cv2.erode(dark_full, _K2))
+        # dark mask). The pixels with a 2x2 dark support by two ANDs of shifted views (half the cost of
+        # cv2.erode with a 2x2 kernel), each marked at its block's bottom-right pixel like that erosion
+        if h < 2 or w < 2:
+            return []
+        pairs = cv2.bitwise_and(dark_full[:-1], dark_full[1:])
+        bx, by, bw_, bh_ = cv2.boundingRect(cv2.bitwise_and(pairs[:, :-1], pairs[:, 1:]))
         if bw_ == 0:
             return []
+        bx, by = bx + 1, by + 1
         m = CROP_MARGIN_PX
         ox, oy = max(bx - m, 0), max(by - m, 0)
         dark = dark_full[oy:min(by + bh_ + m, h), ox:min(bx + bw_ + m, w)]
