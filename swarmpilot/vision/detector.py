@@ -511,9 +511,13 @@ class PatternDetector:
         for i, (xl, yl, cw, ch, _) in zip(idx.tolist(), st[idx].tolist(), strict=True):
             x, y = xl + ox, yl + oy
             roi = gray[y:y + ch, x:x + cw]
+            mean = cv2.mean(roi)[0]  # of the box (a masked mean costs 10 times more): a little lighter
+            # the darkest pixel of the box first: the component's is no darker, and its mask costs a pass
+            # over the box (a dark floor's component can span the frame)
+            if mean - cv2.minMaxLoc(roi)[0] < 3 * p.min_contrast:
+                continue
             comp = np.equal(labels[yl:yl + ch, xl:xl + cw], i + 1).view(np.uint8)
             lo = cv2.minMaxLoc(roi, comp)[0]
-            mean = cv2.mean(roi)[0]  # of the box (a masked mean costs 10 times more): a little lighter
             if mean - lo < 3 * p.min_contrast:
                 continue
             _, core = cv2.threshold(roi, 0.5 * (lo + mean), 255, cv2.THRESH_BINARY_INV)
