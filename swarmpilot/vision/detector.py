@@ -795,22 +795,27 @@ class PatternDetector:
         h, w = gray.shape
         rh, rw = ring.shape
         roi = gray[y0:y0 + rh, x0:x0 + rw]
-        ring_area = cv2.countNonZero(ring)
-        # the hole: background pixels of the window not connected to the window border
-        nh, hl, hst, _ = cv2.connectedComponentsWithStats(1 - ring, connectivity=4)
+        bx, by, bw, bh = bbox
+        ring_box = ring[by:by + bh, bx:bx + bw]
+        ring_area = cv2.countNonZero(ring_box)
+        # the hole: background pixels of the window not connected to the window border. They lie inside
+        # the component's box without touching its edge (from there they would reach the margin round the
+        # box, or the window's edge where the window is clipped), so labelling the box alone finds the
+        # same holes, with fewer pixels
+        nh, hl, hst, _ = cv2.connectedComponentsWithStats(1 - ring_box, connectivity=4)
         hole_i, hole_area = -1, 0
         for j, (x, y, cw, ch, a) in enumerate(hst.tolist()[1:], start=1):
-            if x == 0 or y == 0 or x + cw == rw or y + ch == rh:
+            if x == 0 or y == 0 or x + cw == bw or y + ch == bh:
                 continue
             if a > hole_area:
                 hole_i, hole_area = j, int(a)
         if hole_i < 0:
             self.stats.reject("no_hole")
             return None
-        hole = np.equal(hl, hole_i).view(np.uint8)
+        hole = np.zeros((rh, rw), np.uint8)
+        np.equal(hl, hole_i, out=hole[by:by + bh, bx:bx + bw].view(bool))
         frac = hole_area / float(hole_area + ring_area)
         lo, hi = p.area_ratio_range
-        bx, by, bw, bh = bbox
         touches = x0 + bx <= 0 or y0 + by <= 0 or x0 + bx + bw >= w or y0 + by + bh >= h
         if not (lo <= frac <= hi) and not touches:
             self.stats.reject("area_ratio")
