@@ -320,6 +320,24 @@ def _model_residuals(jobs: list[_ResidualJob], sigma_px: float, max_px: int = 60
 _SHIFT = 4  # cv2 drawing: sub-pixel bits
 _ONE = 1 << _SHIFT
 _AR256 = np.arange(256, dtype=np.float32)
+_Luts = tuple[NDArray[np.float32], NDArray[np.float32]]
+
+
+def _weight_luts(white: float, black: float, cache: dict[tuple[float, float], _Luts]) -> _Luts:
+    """Lookup tables of the 256 gray levels: normalized darkness (white - I) / (white - black), clipped to
+    -0.3..1.3, and whiteness 1 - darkness, at least 0. `cache` holds the frame's tables: a small ring
+    keeps its levels from the segmentation's second moment pass through its refinement, and through the
+    passes of tracking."""
+    key = (white, black)
+    luts = cache.get(key)
+    if luts is None:
+        lut = (np.float32(white) - _AR256) * np.float32(1.0 / max(white - black, 1e-6))
+        np.maximum(lut, -0.3, out=lut)
+        np.minimum(lut, 1.3, out=lut)
+        wlut = np.float32(1.0) - lut
+        np.maximum(wlut, 0.0, out=wlut)
+        luts = cache[key] = (lut, wlut)
+    return luts
 
 
 def _axes3(sxx: float, sxy: float, syy: float) -> tuple[float, float, float] | None:
@@ -340,6 +358,7 @@ class PatternDetector:
         self._var_c = 1.0 / 12.0 + self.params.psf_sigma_px**2
         self.stats = DetectorStats()
         self._tracks: list[PatternDetection] = []
+        self._luts: dict[tuple[float, float], _Luts] = {}  # of the current frame (_weight_luts)
         self._clock = clock
 
     def reset(self) -> None:
@@ -349,6 +368,7 @@ class PatternDetector:
     def detect(self, image: NDArray, track: bool = True) -> list[PatternDetection]:
         """All patterns in the frame, largest first. With track=False, always a full search."""
         gray = _to_gray(image)
+        self._luts.clear()
         p = self.params
         self.stats.frames += 1
         found: list[PatternDetection] = []
@@ -380,6 +400,7 @@ class PatternDetector:
     def detect_full(self, image: NDArray) -> list[PatternDetection]:
         """A full search that ignores and keeps the tracking state."""
         gray = _to_gray(image)
+        self._luts.clear()
         self.stats.full_searches += 1
         return sorted(self._full_search(gray), key=lambda d: -d.semi_axes_px[0])[: self.params.max_patterns]
 
@@ -625,15 +646,11 @@ class PatternDetector:
         return replace(det, tracked=True)
 
     @staticmethod
-    def _disc_moments(roi, white, black, hole_d, inner_sel, out1, x0, y0):
+    def _disc_moments(roi, white, black, hole_d, inner_sel, out1, x0, y0, luts):
         """Moments of the outer disc (1 inside the dilated hole, normalized darkness elsewhere in the
         mask) and of the hole (normalized whiteness inside the ring). uint8 0/1 masks, hole_d inside
         out1; the weights come from lookup tables of the 256 gray levels."""
-        lut = (np.float32(white) - _AR256) * np.float32(1.0 / max(white - black, 1e-6))
-        np.maximum(lut, -0.3, out=lut)
-        np.minimum(lut, 1.3, out=lut)
-        wlut = np.float32(1.0) - lut
-        np.maximum(wlut, 0.0, out=wlut)
+        lut, wlut = _weight_luts(white, black, luts)
         outer_w = cv2.multiply(cv2.LUT(roi, lut), cv2.subtract(out1, hole_d), dtype=cv2.CV_32F)
         outer_w = cv2.add(outer_w, hole_d, dtype=cv2.CV_32F)
         inner_w = cv2.multiply(cv2.LUT(roi, wlut), inner_sel, dtype=cv2.CV_32F)
@@ -717,11 +734,7 @@ class PatternDetector:
                     black, white = cv2.mean(roi, core)[0], cv2.mean(roi, hcore)[0]
             if white - black < 5.0:
                 return None
-            lut = (np.float32(white) - _AR256) * np.float32(1.0 / (white - black))
-            np.maximum(lut, -0.3, out=lut)
-            np.minimum(lut, 1.3, out=lut)
-            wlut = np.float32(1.0) - lut
-            np.maximum(wlut, 0.0, out=wlut)
+            lut, wlut = _weight_luts(white, black, self._luts)
             # dark pixels off this ring (a neighbouring face's ring, the background past the face) and a
             # pixel of their blur leave the mask
             _, foreign = cv2.threshold(roi, white - 0.25 * (white - black), 1, cv2.THRESH_BINARY_INV)
@@ -846,7 +859,7 @@ class PatternDetector:
         vc = self._var_c
         mask = out1
         for it in range(3):
-            mo, mi = self._disc_moments(roi, white, black, hole_d, inner_sel, mask, x0, y0)
+            mo, mi = self._disc_moments(roi, white, black, hole_d, inner_sel, mask, x0, y0, self._luts)
             if mo is None or mi is None:
                 self.stats.reject("moments")
                 return None
