@@ -582,9 +582,11 @@ class PatternDetector:
                                interpolation=cv2.INTER_AREA)
         k = max(1, int(round(block / 8.0)))
         # the offset is taken on the small image: bilinear enlargement commutes with it; one cv2 call
-        # rounds (half to even, like np.rint) and saturates to 0..255
-        thr = cv2.subtract(cv2.blur(small, (k, k), borderType=cv2.BORDER_REPLICATE),
-                           0.125 + int(round(p.threshold_offset)), dtype=cv2.CV_8U)
+        # rounds (half to even, like np.rint) and saturates to 0..255 (a scalar operand, which the stubs
+        # do not declare)
+        mean = cv2.blur(small, (k, k), borderType=cv2.BORDER_REPLICATE)
+        off = 0.125 + int(round(p.threshold_offset))
+        thr = cv2.subtract(mean, off, dtype=cv2.CV_8U)  # type: ignore[call-overload]
         thr_full = cv2.resize(thr, (w, h), interpolation=cv2.INTER_LINEAR)
         return np.asarray(cv2.compare(gray, thr_full, cv2.CMP_LT), np.uint8)
 
