@@ -477,9 +477,12 @@ class PatternDetector:
         h, w = gray.shape
         x, y, cw, ch = box
         ox, oy = origin
-        mx, my = cw // 3 + 3, ch // 3 + 3
-        x0, y0 = max(x - mx, 0), max(y - my, 0)
-        x1, y1 = min(x + cw + mx, w), min(y + ch + my, h)
+        # the masks of _verify reach 3 px past the component's box (three dilations); only the test of a
+        # ring cut by the border looks further, in the wider window given separately
+        wide = (max(x - cw // 3 - 3, 0), max(y - ch // 3 - 3, 0), min(x + cw + cw // 3 + 3, w),
+                min(y + ch + ch // 3 + 3, h))
+        x0, y0 = max(x - 3, 0), max(y - 3, 0)
+        x1, y1 = min(x + cw + 3, w), min(y + ch + 3, h)
         lh, lw = labels.shape
         if x0 >= ox and y0 >= oy and x1 - ox <= lw and y1 - oy <= lh:
             ring = np.equal(labels[y0 - oy:y1 - oy, x0 - ox:x1 - ox], label).view(np.uint8)
@@ -489,7 +492,7 @@ class PatternDetector:
             sx1, sy1 = min(x1 - ox, lw), min(y1 - oy, lh)
             ring[sy0 + oy - y0:sy1 + oy - y0, sx0 + ox - x0:sx1 + ox - x0] = np.equal(
                 labels[sy0:sy1, sx0:sx1], label)
-        self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch), pending=out)
+        self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch), pending=out, cut_window=wide)
 
     def _accept(self, gray: NDArray[np.uint8], pending: list[tuple[PatternDetection, _ResidualJob | None]]
                 ) -> list[PatternDetection]:
@@ -800,9 +803,11 @@ class PatternDetector:
     # --- verification and measurement ---------------------------------------------------------
     def _verify(self, gray: NDArray[np.uint8], ring: NDArray[np.uint8], x0: int, y0: int,
                 bbox: tuple[int, int, int, int], tracked: bool = False,
-                pending: list[tuple[PatternDetection, _ResidualJob | None]] | None = None
-                ) -> PatternDetection | None:
-        """Consistency tests on one dark component (mask `ring` at offset x0, y0) and measurement. A tracked
+                pending: list[tuple[PatternDetection, _ResidualJob | None]] | None = None,
+                cut_window: tuple[int, int, int, int] | None = None) -> PatternDetection | None:
+        """Consistency tests on one dark component (mask `ring` at offset x0, y0; it holds the component's
+        box and 3 px round it) and measurement; cut_window (x0, y0, x1, y1 in the image, holding the ring's
+        window): where a ring cut by the border is tested (the ring's window when not given). A tracked
         pattern passed the model-residual test when it was acquired; tracking skips that costly test.
         Otherwise the detection and its residual test are appended to `pending` (given unless tracked),
         and None is returned: the residuals of all candidates are computed together (_accept)."""
@@ -921,7 +926,13 @@ class PatternDetector:
                     and touches):
                 self.stats.reject("inconsistent")
                 return None
-            if not self._cut_ring_ok(roi, hole, (mi[1] - x0, mi[2] - y0, s_in), b_i, white, black,
+            roi_c, hole_c, cx0, cy0 = roi, hole, x0, y0
+            if cut_window is not None:  # the hole in the wider window
+                cx0, cy0, cx1, cy1 = cut_window
+                roi_c = gray[cy0:cy1, cx0:cx1]
+                hole_c = np.zeros(roi_c.shape, np.uint8)
+                hole_c[y0 - cy0:y0 - cy0 + rh, x0 - cx0:x0 - cx0 + rw] = hole
+            if not self._cut_ring_ok(roi_c, hole_c, (mi[1] - cx0, mi[2] - cy0, s_in), b_i, white, black,
                                      p.annulus_dark_min):
                 self.stats.reject("cut_ring")
                 return None
