@@ -110,7 +110,6 @@ class DetectorStats:
 
 
 _K3 = np.ones((3, 3), np.uint8)
-_K2 = np.ones((2, 2), np.uint8)
 CROP_MARGIN_PX = 12
 
 
@@ -138,32 +137,28 @@ def _pct(values: NDArray, q: float) -> float:
     return float(np.partition(values, k)[k])
 
 
-def _moments(weight: NDArray[np.float64], x0: int, y0: int
-             ) -> tuple[float, float, float, NDArray[np.float64]] | None:
+# a covariance as plain floats (xx, xy, yy): the 2x2 arithmetic on them in Python costs less than
+# numpy calls on 2x2 arrays
+Cov = tuple[float, float, float]
+
+
+def _moments(weight: NDArray[np.float32], x0: int, y0: int) -> tuple[float, float, float, Cov] | None:
     """Mass, centroid (image coords) and covariance of a weight image whose origin is (x0, y0)."""
     m = cv2.moments(weight, binaryImage=False)
     m00 = m["m00"]
     if m00 <= 1e-6:
         return None
-    cx, cy = m["m10"] / m00, m["m01"] / m00
-    cov = np.array([[m["mu20"], m["mu11"]], [m["mu11"], m["mu02"]]]) / m00
-    return m00, cx + x0, cy + y0, cov
+    return (m00, m["m10"] / m00 + x0, m["m01"] / m00 + y0,
+            (m["mu20"] / m00, m["mu11"] / m00, m["mu02"] / m00))
 
 
-def _axes(cov_true: NDArray[np.float64]) -> tuple[float, float, float] | None:
-    """Semi-axes (major, minor) and angle of the uniform ellipse with this covariance (S = 4 cov)."""
-    tr = cov_true[0, 0] + cov_true[1, 1]
-    det = cov_true[0, 0] * cov_true[1, 1] - cov_true[0, 1] ** 2
-    disc = math.sqrt(max(tr * tr / 4 - det, 0.0))
-    l1, l2 = tr / 2 + disc, tr / 2 - disc
-    if l2 <= 0:
-        return None
-    ang = 0.5 * math.atan2(2 * cov_true[0, 1], cov_true[0, 0] - cov_true[1, 1])
-    return 2 * math.sqrt(l1), 2 * math.sqrt(l2), ang
+# the outer and inner edges' scales of _fit_levels's ring models, as a column: scale 1 -+ 0.05, and 1
+_EDGES_3 = np.array([1.0 - 0.05, 1.0, 1.0 + 0.05, (1.0 - 0.05) * RHO, RHO, (1.0 + 0.05) * RHO])[:, None]
+_EDGES_1 = np.array([1.0, RHO])[:, None]
 
 
-def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, cv: float,
-                cov: NDArray[np.float64], sigma_px: float, fit_scale: bool = False
+def _fit_levels(roi: NDArray[np.uint8], sel: NDArray[np.bool_], cu: float, cv: float,
+                cov: Cov, sigma_px: float, fit_scale: bool = False
                 ) -> tuple[float, float] | None:
     """Least-squares white and black levels for the ring model with this geometry (window coords).
 
@@ -182,31 +177,35 @@ def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, 
     k = 1.0 / (sigma_px * math.sqrt(2.0))
     near = dist_out < 1.2  # the face margin can be thinner than the mask: leave the background out
     rn, igk = r[near], inv_grad[near] * k
-    img = roi_f[ys[near], xs[near]].astype(np.float64)
+    img = roi[ys[near], xs[near]].astype(np.float64)
     if len(img) < 6:
         return None
 
     n_px, s_img, s_img2 = float(len(img)), float(img.sum()), float(img @ img)
 
-    def solve(scales: NDArray[np.float64]) -> tuple[list[float], list[float], list[float]] | None:
-        s = scales[:, None]
-        ef = erf(np.concatenate([(rn - s) * igk, (rn - s * RHO) * igk]))
-        d = ef[len(scales):]
-        d -= ef[:len(scales)]
+    def solve(edges: NDArray[np.float64]) -> tuple[list[float], list[float], list[float]] | None:
+        n = len(edges) // 2
+        ef = erf((rn - edges) * igk)
+        d = ef[n:]
+        d -= ef[:n]
         d *= 0.5  # ring coverage of each pixel
         # least squares of I = w (1 - d) + b d: the 2x2 normal equations, one per scale, from the sums
-        # of d, d^2 and d I (u = 1 - d)
-        sd1, sdd, sd = d.sum(1), np.einsum("ij,ij->i", d, d), d @ img
-        suu, sud, su = n_px - 2.0 * sd1 + sdd, sd1 - sdd, s_img - sd
-        det = suu * sdd - sud * sud
-        if not (det > 1e-9).all():
-            return None
-        w, b = (sdd * su - sud * sd) / det, (suu * sd - sud * su) / det
-        return w.tolist(), b.tolist(), (s_img2 - w * su - b * sd).tolist()
+        # of d, d^2 and d I (u = 1 - d); the few scalars in Python, cheaper than numpy calls on them
+        ws, bs, sse = [], [], []
+        for sd1, sdd, sd in zip(d.sum(1).tolist(), np.einsum("ij,ij->i", d, d).tolist(), (d @ img).tolist(),
+                                strict=True):
+            suu, sud, su = n_px - 2.0 * sd1 + sdd, sd1 - sdd, s_img - sd
+            det = suu * sdd - sud * sud
+            if not det > 1e-9:
+                return None
+            w, b = (sdd * su - sud * sd) / det, (suu * sd - sud * su) / det
+            ws.append(w)
+            bs.append(b)
+            sse.append(s_img2 - w * su - b * sd)
+        return ws, bs, sse
 
     if fit_scale:
-        step = 0.05
-        sol = solve(np.array([1.0 - step, 1.0, 1.0 + step]))
+        sol = solve(_EDGES_3)
         if sol is None:
             return None
         ws, bs, sse = sol
@@ -219,7 +218,7 @@ def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, 
         w = c[0] * ws[0] + c[1] * ws[1] + c[2] * ws[2]
         b = c[0] * bs[0] + c[1] * bs[1] + c[2] * bs[2]
     else:
-        sol = solve(np.array([1.0]))
+        sol = solve(_EDGES_1)
         if sol is None:
             return None
         w, b = sol[0][0], sol[1][0]
@@ -228,14 +227,15 @@ def _fit_levels(roi_f: NDArray[np.floating], sel: NDArray[np.bool_], cu: float, 
     return w, b
 
 
-def _ellipse_coords(cu: float, cv: float, cov: NDArray[np.float64], xs: NDArray, ys: NDArray
+def _ellipse_coords(cu: float, cv: float, cov: Cov, xs: NDArray, ys: NDArray
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
     """Normalized radius r (1 on the edge of the uniform ellipse with this covariance) of pixels, and their
     signed distance outside the edge in pixels (first order), and the pixels per unit of r there."""
-    det = 16.0 * (cov[0, 0] * cov[1, 1] - cov[0, 1] * cov[1, 0])
+    sxx, sxy, syy = cov
+    det = 16.0 * (sxx * syy - sxy * sxy)
     if not det > 1e-12:
         return None
-    ia, ib, ic = 4.0 * cov[1, 1] / det, -4.0 * cov[0, 1] / det, 4.0 * cov[0, 0] / det  # (4 cov)^-1
+    ia, ib, ic = 4.0 * syy / det, -4.0 * sxy / det, 4.0 * sxx / det  # (4 cov)^-1
     dx, dy = xs - cu, ys - cv
     gx, gy = ia * dx + ib * dy, ib * dx + ic * dy
     r = np.sqrt(np.maximum(dx * gx + dy * gy, 1e-12))
@@ -244,8 +244,28 @@ def _ellipse_coords(cu: float, cv: float, cov: NDArray[np.float64], xs: NDArray,
 
 
 # window, mask, outer and inner ellipse (centre u, v, covariance), white, black
-_ResidualJob = tuple[NDArray[np.uint8], NDArray, tuple[float, float, NDArray],
-                     tuple[float, float, NDArray], float, float]
+_ResidualJob = tuple[NDArray[np.uint8], NDArray, tuple[float, float, Cov], tuple[float, float, Cov], float,
+                     float]
+
+
+def _erf_approx(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """erf to within 5e-4 (Abramowitz and Stegun 7.1.27), about 3 times faster than scipy's on the model
+    residual's few thousand values: the residual is a test statistic (tolerances 0.17 and up), so this
+    error is immaterial; the level fit, whose result is a measurement, keeps the exact erf."""
+    a = np.abs(x)
+    p = a * 0.078108
+    p += 0.000972
+    p *= a
+    p += 0.230389
+    p *= a
+    p += 0.278393
+    p *= a
+    p += 1.0
+    p *= p
+    p *= p
+    np.reciprocal(p, out=p)
+    np.subtract(1.0, p, out=p)
+    return np.copysign(p, x, out=p)
 
 
 def _model_residuals(jobs: list[_ResidualJob], sigma_px: float, max_px: int = 600) -> NDArray[np.float64]:
@@ -268,7 +288,7 @@ def _model_residuals(jobs: list[_ResidualJob], sigma_px: float, max_px: int = 60
         vals_l.append(roi[pts[:, 1], pts[:, 0]])
         row = [white, black]
         for cu, cv, cov in (outer, inner):  # per ellipse: centre and (4 cov)^-1, as plain floats
-            sxx, sxy, syy = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
+            sxx, sxy, syy = cov
             det = 16.0 * (sxx * syy - sxy * sxy)
             if not det > 1e-12:
                 bad[j], det = True, 1.0
@@ -286,7 +306,7 @@ def _model_residuals(jobs: list[_ResidualJob], sigma_px: float, max_px: int = 60
     dist = (r - 1.0) * r / np.maximum(np.hypot(gx, gy), 1e-9)  # px outside each edge
     near = dist[0] < 1.2  # leave the background beyond the face out
     k = 1.0 / (max(sigma_px, 0.3) * math.sqrt(2.0))
-    e = erf(dist[:, near] * -k)
+    e = _erf_approx(dist[:, near] * -k)
     white, black = c[0, near], c[1, near]
     res = (vals[near] - (white - (white - black) * 0.5 * (e[0] - e[1]))) / np.maximum(white - black, 1e-6)
     jn = jid[near]
@@ -300,6 +320,24 @@ def _model_residuals(jobs: list[_ResidualJob], sigma_px: float, max_px: int = 60
 _SHIFT = 4  # cv2 drawing: sub-pixel bits
 _ONE = 1 << _SHIFT
 _AR256 = np.arange(256, dtype=np.float32)
+_Luts = tuple[NDArray[np.float32], NDArray[np.float32]]
+
+
+def _weight_luts(white: float, black: float, cache: dict[tuple[float, float], _Luts]) -> _Luts:
+    """Lookup tables of the 256 gray levels: normalized darkness (white - I) / (white - black), clipped to
+    -0.3..1.3, and whiteness 1 - darkness, at least 0. `cache` holds the frame's tables: a small ring
+    keeps its levels from the segmentation's second moment pass through its refinement, and through the
+    passes of tracking."""
+    key = (white, black)
+    luts = cache.get(key)
+    if luts is None:
+        lut = (np.float32(white) - _AR256) * np.float32(1.0 / max(white - black, 1e-6))
+        np.maximum(lut, -0.3, out=lut)
+        np.minimum(lut, 1.3, out=lut)
+        wlut = np.float32(1.0) - lut
+        np.maximum(wlut, 0.0, out=wlut)
+        luts = cache[key] = (lut, wlut)
+    return luts
 
 
 def _axes3(sxx: float, sxy: float, syy: float) -> tuple[float, float, float] | None:
@@ -317,9 +355,10 @@ class PatternDetector:
                  clock: Callable[[], float] = time.perf_counter) -> None:
         self.params = params or DetectorParams()
         # moments of a blurred, pixel-sampled disc exceed the disc's by this covariance
-        self._corr = (1.0 / 12.0 + self.params.psf_sigma_px**2) * np.eye(2)
+        self._var_c = 1.0 / 12.0 + self.params.psf_sigma_px**2
         self.stats = DetectorStats()
         self._tracks: list[PatternDetection] = []
+        self._luts: dict[tuple[float, float], _Luts] = {}  # of the current frame (_weight_luts)
         self._clock = clock
 
     def reset(self) -> None:
@@ -329,6 +368,7 @@ class PatternDetector:
     def detect(self, image: NDArray, track: bool = True) -> list[PatternDetection]:
         """All patterns in the frame, largest first. With track=False, always a full search."""
         gray = _to_gray(image)
+        self._luts.clear()
         p = self.params
         self.stats.frames += 1
         found: list[PatternDetection] = []
@@ -360,6 +400,7 @@ class PatternDetector:
     def detect_full(self, image: NDArray) -> list[PatternDetection]:
         """A full search that ignores and keeps the tracking state."""
         gray = _to_gray(image)
+        self._luts.clear()
         self.stats.full_searches += 1
         return sorted(self._full_search(gray), key=lambda d: -d.semi_axes_px[0])[: self.params.max_patterns]
 
@@ -376,10 +417,15 @@ class PatternDetector:
         # connected components only in the box of the dark structures 2 px thick (flat sky and floor leave
         # specks only, and labelling costs about 3 ns a pixel), widened by a margin that holds the thin
         # parts of a ring whose thick parts are inside (min_outer_diameter_px gives a band >= 2 px in the
-        # dark mask)
-        bx, by, bw_, bh_ = cv2.boundingRect(cv2.erode(dark_full, _K2))
+        # dark mask). The pixels with a 2x2 dark support by two ANDs of shifted views (half the cost of
+        # cv2.erode with a 2x2 kernel), each marked at its block's bottom-right pixel like that erosion
+        if h < 2 or w < 2:
+            return []
+        pairs = cv2.bitwise_and(dark_full[:-1], dark_full[1:])
+        bx, by, bw_, bh_ = cv2.boundingRect(cv2.bitwise_and(pairs[:, :-1], pairs[:, 1:]))
         if bw_ == 0:
             return []
+        bx, by = bx + 1, by + 1
         m = CROP_MARGIN_PX
         ox, oy = max(bx - m, 0), max(by - m, 0)
         dark = dark_full[oy:min(by + bh_ + m, h), ox:min(bx + bw_ + m, w)]
@@ -431,9 +477,12 @@ class PatternDetector:
         h, w = gray.shape
         x, y, cw, ch = box
         ox, oy = origin
-        mx, my = cw // 3 + 3, ch // 3 + 3
-        x0, y0 = max(x - mx, 0), max(y - my, 0)
-        x1, y1 = min(x + cw + mx, w), min(y + ch + my, h)
+        # the masks of _verify reach 3 px past the component's box (three dilations); only the test of a
+        # ring cut by the border looks further, in the wider window given separately
+        wide = (max(x - cw // 3 - 3, 0), max(y - ch // 3 - 3, 0), min(x + cw + cw // 3 + 3, w),
+                min(y + ch + ch // 3 + 3, h))
+        x0, y0 = max(x - 3, 0), max(y - 3, 0)
+        x1, y1 = min(x + cw + 3, w), min(y + ch + 3, h)
         lh, lw = labels.shape
         if x0 >= ox and y0 >= oy and x1 - ox <= lw and y1 - oy <= lh:
             ring = np.equal(labels[y0 - oy:y1 - oy, x0 - ox:x1 - ox], label).view(np.uint8)
@@ -443,7 +492,7 @@ class PatternDetector:
             sx1, sy1 = min(x1 - ox, lw), min(y1 - oy, lh)
             ring[sy0 + oy - y0:sy1 + oy - y0, sx0 + ox - x0:sx1 + ox - x0] = np.equal(
                 labels[sy0:sy1, sx0:sx1], label)
-        self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch), pending=out)
+        self._verify(gray, ring, x0, y0, (x - x0, y - y0, cw, ch), pending=out, cut_window=wide)
 
     def _accept(self, gray: NDArray[np.uint8], pending: list[tuple[PatternDetection, _ResidualJob | None]]
                 ) -> list[PatternDetection]:
@@ -451,7 +500,7 @@ class PatternDetector:
         small rings one refinement pass and its shape test, and the first of duplicates."""
         p = self.params
         jobs = [j for _, j in pending if j is not None]
-        res = iter(_model_residuals(jobs, math.sqrt(self._corr[0, 0])).tolist() if jobs else ())
+        res = iter(_model_residuals(jobs, math.sqrt(self._var_c)).tolist() if jobs else ())
         out: list[PatternDetection] = []
         for det, job in pending:
             tol = p.residual_tolerance + p.residual_tolerance_px / det.semi_axes_px[1]
@@ -486,9 +535,13 @@ class PatternDetector:
         for i, (xl, yl, cw, ch, _) in zip(idx.tolist(), st[idx].tolist(), strict=True):
             x, y = xl + ox, yl + oy
             roi = gray[y:y + ch, x:x + cw]
+            mean = cv2.mean(roi)[0]  # of the box (a masked mean costs 10 times more): a little lighter
+            # the darkest pixel of the box first: the component's is no darker, and its mask costs a pass
+            # over the box (a dark floor's component can span the frame)
+            if mean - cv2.minMaxLoc(roi)[0] < 3 * p.min_contrast:
+                continue
             comp = np.equal(labels[yl:yl + ch, xl:xl + cw], i + 1).view(np.uint8)
             lo = cv2.minMaxLoc(roi, comp)[0]
-            mean = cv2.mean(roi)[0]  # of the box (a masked mean costs 10 times more): a little lighter
             if mean - lo < 3 * p.min_contrast:
                 continue
             _, core = cv2.threshold(roi, 0.5 * (lo + mean), 255, cv2.THRESH_BINARY_INV)
@@ -531,9 +584,12 @@ class PatternDetector:
             small = cv2.resize(small, (small.shape[1] // 2, small.shape[0] // 2),
                                interpolation=cv2.INTER_AREA)
         k = max(1, int(round(block / 8.0)))
-        mean = np.rint(cv2.blur(small, (k, k), borderType=cv2.BORDER_REPLICATE) - 0.125).astype(np.int16)
-        # the offset is taken on the small image: bilinear enlargement commutes with it
-        thr = np.clip(mean - int(round(p.threshold_offset)), 0, 255).astype(np.uint8)
+        # the offset is taken on the small image: bilinear enlargement commutes with it; one cv2 call
+        # rounds (half to even, like np.rint) and saturates to 0..255 (a scalar operand, which the stubs
+        # do not declare)
+        mean = cv2.blur(small, (k, k), borderType=cv2.BORDER_REPLICATE)
+        off = 0.125 + int(round(p.threshold_offset))
+        thr = cv2.subtract(mean, off, dtype=cv2.CV_8U)  # type: ignore[call-overload]
         thr_full = cv2.resize(thr, (w, h), interpolation=cv2.INTER_LINEAR)
         return np.asarray(cv2.compare(gray, thr_full, cv2.CMP_LT), np.uint8)
 
@@ -595,21 +651,17 @@ class PatternDetector:
         return replace(det, tracked=True)
 
     @staticmethod
-    def _disc_moments(roi, white, black, hole_d, inner_sel, out1, x0, y0):
+    def _disc_moments(roi, white, black, hole_d, inner_sel, out1, x0, y0, luts):
         """Moments of the outer disc (1 inside the dilated hole, normalized darkness elsewhere in the
         mask) and of the hole (normalized whiteness inside the ring). uint8 0/1 masks, hole_d inside
         out1; the weights come from lookup tables of the 256 gray levels."""
-        lut = (np.float32(white) - _AR256) * np.float32(1.0 / max(white - black, 1e-6))
-        np.maximum(lut, -0.3, out=lut)
-        np.minimum(lut, 1.3, out=lut)
-        wlut = np.float32(1.0) - lut
-        np.maximum(wlut, 0.0, out=wlut)
+        lut, wlut = _weight_luts(white, black, luts)
         outer_w = cv2.multiply(cv2.LUT(roi, lut), cv2.subtract(out1, hole_d), dtype=cv2.CV_32F)
         outer_w = cv2.add(outer_w, hole_d, dtype=cv2.CV_32F)
         inner_w = cv2.multiply(cv2.LUT(roi, wlut), inner_sel, dtype=cv2.CV_32F)
         return _moments(outer_w, x0, y0), _moments(inner_w, x0, y0)
 
-    def _cut_ring_ok(self, roi_f: NDArray, hole: NDArray[np.uint8], inner: tuple[float, float, NDArray],
+    def _cut_ring_ok(self, roi: NDArray[np.uint8], hole: NDArray[np.uint8], inner: tuple[float, float, Cov],
                      b_i: float, white: float, black: float, need: float) -> bool:
         """A cut pattern still shows an elliptic hole (squares and letters do not) inside a mostly dark
         annulus where the ring should be (thin drawn circles do not)."""
@@ -621,7 +673,7 @@ class PatternDetector:
         dev = e[0] * b_i
         if _pct(dev, 95) - _pct(dev, 5) > 1.6 + 0.05 * b_i:
             return False
-        hh, ww = roi_f.shape
+        hh, ww = roi.shape
         yy, xx = np.mgrid[0:hh, 0:ww]
         ea = _ellipse_coords(inner[0], inner[1], inner[2], xx.ravel(), yy.ravel())
         if ea is None:
@@ -629,7 +681,7 @@ class PatternDetector:
         ann = (ea[0] > 1.25) & (ea[0] < 0.85 / RHO)
         if ann.sum() < 8:
             return False
-        dark = roi_f.ravel()[ann] < 0.5 * (white + black)
+        dark = roi.ravel()[ann] < 0.5 * (white + black)
         return float(dark.mean()) >= need
 
     # --- refinement on drawn masks -----------------------------------------------------------
@@ -687,11 +739,7 @@ class PatternDetector:
                     black, white = cv2.mean(roi, core)[0], cv2.mean(roi, hcore)[0]
             if white - black < 5.0:
                 return None
-            lut = (np.float32(white) - _AR256) * np.float32(1.0 / (white - black))
-            np.maximum(lut, -0.3, out=lut)
-            np.minimum(lut, 1.3, out=lut)
-            wlut = np.float32(1.0) - lut
-            np.maximum(wlut, 0.0, out=wlut)
+            lut, wlut = _weight_luts(white, black, self._luts)
             # dark pixels off this ring (a neighbouring face's ring, the background past the face) and a
             # pixel of their blur leave the mask
             _, foreign = cv2.threshold(roi, white - 0.25 * (white - black), 1, cv2.THRESH_BINARY_INV)
@@ -755,9 +803,11 @@ class PatternDetector:
     # --- verification and measurement ---------------------------------------------------------
     def _verify(self, gray: NDArray[np.uint8], ring: NDArray[np.uint8], x0: int, y0: int,
                 bbox: tuple[int, int, int, int], tracked: bool = False,
-                pending: list[tuple[PatternDetection, _ResidualJob | None]] | None = None
-                ) -> PatternDetection | None:
-        """Consistency tests on one dark component (mask `ring` at offset x0, y0) and measurement. A tracked
+                pending: list[tuple[PatternDetection, _ResidualJob | None]] | None = None,
+                cut_window: tuple[int, int, int, int] | None = None) -> PatternDetection | None:
+        """Consistency tests on one dark component (mask `ring` at offset x0, y0; it holds the component's
+        box and 3 px round it) and measurement; cut_window (x0, y0, x1, y1 in the image, holding the ring's
+        window): where a ring cut by the border is tested (the ring's window when not given). A tracked
         pattern passed the model-residual test when it was acquired; tracking skips that costly test.
         Otherwise the detection and its residual test are appended to `pending` (given unless tracked),
         and None is returned: the residuals of all candidates are computed together (_accept)."""
@@ -765,22 +815,27 @@ class PatternDetector:
         h, w = gray.shape
         rh, rw = ring.shape
         roi = gray[y0:y0 + rh, x0:x0 + rw]
-        ring_area = cv2.countNonZero(ring)
-        # the hole: background pixels of the window not connected to the window border
-        nh, hl, hst, _ = cv2.connectedComponentsWithStats(1 - ring, connectivity=4)
+        bx, by, bw, bh = bbox
+        ring_box = ring[by:by + bh, bx:bx + bw]
+        ring_area = cv2.countNonZero(ring_box)
+        # the hole: background pixels of the window not connected to the window border. They lie inside
+        # the component's box without touching its edge (from there they would reach the margin round the
+        # box, or the window's edge where the window is clipped), so labelling the box alone finds the
+        # same holes, with fewer pixels
+        nh, hl, hst, _ = cv2.connectedComponentsWithStats(1 - ring_box, connectivity=4)
         hole_i, hole_area = -1, 0
         for j, (x, y, cw, ch, a) in enumerate(hst.tolist()[1:], start=1):
-            if x == 0 or y == 0 or x + cw == rw or y + ch == rh:
+            if x == 0 or y == 0 or x + cw == bw or y + ch == bh:
                 continue
             if a > hole_area:
                 hole_i, hole_area = j, int(a)
         if hole_i < 0:
             self.stats.reject("no_hole")
             return None
-        hole = np.equal(hl, hole_i).view(np.uint8)
+        hole = np.zeros((rh, rw), np.uint8)
+        np.equal(hl, hole_i, out=hole[by:by + bh, bx:bx + bw].view(bool))
         frac = hole_area / float(hole_area + ring_area)
         lo, hi = p.area_ratio_range
-        bx, by, bw, bh = bbox
         touches = x0 + bx <= 0 or y0 + by <= 0 or x0 + bx + bw >= w or y0 + by + bh >= h
         if not (lo <= frac <= hi) and not touches:
             self.stats.reject("area_ratio")
@@ -808,27 +863,28 @@ class PatternDetector:
             return None
         hole_d = cv2.dilate(hole, _K3, iterations=1)
         inner_sel = cv2.bitwise_and(hole_d, filled)
-        roi_f = roi.astype(np.float32)
-        corr = self._corr
+        vc = self._var_c
         mask = out1
         for it in range(3):
-            mo, mi = self._disc_moments(roi, white, black, hole_d, inner_sel, mask, x0, y0)
+            mo, mi = self._disc_moments(roi, white, black, hole_d, inner_sel, mask, x0, y0, self._luts)
             if mo is None or mi is None:
                 self.stats.reject("moments")
                 return None
-            ax_o = _axes3(mo[3][0, 0] - corr[0, 0], mo[3][0, 1], mo[3][1, 1] - corr[1, 1])
+            s_out = (mo[3][0] - vc, mo[3][1], mo[3][2] - vc)
+            ax_o = _axes3(*s_out)
             # small rings: the levels decide the size, so refit them to the ellipse model (linear in W, B)
             if it == 1 or ax_o is None or ax_o[1] > SMALL_RING_PX:
                 break
-            levels = _fit_levels(roi_f, out2.view(bool), mo[1] - x0, mo[2] - y0, mo[3] - corr,
-                                 math.sqrt(corr[0, 0]), fit_scale=True)
+            levels = _fit_levels(roi, out2.view(bool), mo[1] - x0, mo[2] - y0, s_out, math.sqrt(vc),
+                                 fit_scale=True)
             if levels is None:
                 break
             white, black = levels
             mask = out2  # with fitted levels, a wider window keeps all of the blurred edge
-        ax_i = _axes3(mi[3][0, 0] - corr[0, 0], mi[3][0, 1], mi[3][1, 1] - corr[1, 1])
+        s_in = (mi[3][0] - vc, mi[3][1], mi[3][2] - vc)
+        ax_i = _axes3(*s_in)
         if ax_i is None:
-            ax_i = _axes(mi[3])
+            ax_i = _axes3(*mi[3])
         if ax_i is None:
             self.stats.reject("inner_shape")
             return None
@@ -852,10 +908,9 @@ class PatternDetector:
         if consistent:
             a, b, ang = ax_o  # type: ignore[misc]  # consistent implies ax_o is not None
             c_out = (mo[1], mo[2])
-            s_out = mo[3] - corr
             if not tracked:  # the model residual, for all candidates of the frame at once
-                job = (roi, out2, (mo[1] - x0, mo[2] - y0, s_out), (mi[1] - x0, mi[2] - y0, mi[3] - corr),
-                       white, black)
+                job = (roi, out2, (mo[1] - x0, mo[2] - y0, s_out), (mi[1] - x0, mi[2] - y0, s_in), white,
+                       black)
             # large rings: the refinement's shape test on these moments (as precise here: a bold 'o'
             # measures 0.20 against at most 0.06 for rendered rings), and no refinement pass
             if b > LARGE_RING_PX and not tracked and (abs(a_i / a - b_i / b) / RHO > p.similarity_tolerance
@@ -871,14 +926,20 @@ class PatternDetector:
                     and touches):
                 self.stats.reject("inconsistent")
                 return None
-            if not self._cut_ring_ok(roi_f, hole, (mi[1] - x0, mi[2] - y0, mi[3] - corr), b_i, white, black,
+            roi_c, hole_c, cx0, cy0 = roi, hole, x0, y0
+            if cut_window is not None:  # the hole in the wider window
+                cx0, cy0, cx1, cy1 = cut_window
+                roi_c = gray[cy0:cy1, cx0:cx1]
+                hole_c = np.zeros(roi_c.shape, np.uint8)
+                hole_c[y0 - cy0:y0 - cy0 + rh, x0 - cx0:x0 - cx0 + rw] = hole
+            if not self._cut_ring_ok(roi_c, hole_c, (mi[1] - cx0, mi[2] - cy0, s_in), b_i, white, black,
                                      p.annulus_dark_min):
                 self.stats.reject("cut_ring")
                 return None
             from_inner = True
             a, b, ang = a_i / RHO, b_i / RHO, ang_i
             c_out = (mi[1], mi[2])
-            s_out = (mi[3] - corr) / RHO2
+            s_out = (s_in[0] / RHO2, s_in[1] / RHO2, s_in[2] / RHO2)
         if 2 * a < p.min_outer_diameter_px or 2 * a > p.max_outer_diameter_frac * h:
             self.stats.reject("size")
             return None
@@ -891,11 +952,10 @@ class PatternDetector:
             cv = mo[2] - (mo[2] - mi[2]) * k
             if math.hypot(cu - mo[1], cv - mo[2]) > 0.1 * a + 0.5:  # noise, not perspective
                 cu, cv = mo[1], mo[2]
-        s = ((float(s_out[0, 0]) * 4, float(s_out[0, 1]) * 4),
-             (float(s_out[1, 0]) * 4, float(s_out[1, 1]) * 4))
-        det = PatternDetection(float(cu), float(cv), (float(c_out[0]), float(c_out[1])), s,
-                               (float(mi[1]), float(mi[2])), (float(a), float(b)), float(ang),
-                               black, white, from_inner, bool(touches))
+        sxy4 = s_out[1] * 4
+        s = ((s_out[0] * 4, sxy4), (sxy4, s_out[2] * 4))
+        det = PatternDetection(cu, cv, c_out, s, (mi[1], mi[2]), (a, b), ang, black, white, from_inner,
+                               bool(touches))
         if tracked:
             return det
         assert pending is not None  # internal: a full search always collects its candidates
