@@ -15,9 +15,16 @@ from swarmpilot.formation.shape import (
     stack_layers,
     straight_slots_map_m,
 )
-from swarmpilot.formation.trajectory import LeaderSamples, LeaderSegment, LeaderState, LeaderTrajectory
+from swarmpilot.formation.trajectory import (
+    LeaderSamples,
+    LeaderSegment,
+    LeaderState,
+    LeaderTrajectory,
+    brake_to_rest,
+)
 
 __all__ = [
+    "brake_to_rest",
     "FollowerSlot",
     "FollowerStates",
     "FormationError",

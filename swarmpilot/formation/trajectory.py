@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -261,3 +261,64 @@ class LeaderTrajectory:
             heading[before] = self.start_heading_rad
             arc[before] = 0.0
         return LeaderSamples(pos, wrap_angles(heading), vh, vv, om, arc)
+
+
+def brake_to_rest(segments, a_max_m_s2: float, step_s: float) -> tuple[LeaderSegment, ...]:
+    """The same path, its last stretch re-timed to end at rest: constant deceleration a_max_m_s2 in
+    pieces of at most step_s (each a speed change <= a_max_m_s2 * step_s), with every piece keeping the
+    curvature and climb ratio of the segment it lies on. The path, and so every follower's slot
+    geometry and clearance, is unchanged; only the timing of its end is. A plan ends where it enters
+    the target sphere, at speed: flown as planned, the leader stopped dead from 0.5-0.7 m/s and the
+    followers overshot their slots by their braking distance (two met at 0.299 m, /tmp/s38t_1).
+    Left as it is: no motion, an end already slower than one step's change, or a turn (or a stop)
+    within the braking distance."""
+    segs = list(segments)
+    a = float(a_max_m_s2)
+    if not segs or not (a > 0.0 and step_s > 0.0):
+        return tuple(segs)
+    last = segs[-1]
+    if last.alpha_rad != 0.0 or last.v_h_m_s <= a * step_s:
+        return tuple(segs)
+    tail: list[tuple[float, float, float]] = []  # (arc m, curvature 1/m, climb per arc) from the cut on
+    acc_arc = 0.0
+    cut = None
+    for j in range(len(segs) - 1, -1, -1):
+        sg = segs[j]
+        if sg.alpha_rad != 0.0 or sg.v_h_m_s <= STOPPED_V_H_M_S:
+            return tuple(segs)
+        arc = sg.v_h_m_s * sg.duration_s
+        need = sg.v_h_m_s ** 2 / (2.0 * a)
+        k, r = sg.omega_rad_s / sg.v_h_m_s, sg.v_v_m_s / sg.v_h_m_s
+        if acc_arc + arc >= need:
+            part = need - acc_arc
+            tail.insert(0, (part, k, r))
+            cut = (j, (arc - part) / sg.v_h_m_s, sg.v_h_m_s, need)
+            break
+        tail.insert(0, (arc, k, r))
+        acc_arc += arc
+    if cut is None:  # shorter than the braking distance from its first speed: brake over all of it
+        j, v0, length = 0, segs[0].v_h_m_s, acc_arc
+        a = v0 * v0 / (2.0 * length)
+        head: list[LeaderSegment] = []
+    else:
+        j, head_s, v0, length = cut
+        head = segs[:j] + ([replace(segs[j], duration_s=head_s)] if head_s > 1e-9 else [])
+    total_s = v0 / a
+    n = max(1, math.ceil(total_s / step_s - 1e-9))
+    dt = total_s / n
+    out = list(head)
+    i_tail, left = 0, tail[0][0]  # the tail piece being laid and the arc left on it
+    for i in range(n):
+        ds = v0 * dt - a * dt * dt * (i + 0.5)  # exact distance of piece i under constant deceleration
+        v = ds / dt
+        while ds > 1e-12 and i_tail < len(tail):
+            take = min(ds, left)
+            _arc, k, r = tail[i_tail]
+            if take > 1e-12:
+                out.append(LeaderSegment(take / v, v, r * v, k * v))
+            ds -= take
+            left -= take
+            if left <= 1e-12:
+                i_tail += 1
+                left = tail[i_tail][0] if i_tail < len(tail) else 0.0
+    return tuple(out)

@@ -16,6 +16,7 @@ from swarmpilot.formation import (
     LeaderPath,
     LeaderSegment,
     LeaderTrajectory,
+    brake_to_rest,
     follower_desired_states,
     migrate,
     reframe_shape,
@@ -450,6 +451,8 @@ class MissionPlannerLoop:
         # turns below 1 degree are not maneuvers: fly them as no turn (the pivot is < 1 cm)
         head = segs if j is None else segs[:j]
         piece = [replace(sg, alpha_rad=0.0) if sg.alpha_rad != 0.0 else sg for sg in head]
+        if j is None:  # it ends in the target, at speed: brake to rest along the same path
+            piece = list(brake_to_rest(piece, self.params.a_max_m_s2, self.params.dt_s))
         self._traj = self._splice(now, piece)
         self._turn = None if j is None else (float(kt[j]), float(segs[j].alpha_rad))
         if self._turn is not None and self._turn[0] < now:

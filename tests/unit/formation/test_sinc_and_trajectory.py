@@ -146,3 +146,36 @@ def test_bad_trajectory_start_is_rejected():
         LeaderTrajectory(0.0, (0.0, 1.0, 1.0), 0.0, (), migration_radius_m=-1.0)
     empty = LeaderTrajectory(0.0, (0.0, 1.0, 1.0), 0.0, ())
     assert empty.end_time_s == 0.0 and empty.sample([1.0, 2.0]).pos_map_m.shape == (2, 3)
+
+
+def test_brake_to_rest_keeps_the_path_and_its_end_point_and_stops_within_the_acceleration_limit():
+    from swarmpilot.formation import brake_to_rest
+
+    segs = (LeaderSegment(2.0, 0.5, 0.0, 0.0), LeaderSegment(0.6, 0.5, 0.05, 0.4),
+            LeaderSegment(0.4, 0.5, 0.0, -0.3))
+    a, step = 0.25, 0.25
+    braked = brake_to_rest(segs, a, step)
+    old = LeaderTrajectory(1.0, (0.0, 0.0, 1.0), 0.3, segs)
+    new = LeaderTrajectory(1.0, (0.0, 0.0, 1.0), 0.3, braked)
+    end_old, end_new = old.state_at(old.end_time_s), new.state_at(new.end_time_s)
+    np.testing.assert_allclose(end_new.pos_map_m, end_old.pos_map_m, atol=1e-9)
+    assert end_new.heading_rad == pytest.approx(end_old.heading_rad, abs=1e-9)
+    assert new.end_time_s - old.end_time_s == pytest.approx(0.5 / (2 * a), abs=1e-9)  # v / 2a later
+    # the same path: positions at equal arc length agree (sampled through the braking stretch)
+    s = np.linspace(0.0, 0.999 * (0.5 * 3.0), 200)
+    t_old = np.interp(s, old.sample(np.linspace(1.0, 4.0, 3001)).arc_length_m, np.linspace(1.0, 4.0, 3001))
+    t_new = np.interp(s, new.sample(np.linspace(1.0, 5.0, 4001)).arc_length_m, np.linspace(1.0, 5.0, 4001))
+    np.testing.assert_allclose(new.sample(t_new).pos_map_m, old.sample(t_old).pos_map_m, atol=2e-3)
+    speeds = [0.5] + [sg.v_h_m_s for sg in braked] + [0.0]
+    assert max(abs(b - c) for b, c in zip(speeds, speeds[1:])) <= a * step + 1e-9
+    assert braked[-1].v_h_m_s <= a * step / 2 + 1e-9
+
+
+def test_brake_to_rest_leaves_a_slow_end_or_a_turn_alone():
+    from swarmpilot.formation import brake_to_rest
+
+    slow = (LeaderSegment(2.0, 0.5, 0.0, 0.0), LeaderSegment(1.0, 0.05, 0.0, 0.0))
+    assert brake_to_rest(slow, 0.25, 0.25) == slow
+    turn = (LeaderSegment(0.2, 0.5, 0.0, 0.0), LeaderSegment(0.5, 0.0, 0.0, 0.0, 1.0),
+            LeaderSegment(0.5, 0.5, 0.0, 0.0))  # the turn lies within the 0.5 m braking distance
+    assert brake_to_rest(turn, 0.25, 0.25) == turn
