@@ -167,6 +167,19 @@ LAND_LAYER_SLACK_M = 0.05
 LAND_LAYER_GAP_M = 0.6  # between stacked layers' landing grids, along the final heading, m (as spawn's)
 
 
+def _lead_time_s(own_pos_map_m, own_vel_map_m_s, cmd_pos_map_m: np.ndarray) -> float:
+    """How long the vehicle takes to fly to its command at its present velocity (the command's lead
+    along the motion over its speed), 0..RESPONSE_LAG_S; 0 without a position or while nearly still."""
+    if own_pos_map_m is None or own_vel_map_m_s is None:
+        return 0.0
+    v = np.asarray(own_vel_map_m_s, dtype=float)
+    v2 = float(v @ v)
+    if v2 < 0.1 ** 2:
+        return 0.0
+    return min(max(float((cmd_pos_map_m - np.asarray(own_pos_map_m, dtype=float)) @ v) / v2, 0.0),
+               RESPONSE_LAG_S)
+
+
 class SafetyFilter:
     """Keeps the commanded position at least min_separation_m from every fresh neighbour: a command
     inside a neighbour's ball is pushed out radially and loses its velocity towards it (the
@@ -228,11 +241,19 @@ class SafetyFilter:
         acc = np.array(sp.acc_map_m_s2, dtype=float)
         d_min = self.min_separation_m
         active = False
+        # The command is where this vehicle will be once it has flown the lead it has over its own
+        # position; the neighbours are compared where they will be by then (carried on by their
+        # velocity for that long, at most RESPONSE_LAG_S). Against their present positions a formation
+        # that lagged its slots by 0.09 m while accelerating had a follower's command 0.35 m from the
+        # lagging one ahead (0.46 m apart in truth): it braked and the one behind met it at 0.30 m
+        # (/tmp/s40t_1, s40t_2).
+        lead_s = _lead_time_s(own_pos_map_m, own_vel_map_m_s, pos)
+        ahead = {i: p + v * lead_s for i, (p, v) in fresh.items()} if lead_s > 0.0 else near
         # A few passes settle the push-outs from several neighbours (each pass is exact for one).
         for _ in range(3):
             moved = False
-            for nid in sorted(near):
-                p_n = near[nid]
+            for nid in sorted(ahead):
+                p_n = ahead[nid]
                 d = pos - p_n
                 dist = float(np.linalg.norm(d))
                 if dist >= d_min - 1e-9:
@@ -254,7 +275,8 @@ class SafetyFilter:
         if own_pos_map_m is not None:
             own_vel = None if own_vel_map_m_s is None else np.asarray(own_vel_map_m_s, dtype=float)
             pos, cut = self._clip_path(np.asarray(own_pos_map_m, dtype=float), pos, near, vel, acc,
-                                       own_vel, {i: v for i, (_p, v) in fresh.items()})
+                                       own_vel, {i: v for i, (_p, v) in fresh.items()},
+                                       {i: ahead[i] - near[i] for i in near} if lead_s > 0.0 else None)
             active = active or cut
         dists = {nid: float(np.linalg.norm(pos - p)) for nid, p in near.items()}
         nid = min(dists, key=dists.__getitem__)
@@ -285,14 +307,16 @@ class SafetyFilter:
 
     def _clip_path(self, own: np.ndarray, pos: np.ndarray, near: dict[int, np.ndarray],
                    vel: np.ndarray, acc: np.ndarray, own_vel: np.ndarray | None = None,
-                   near_vel: dict[int, np.ndarray] | None = None) -> tuple[np.ndarray, bool]:
+                   near_vel: dict[int, np.ndarray] | None = None,
+                   drift: dict[int, np.ndarray] | None = None) -> tuple[np.ndarray, bool]:
         """Shorten the command where the straight path from the own position to it enters a
         neighbour's ball: a command far ahead (a lagging vehicle) may lie clear of every neighbour
         while the vehicle flies through one on its way there (the corridor run's rear follower).
         With the own velocity, a vehicle that will be inside a neighbour's ball within RESPONSE_LAG_S
         (both carried on by their velocities) counts as inside it now: the autopilot takes that long to
         act, and a follower overshooting its slot by 0.08 m at 0.18 m/s while the formation braked met
-        its neighbour at 0.30 m with its command still 0.36 m away (/tmp/s10k)."""
+        its neighbour at 0.30 m with its command still 0.36 m away (/tmp/s10k). drift: how far each
+        neighbour moves while this vehicle flies to its command; the path is tested relative to it."""
         d_min = self.min_separation_m
         cut = False
         for nid in sorted(near):
@@ -327,12 +351,16 @@ class SafetyFilter:
                     vel -= (tv - v_away) * u
                     cut = True
                 continue
-            b = 2.0 * float(seg @ w)
+            rel = seg - drift[nid] if drift is not None and nid in drift else seg
+            a_rel = float(rel @ rel)
+            if a_rel < 1e-12:
+                continue  # it keeps its distance to this neighbour
+            b = 2.0 * float(rel @ w)
             c = float(w @ w) - d_min ** 2
-            disc = b * b - 4.0 * a * c
+            disc = b * b - 4.0 * a_rel * c
             if disc <= 0.0:
                 continue
-            s_in = (-b - math.sqrt(disc)) / (2.0 * a)  # where the path enters the ball, 0..1
+            s_in = (-b - math.sqrt(disc)) / (2.0 * a_rel)  # where the path enters the ball, 0..1
             if not (0.0 <= s_in < 1.0):
                 continue
             # The position is shortened and the velocity towards the neighbour dropped; the

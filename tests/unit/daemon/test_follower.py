@@ -240,6 +240,26 @@ def test_the_safety_filter_carries_a_neighbour_forward_with_its_velocity_for_at_
     assert sf.neighbours(clk())[2] == pytest.approx((1.0, 0.15, 1.0))
 
 
+def test_a_command_leading_its_vehicle_is_compared_with_where_the_neighbours_will_be_by_then():
+    clk = Clock()
+    sf = SafetyFilter(1, 0.35, neighbour_timeout_s=1.0)
+    # a formation flying +x at 0.5 m/s, lagging its slots: the command leads the vehicle by 0.09 m
+    # (0.18 s); the neighbour ahead and to the side is 0.377 m from the vehicle, 0.338 m from its command
+    own, vel = (1.0, 1.1, 1.5), (0.5, 0.0, 0.0)
+    sp = Setpoint((1.09, 1.1, 1.5), vel, (0.0, 0.0, 0.0), 0.0)
+    ahead = (1.2, 0.78, 1.5)
+    moving = VehicleState(id=3, t_s=clk(), pos_map_m=ahead, vel_map_m_s=vel, yaw_rad=0.0,
+                          pos_cov_m2=((0.01, 0, 0), (0, 0.01, 0), (0, 0, 0.01)), lifecycle="mission",
+                          mode="OFFBOARD", armed=True)
+    sf.update(moving, clk())
+    out, rep = sf.apply(sp, clk(), own, vel)
+    assert not rep.active and out == sp  # by then it has moved on 0.09 m too: 0.377 m apart
+    # the same neighbour standing: the command is inside its ball and is pushed out
+    sf.update(state(3, ahead), clk())
+    out, rep = sf.apply(sp, clk(), own, vel)
+    assert rep.active and float(np.linalg.norm(np.subtract(out.pos_map_m, ahead))) >= 0.35 - 1e-9
+
+
 def test_a_vehicle_closing_on_a_neighbour_is_held_back_before_it_is_inside_the_ball():
     clk = Clock()
     sf = SafetyFilter(1, 0.35, neighbour_timeout_s=1.0)
