@@ -274,9 +274,9 @@ class SafetyFilter:
             pos = self._keep_off_walls(np.array(sp.pos_map_m, dtype=float), pos)
         if own_pos_map_m is not None:
             own_vel = None if own_vel_map_m_s is None else np.asarray(own_vel_map_m_s, dtype=float)
+            drift = {i: v * lead_s for i, (_p, v) in fresh.items()} if lead_s > 0.0 else None
             pos, cut = self._clip_path(np.asarray(own_pos_map_m, dtype=float), pos, near, vel, acc,
-                                       own_vel, {i: v for i, (_p, v) in fresh.items()},
-                                       {i: ahead[i] - near[i] for i in near} if lead_s > 0.0 else None)
+                                       own_vel, {i: v for i, (_p, v) in fresh.items()}, drift)
             active = active or cut
         dists = {nid: float(np.linalg.norm(pos - p)) for nid, p in near.items()}
         nid = min(dists, key=dists.__getitem__)
