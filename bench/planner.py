@@ -129,7 +129,7 @@ def _warm_loop(tag, plan, prm, shape, m, obs, n_warm) -> dict:
         if (turns and turns[0] <= t_now) or t_now >= plan.t_end_s:
             break
         st = plan.trajectory.state_at(t_now)
-        ls = LeaderState(st.pos_map_m, st.heading_rad, st.v_h_m_s, st.v_v_m_s)
+        ls = LeaderState.of(st)
         path.append_trajectory(plan.trajectory, t_now)  # the followers fly the formation model
         fol = follower_desired_states(shp, path).pos_map_m
         t, c = time.perf_counter(), time.process_time()

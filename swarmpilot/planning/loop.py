@@ -272,7 +272,7 @@ class MissionPlannerLoop:
         if migration is None:
             self._path.append(now, st.pos_map_m, st.heading_rad)
         status, message = self._status(now)
-        leader = LeaderState(st.pos_map_m, st.heading_rad, st.v_h_m_s, st.v_v_m_s)
+        leader = LeaderState.of(st)
         return LoopStep(status, leader, self._traj, self.shape_now(), plan=plan, migration=migration,
                         message=message)
 
@@ -408,7 +408,7 @@ class MissionPlannerLoop:
         return replace(plan, trajectory=traj, t0_s=now)
 
     def _replan(self, now: float, st: Any, fol: np.ndarray) -> Plan:
-        leader = LeaderState(st.pos_map_m, st.heading_rad, st.v_h_m_s, st.v_v_m_s)
+        leader = LeaderState.of(st)
         warm = self._warm if self._warm is not None else self._plan
         kw: dict[str, Any] = {}
         if self._force_cold:

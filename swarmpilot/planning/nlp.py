@@ -32,6 +32,12 @@ PAD_OFFSET = 1.0e3
 FAR_OFFSET = -1.0e3
 #: Constraint relaxation for pairs that are not active (the follower never reaches the sample), m.
 RELAX_M = 10.0
+#: Slack of C_curv's cross form, m^2/s^2 (a curvature step of 1e-3 / (v v') more), and of its form
+#: after a stop, rad/s (1e-4 / v). With 1e-4 the steps where both speeds are zero (into and out of a
+#: turn) left the cross form so nearly degenerate that IPOPT called a U-turn arc infeasible
+#: (test_c1_decides_between_a_turn_on_the_spot_and_a_u_turn_arc).
+CURV_EPS = 1e-4
+CURV_REST_EPS = 1e-4
 #: Inputs per step, states per step.
 NW, NX = 4, 5
 
@@ -46,6 +52,7 @@ class Layout:
     n_sub: int        # clearance samples per planning step (control steps have one, at their end)
     k_pairs: int      # (follower, obstacle) pairs checked per sample
     n_faces: int      # faces per obstacle slot (padded)
+    curv: bool = False  # C_curv, the curvature-step bound (PlannerParams.slot_speed_step_max_m_s set)
 
     @property
     def n_steps(self) -> int:
@@ -82,6 +89,10 @@ def param_sizes(lay: Layout) -> list[tuple[str, int]]:
         ("pair_act", sk), ("seg_on", lay.n_samples),
         ("pair_ref", sk),                       # per pair: the face slack the log-sum-exp is centred on
         ("turn_on", lay.n_steps),               # per step: 1 for a turn step (C_acc into it uses dt)
+        ("om_now", 1),                          # the leader's turn rate now (C_curv into step 0), rad/s
+        ("dkappa", lay.n_steps),                # per step: largest curvature step into it (C_curv), 1/m
+        ("restart_on", lay.n_steps),            # per step: 1 where the path restarts straight before it
+        ("g_rest", 1),                          # C_curv after a stop: 2 v_h_max / (R_min (a_max dt)^2), s/m^2
     ]
 
 
@@ -295,6 +306,28 @@ class _Core:
             leq(dv - P["a_max"][0] * tau_acc)
             leq(-dv - P["a_max"][0] * tau_acc)
             prev = W[k][1]
+        # C_curv: a follower at lateral offset q moves at v (1 - q kappa), so a step in the path's
+        # curvature kappa = omega / v_h is a step in its slot's speed, by up to v_h_max q dkappa when
+        # it gets there, which no vehicle can follow (Table I: two followers met at 0.29 m after an
+        # omega step). The planner sets dkappa = slot_speed_step_max / (q_max v_h_max) per step, the
+        # bound is on lambda kappa.
+        # Written without the division: lambda |omega_k v_{k-1} - omega_{k-1} v_k| <= dkappa v_k v_{k-1}.
+        # That says nothing after a stop (v_{k-1} = 0): there the path restarts (after a turn, from
+        # rest) or goes on as it was, so lambda |omega_k| <= dkappa v_k + g_rest v_{k-1}^2, where
+        # g_rest v_{k-1}^2 makes it vacuous from a control step's speed change a_max dt on (restart_on:
+        # the path restarts straight before step k, the second term is off). Quadratic, so that
+        # creeping steps (mm/s) cannot carry a curvature into the next one.
+        prev_v, prev_om = P["v_now"][0], P["om_now"][0]
+        g_stop = P["g_rest"][0]
+        for k in range(lay.n_steps if lay.curv else 0):
+            vh, om, dk, rs = W[k][1], W[k][2], P["dkappa"][k], P["restart_on"][k]
+            cross = lam * (om * prev_v - prev_om * vh)  # the narrowed shape's offsets are lambda q
+            leq(cross - dk * vh * prev_v - CURV_EPS)
+            leq(-cross - dk * vh * prev_v - CURV_EPS)
+            slack = dk * vh + (1 - rs) * g_stop * prev_v * prev_v + CURV_REST_EPS
+            leq(lam * om - slack)
+            leq(-lam * om - slack)
+            prev_v, prev_om = vh, om
         # C_target.
         d_end = states[-1][0:3] - P["target"]
         leq(ca.dot(d_end, d_end) - P["r_target"][0] ** 2)

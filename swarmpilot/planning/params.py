@@ -36,6 +36,10 @@ class PlannerParams(StrictModel):
     v_v_min_m_s: Float = Field(-0.5, le=0.0, description="minimum vertical leader speed, m/s")
     v_v_max_m_s: Float = Field(0.5, ge=0.0, description="maximum vertical leader speed, m/s")
     a_max_m_s2: Float = Field(0.5, gt=0.0, description="maximum horizontal leader acceleration, m/s^2")
+    slot_speed_step_max_m_s: Float | None = Field(None, gt=0.0, description="largest step of a follower "
+                                                 "slot's speed at a step of the path's curvature (C_curv: "
+                                                 "a follower at lateral offset q moves at v (1 - q kappa)), "
+                                                 "m/s (None: curvature steps unbounded, the paper's model)")
     max_turns: Int = Field(3, ge=0, le=8, description="most turning maneuvers in one plan")
     replan_period_s: Float = Field(0.5, gt=0.0, description="time between replans, s")
     w_obs: Float = Field(0.05, ge=0.0, description="weight of the obstacle term (sum over the NLP's "

@@ -98,6 +98,9 @@ class _ShapeInfo:
             self.r_min = _separation_r_min(shape, r_min_m(shape, params.rho_max),
                                            params.arc_separation_margin_m)
         self.q_abs_max = float(np.max(np.abs(shape.q_m)))
+        # after a turn of A a follower's lateral offset is -sin A o_x + cos A o_y: at most |o|
+        self.o_abs_max = max(float(np.max(np.linalg.norm(self.o, axis=1))) if len(self.o) else 0.0,
+                             self.q_abs_max)
         self.lam_lb = max(params.lambda_min, lambda_floor(shape, float(shape.min_separation_m or 0.0), -1e-9))
         if params.r_min_m is None:
             self.lam_lb = _arc_lambda_floor(shape, self.r_min, self.lam_lb, params.arc_separation_margin_m)
@@ -310,7 +313,8 @@ class Planner:
             reused = self._reuse(warm, now_s, leader, obstacles, target, target_radius_m, info, fingerprint)
             if reused is not None:
                 return _replace(reused, solve_time_s=elapsed())
-        lay = nlpmod.Layout(prm.n_steps, prm.m_steps, self.shape.n, prm.n_sub, prm.k_pairs, prm.n_faces)
+        lay = nlpmod.Layout(prm.n_steps, prm.m_steps, self.shape.n, prm.n_sub, prm.k_pairs, prm.n_faces,
+                            prm.slot_speed_step_max_m_s is not None)
         nlp = self._nlp(lay)
         obs_all = obstacles + self._slabs
         self._lam_ub = self._lateral_ceiling(fol, leader, obs_all, info, warm)
@@ -439,7 +443,7 @@ class Planner:
                 or abs(st.v_h_m_s - leader.v_h_m_s) > 0.05):
             return None
         rest = _remainder(traj, now_s)
-        if self._verify(rest, leader, target, r_target, info):
+        if self._verify(rest, leader, target, r_target, info, warm.lambda_lateral):
             return None
         # Inside the control horizon the NLP changes speed by at most a_max * dt per step; a speed
         # step the planning steps allowed (up to a_max * delta) that has come this near is re-solved
@@ -561,7 +565,8 @@ class Planner:
     def _values(self, leader, target, target_radius_m, info) -> dict[str, Any]:
         prm = self.params
         return {
-            "x0": [*leader.pos_map_m, leader.heading_rad], "v_now": leader.v_h_m_s, "r_mig": info.r_mig,
+            "x0": [*leader.pos_map_m, leader.heading_rad], "v_now": leader.v_h_m_s,
+            "om_now": leader.omega_rad_s, "r_mig": info.r_mig,
             "r_min": info.r_min, "a_max": prm.a_max_m_s2, "dt": prm.dt_s, "target": target,
             "r_target": target_radius_m, "r_a": prm.r_a_m + prm.nlp_margin_m, "r_s": prm.r_s_m,
             "w_obs": prm.w_obs, "c_osc": prm.c_osc, "w_omega": prm.w_omega, "w_lam": prm.w_lambda,
@@ -618,6 +623,8 @@ class Planner:
             vals["r_target"] = max(r_target - _WARM_TARGET_MARGIN_M, 0.5 * r_target)
         vals["seg_on"] = self._seg_on(lay, flags)
         vals["turn_on"] = np.asarray(flags, dtype=float)
+        vals["dkappa"], vals["restart_on"] = self._curv_limits(flags, leader, info)
+        vals["g_rest"] = self._g_rest(info)
         # the guess's sample points, from the same model as the NLP (states are x0's own)
         sp, sphi, sA = self._samples_of(lay, W, Xs, taus, leader, info)
         act = self._activity(lay, Xs, flags, sp, sA, info, leader)
@@ -790,6 +797,26 @@ class Planner:
         return {"pair_fol": pair_fol, "pair_obs": pair_obs, "pair_act": pair_act, "pair_ref": ref,
                 "_ids": ids}
 
+    def _curv_limits(self, flags, leader, info: _ShapeInfo) -> tuple[np.ndarray, np.ndarray]:
+        """C_curv's data per step: the largest curvature step (1/m; the lateral reach q_max is the
+        shape's before the first turn and |o| after one) and where the path restarts straight
+        (after a turn step, and at the start from rest)."""
+        prm = self.params
+        flags = np.asarray(flags, dtype=bool)
+        after_turn = np.cumsum(flags) > 0
+        q_max = np.where(after_turn, info.o_abs_max, info.q_abs_max)
+        restart = np.zeros(len(flags))
+        restart[1:] = flags[:-1]
+        restart[0] = float(leader.v_h_m_s <= 1e-6)
+        if prm.slot_speed_step_max_m_s is None:  # a step of 2 / R_min (left to right) always passes
+            return np.full(len(flags), 2.0 / info.r_min + 1.0), np.zeros(len(flags))
+        dk = prm.slot_speed_step_max_m_s / (np.maximum(q_max, 1e-3) * prm.v_h_max_m_s)
+        return dk, restart
+
+    def _g_rest(self, info: _ShapeInfo) -> float:
+        prm = self.params
+        return 2.0 * prm.v_h_max_m_s / (info.r_min * (prm.a_max_m_s2 * prm.dt_s) ** 2)
+
     @staticmethod
     def _seg_on(lay, flags) -> np.ndarray:
         """(S,) 0 for the first sample of a turn step (the segment before it crosses the migration)."""
@@ -842,7 +869,7 @@ class Planner:
             segs.append(LeaderSegment(float(taus[k]), vh, vv, om, al))
         traj = LeaderTrajectory(now_s, tuple(leader.pos_map_m), float(leader.heading_rad), tuple(segs),
                                 migration_radius_m=info.r_mig)
-        why = self._verify(traj, leader, target, r_target, info)
+        why = self._verify(traj, leader, target, r_target, info, lam)
         if why:
             return None, why
         # exact check of the clearance of the followers' points along the plan
@@ -869,7 +896,8 @@ class Planner:
                                                 "oscillation": float(costs[3]), "lambda": float(costs[4]),
                                                 "turns": prm.c1 * n_turns}}), ""
 
-    def _verify(self, traj: LeaderTrajectory, leader, target, r_target, info: _ShapeInfo) -> str:
+    def _verify(self, traj: LeaderTrajectory, leader, target, r_target, info: _ShapeInfo,
+                lam: float = 1.0) -> str:
         """Why the executable trajectory breaks C_inputs, C_acc or C_target (beyond solver
         tolerance), or "" when it satisfies them."""
         prm = self.params
@@ -892,6 +920,16 @@ class Planner:
         miss = float(np.linalg.norm(traj.knots[-1] - target)) - r_target
         if miss > 1e-3:
             return f"check: the plan ends {miss:.3f} m outside the target"
+        if prm.slot_speed_step_max_m_s is None:
+            return ""
+        dk, restart = self._curv_limits(turning, leader, info)
+        v_p = np.concatenate([[leader.v_h_m_s], vh[:-1]])
+        om_p = np.concatenate([[leader.omega_rad_s], om[:-1]])
+        bad = lam * np.abs(om * v_p - om_p * vh) - dk * vh * v_p > nlpmod.CURV_EPS + tol
+        g_rest = np.where(restart > 0, 0.0, self._g_rest(info))
+        bad |= lam * np.abs(om) - dk * vh - g_rest * v_p ** 2 > nlpmod.CURV_REST_EPS + tol
+        if np.any(bad):
+            return "check: curvature step limit exceeded"
         return ""
 
     def _check_clearance(self, traj: LeaderTrajectory, obstacles, info: _ShapeInfo, lam: float) -> float:

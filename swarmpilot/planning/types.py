@@ -25,12 +25,19 @@ class LeaderState:
 
     pos_map_m: (3,) leader position, m.  heading_rad: direction of motion, CCW from +x.
     v_h_m_s: current horizontal speed (C_acc starts from it), m/s.  v_v_m_s: vertical speed, m/s.
+    omega_rad_s: current turn rate (C_curv starts from the curvature omega / v_h), rad/s.
     """
 
     pos_map_m: np.ndarray
     heading_rad: float
     v_h_m_s: float = 0.0
     v_v_m_s: float = 0.0
+    omega_rad_s: float = 0.0
+
+    @classmethod
+    def of(cls, st: Any) -> LeaderState:
+        """From a trajectory's state (formation.LeaderState: the same fields, plus arc length)."""
+        return cls(st.pos_map_m, st.heading_rad, st.v_h_m_s, st.v_v_m_s, st.omega_rad_s)
 
     def __post_init__(self) -> None:
         p = np.asarray(self.pos_map_m, dtype=float).reshape(3)

@@ -14,7 +14,7 @@ from swarmpilot.planning import nlp as nlpmod
 MISSIONS = Path(__file__).resolve().parents[3] / "config" / "missions"
 #: two control steps, two planning steps of three samples (every pair kind), two pairs per sample,
 #: three faces
-LAYOUT = nlpmod.Layout(2, 2, 2, 3, 2, 3)
+LAYOUT = nlpmod.Layout(2, 2, 2, 3, 2, 3, curv=True)  # every constraint group
 
 
 def _point(lay: nlpmod.Layout, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -35,7 +35,8 @@ def _point(lay: nlpmod.Layout, seed: int) -> tuple[np.ndarray, np.ndarray, np.nd
             "pair_fol": np.column_stack([rng.uniform(0.3, 1.0, S * K), rng.uniform(-0.5, 0.5, S * K),
                                          rng.uniform(0.0, 0.4, S * K)]),
             "pair_obs": blk, "pair_act": rng.integers(0, 2, S * K), "seg_on": rng.integers(0, 2, S),
-            "pair_ref": rng.uniform(-1.0, 1.0, S * K), "turn_on": rng.integers(0, 2, ns)}
+            "pair_ref": rng.uniform(-1.0, 1.0, S * K), "turn_on": rng.integers(0, 2, ns),
+            "om_now": 0.2, "dkappa": rng.uniform(0.2, 0.6, ns), "restart_on": rng.integers(0, 2, ns), "g_rest": 16.0}
     p = nlpmod.pack_params(lay, vals)
     n_g = len(nlpmod._Core(lay).lbg) + S * K
     return x, p, rng.normal(size=n_g)

@@ -115,6 +115,36 @@ def test_a_plan_past_a_pillar_satisfies_every_constraint_and_keeps_r_a():
     assert plan.solve_time_s > 0 and plan.iterations > 0
 
 
+def _slot_speed_steps(plan: Plan, shape: FormationShape, dt_s: float = 0.02) -> float:
+    """Largest step of a follower's speed over the leader's, v_i / v_L (curvature steps only: samples
+    next to a step of the leader's own speed are left out), flown with the formation model."""
+    pos = follower_positions(plan, shape, dt_s)
+    ts = plan.t0_s + dt_s * (np.arange(len(pos) - 1) + 0.5)
+    v_lead = np.array([plan.trajectory.state_at(t).v_h_m_s for t in ts])
+    v_fol = np.linalg.norm(np.diff(pos[:, :, :2], axis=0), axis=2) / dt_s
+    ratio = v_fol / np.maximum(v_lead, 1e-9)[:, None]
+    steady = np.abs(np.diff(v_lead)) < 1e-9
+    use = (v_lead[1:] > 0.2) & (v_lead[:-1] > 0.2) & steady
+    use[1:] &= steady[:-1]
+    use[:-1] &= steady[1:]
+    return float(np.abs(np.diff(ratio, axis=0))[use].max())
+
+
+def test_a_follower_slot_speed_steps_by_no_more_than_the_bound_where_the_path_bends():
+    # v_i = v_L (1 - lambda q kappa): a step of the path's curvature steps the slots' speeds (Table I:
+    # 0.45 m/s, and two followers met). C_curv bounds it at v_h_max; the paper's model does not.
+    obs = [_box([5.0, 2.4, 0.0], [5.6, 3.4, 3.0])]
+    steps = {}
+    for bound in (None, 0.1):
+        prm, shape, pl, leader, slots = _open_box_case(slot_speed_step_max_m_s=bound)
+        plan = pl.replan(0.0, leader, obs, [9.0, 3.2, 1.2], 0.4, follower_pos_map_m=slots)
+        assert plan.ok, plan.message
+        check_plan(plan, prm, shape, leader, obs, [9.0, 3.2, 1.2], 0.4, ([0, 0, 0], [12, 6, 3]))
+        steps[bound] = _slot_speed_steps(plan, shape) * prm.v_h_max_m_s
+    assert steps[0.1] <= 0.1 + 0.02  # the slack at low speed (nlp.CURV_EPS) and sampling
+    assert steps[None] >= 0.15
+
+
 def test_a_warm_start_from_the_plan_itself_keeps_the_optimum():
     prm, shape, pl, leader, slots = _open_box_case(reuse_tol_m=0.0)  # really re-solve
     obs = [_box([5.0, 2.4, 0.0], [5.6, 3.4, 3.0])]
@@ -142,7 +172,7 @@ def test_a_receding_horizon_re_solve_restarts_at_the_shifted_solution_and_keeps_
         its, costs = [], []
         for k in range(1, 5):
             st = plan.trajectory.state_at(0.5 * k)
-            now = LeaderState(st.pos_map_m, st.heading_rad, st.v_h_m_s, st.v_v_m_s)
+            now = LeaderState.of(st)
             nxt = pl.replan(0.5 * k, now, obs, target, 0.4, warm=plan)
             assert nxt.ok, nxt.message
             assert bool(nxt.diagnostics.get("warm_shift")) is shift_on
@@ -163,7 +193,7 @@ def test_an_unchanged_problem_keeps_the_rest_of_the_plan_and_a_new_obstacle_forc
     plan = pl.replan(0.0, leader, obs, target, 0.4, follower_pos_map_m=slots)
     assert plan.ok, plan.message
     st = plan.trajectory.state_at(0.5)
-    now = LeaderState(st.pos_map_m, st.heading_rad, st.v_h_m_s, st.v_v_m_s)
+    now = LeaderState.of(st)
     kept = pl.replan(0.5, now, obs, target, 0.4, warm=plan)
     assert kept.ok and kept.diagnostics.get("reused") and kept.iterations == 0
     assert kept.trajectory.knot_times_s[0] == pytest.approx(0.5)
@@ -272,7 +302,7 @@ def test_the_shape_does_not_widen_while_followers_are_still_in_the_door_and_a_la
     every = [o.polytope for o in m.world.obstacles]  # the late panel is now known
     t = 6.0  # the leader is past the door, the rear followers are still in it
     st = plan.trajectory.state_at(t)
-    now = LeaderState(st.pos_map_m, st.heading_rad, st.v_h_m_s, st.v_v_m_s)
+    now = LeaderState.of(st)
     fol = follower_positions(plan, shape, dt_s=0.02)[int(round(t / 0.02))]
     nxt = Planner(prm, shape, m.world.bounds.min_m, m.world.bounds.max_m).replan(
         t, now, every, m.target_pos_m, m.target_radius_m, warm=plan, follower_pos_map_m=fol)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from swarmpilot.planning import nlp as nlpmod
-from swarmpilot.planning.shift import SolverState, _advance, carry_clearance, shift
+from swarmpilot.planning.shift import SolverState, _advance, _g_blocks, carry_clearance, shift
 
 LAY = nlpmod.Layout(n_ctrl=4, n_plan=4, n_fol=2, n_sub=2, k_pairs=2, n_faces=3)
 DT = 0.25
@@ -28,7 +28,7 @@ def _solution(deltas, flags=None, vh=0.8, om=0.1):
         prev = X[k] = _advance(prev, W[k], taus[k], R_MIG, bool(flags[k]))
     x = nlpmod.pack_x(LAY, W, X, np.asarray(deltas, float), 0.9)
     S, K = LAY.n_samples, LAY.k_pairs
-    ng = (nlpmod.NX + 4) * ns + 1 + S * K
+    ng = _g_blocks(LAY)["clr"][0] + S * K
     rng = np.random.default_rng(1)
     lam_g = rng.normal(size=ng)
     lam_x = rng.normal(size=LAY.n_x)
@@ -115,7 +115,7 @@ def test_a_solution_that_ends_inside_the_new_control_horizon_is_not_shifted():
 
 def test_clearance_multipliers_move_with_the_identity_of_their_pair():
     S, K = LAY.n_samples, LAY.k_pairs
-    o = (nlpmod.NX + 4) * LAY.n_steps + 1
+    o = _g_blocks(LAY)["clr"][0]
     lam_g = np.zeros(o + S * K)
     old_ids = np.full((S, K), -1)
     old_ids[3] = (7, 9)

@@ -43,7 +43,7 @@ class StraightLoop:
         if np.linalg.norm(st.pos_map_m - self.target) <= self.r:
             self.traj = LeaderTrajectory(now_s, tuple(st.pos_map_m), st.heading_rad, ())
             st = self.traj.state_at(now_s)
-        leader = LeaderState(st.pos_map_m, st.heading_rad, st.v_h_m_s, st.v_v_m_s)
+        leader = LeaderState.of(st)
         plan = None
         if now_s >= 0.5 * self.replans:
             self.replans += 1
