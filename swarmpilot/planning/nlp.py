@@ -32,10 +32,9 @@ PAD_OFFSET = 1.0e3
 FAR_OFFSET = -1.0e3
 #: Constraint relaxation for pairs that are not active (the follower never reaches the sample), m.
 RELAX_M = 10.0
-#: Slack of C_curv's cross form, m^2/s^2 (a curvature step of 1e-3 / (v v') more), and of its form
-#: after a stop, rad/s (1e-4 / v). With 1e-4 the steps where both speeds are zero (into and out of a
-#: turn) left the cross form so nearly degenerate that IPOPT called a U-turn arc infeasible
-#: (test_c1_decides_between_a_turn_on_the_spot_and_a_u_turn_arc).
+#: Slacks of C_curv: of its cross form, m^2/s^2 (a curvature step of 1e-4 / (v v') more), and of its
+#: form after a stop, rad/s (1e-4 / v). The cross form is zero on both sides where both speeds are
+#: zero (into and out of a turn); its slack keeps those rows strictly feasible.
 CURV_EPS = 1e-4
 CURV_REST_EPS = 1e-4
 #: Inputs per step, states per step.
@@ -317,17 +316,18 @@ class _Core:
         # g_rest v_{k-1}^2 makes it vacuous from a control step's speed change a_max dt on (restart_on:
         # the path restarts straight before step k, the second term is off). Quadratic, so that
         # creeping steps (mm/s) cannot carry a curvature into the next one.
-        prev_v, prev_om = P["v_now"][0], P["om_now"][0]
-        g_stop = P["g_rest"][0]
-        for k in range(lay.n_steps if lay.curv else 0):
-            vh, om, dk, rs = W[k][1], W[k][2], P["dkappa"][k], P["restart_on"][k]
-            cross = lam * (om * prev_v - prev_om * vh)  # the narrowed shape's offsets are lambda q
-            leq(cross - dk * vh * prev_v - CURV_EPS)
-            leq(-cross - dk * vh * prev_v - CURV_EPS)
-            slack = dk * vh + (1 - rs) * g_stop * prev_v * prev_v + CURV_REST_EPS
-            leq(lam * om - slack)
-            leq(-lam * om - slack)
-            prev_v, prev_om = vh, om
+        if lay.curv:
+            prev_v, prev_om = P["v_now"][0], P["om_now"][0]
+            g_stop = P["g_rest"][0]
+            for k in range(lay.n_steps):
+                vh, om, dk, rs = W[k][1], W[k][2], P["dkappa"][k], P["restart_on"][k]
+                cross = lam * (om * prev_v - prev_om * vh)  # the narrowed shape's offsets are lambda q
+                leq(cross - dk * vh * prev_v - CURV_EPS)
+                leq(-cross - dk * vh * prev_v - CURV_EPS)
+                slack = dk * vh + (1 - rs) * g_stop * prev_v * prev_v + CURV_REST_EPS
+                leq(lam * om - slack)
+                leq(-lam * om - slack)
+                prev_v, prev_om = vh, om
         # C_target.
         d_end = states[-1][0:3] - P["target"]
         leq(ca.dot(d_end, d_end) - P["r_target"][0] ** 2)

@@ -800,16 +800,15 @@ class Planner:
     def _curv_limits(self, flags, leader, info: _ShapeInfo) -> tuple[np.ndarray, np.ndarray]:
         """C_curv's data per step: the largest curvature step (1/m; the lateral reach q_max is the
         shape's before the first turn and |o| after one) and where the path restarts straight
-        (after a turn step, and at the start from rest)."""
+        (after a turn step, and at the start from rest). Zeros without the bound (no C_curv rows)."""
         prm = self.params
         flags = np.asarray(flags, dtype=bool)
-        after_turn = np.cumsum(flags) > 0
-        q_max = np.where(after_turn, info.o_abs_max, info.q_abs_max)
+        if prm.slot_speed_step_max_m_s is None:
+            return np.zeros(len(flags)), np.zeros(len(flags))
+        q_max = np.where(np.cumsum(flags) > 0, info.o_abs_max, info.q_abs_max)
         restart = np.zeros(len(flags))
         restart[1:] = flags[:-1]
         restart[0] = float(leader.v_h_m_s <= 1e-6)
-        if prm.slot_speed_step_max_m_s is None:  # a step of 2 / R_min (left to right) always passes
-            return np.full(len(flags), 2.0 / info.r_min + 1.0), np.zeros(len(flags))
         dk = prm.slot_speed_step_max_m_s / (np.maximum(q_max, 1e-3) * prm.v_h_max_m_s)
         return dk, restart
 

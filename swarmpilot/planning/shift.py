@@ -84,10 +84,12 @@ def _advance(state: np.ndarray, w: np.ndarray, tau: float, r_mig: float, turn: b
 def _g_blocks(lay: nlpmod.Layout) -> dict[str, tuple[int, int]]:
     """Offsets of the constraint groups in g (the order nlp.build appends them)."""
     ns = lay.n_steps
-    gap, cin, cacc, ccurv = 0, nlpmod.NX * ns, (nlpmod.NX + 2) * ns, (nlpmod.NX + 4) * ns
-    tgt = (nlpmod.NX + (8 if lay.curv else 4)) * ns
-    return {"gap": (gap, nlpmod.NX), "cin": (cin, 2), "cacc": (cacc, 2), "ccurv": (ccurv, 4),
-            "tgt": (tgt, 1), "clr": (tgt + 1, lay.k_pairs)}
+    blocks = {"gap": (0, nlpmod.NX), "cin": (nlpmod.NX * ns, 2), "cacc": ((nlpmod.NX + 2) * ns, 2)}
+    tgt = (nlpmod.NX + 4) * ns
+    if lay.curv:
+        blocks["ccurv"] = (tgt, 4)
+        tgt += 4 * ns
+    return {**blocks, "tgt": (tgt, 1), "clr": (tgt + 1, lay.k_pairs)}
 
 
 def shift(lay: nlpmod.Layout, st: SolverState, now_s: float, dt_s: float, delta_min_s: float,
@@ -233,7 +235,7 @@ def shift(lay: nlpmod.Layout, st: SolverState, now_s: float, dt_s: float, delta_
             o, w_ = gb[name]
             lam_g0[o + w_ * i:o + w_ * (i + 1)] = st.lam_g[o + w_ * src:o + w_ * (src + 1)] * scale
         if at0:
-            for name in ("cacc", "ccurv") if lay.curv else ("cacc",):
+            for name in [n for n in ("cacc", "ccurv") if n in gb]:  # C_curv only when built
                 o, w_ = gb[name]
                 lam_g0[o + w_ * i:o + w_ * (i + 1)] = st.lam_g[o + w_ * src:o + w_ * (src + 1)]
     lam_x0[-1] = olx[-1]

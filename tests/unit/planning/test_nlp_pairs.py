@@ -36,7 +36,8 @@ def _point(lay: nlpmod.Layout, seed: int) -> tuple[np.ndarray, np.ndarray, np.nd
                                          rng.uniform(0.0, 0.4, S * K)]),
             "pair_obs": blk, "pair_act": rng.integers(0, 2, S * K), "seg_on": rng.integers(0, 2, S),
             "pair_ref": rng.uniform(-1.0, 1.0, S * K), "turn_on": rng.integers(0, 2, ns),
-            "om_now": 0.2, "dkappa": rng.uniform(0.2, 0.6, ns), "restart_on": rng.integers(0, 2, ns), "g_rest": 16.0}
+            "om_now": 0.2, "dkappa": rng.uniform(0.2, 0.6, ns), "restart_on": rng.integers(0, 2, ns),
+            "g_rest": 16.0}
     p = nlpmod.pack_params(lay, vals)
     n_g = len(nlpmod._Core(lay).lbg) + S * K
     return x, p, rng.normal(size=n_g)
